@@ -1,0 +1,1 @@
+"""Sub-commands of the ``groundstation`` CLI, one module each (see ``groundstation.cli``)."""

@@ -1,0 +1,1 @@
+"""The NMPC of the paper (opengen problem, embedded PANOC solver). Pure computation, no I/O."""

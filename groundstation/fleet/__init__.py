@@ -1,0 +1,1 @@
+"""The fleet: MAVSDK vehicle links, frames, scheduler, mission runner, watchdogs (asyncio)."""

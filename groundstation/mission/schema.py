@@ -1,0 +1,224 @@
+"""The mission: one typed object holding everything a print needs.
+
+Each section is a frozen dataclass; its fields carry their bounds and docs (see
+``typed_toml.setting``). Lengths are metres, times seconds, masses kilograms, volumes cubic
+metres, angles radians (written in TOML as ``*_deg`` in degrees). Defaults are the paper's values
+(ICRA 2024, "On Experimental Emulation of Printability and Fleet Aware Generic Mesh
+Decomposition for Enabling Aerial 3D Printing") wherever the paper gives one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from .typed_toml import setting
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class MeshSettings:
+    """The structure to print."""
+
+    path: Path = setting(doc="STL, OBJ, PLY or 3MF file, relative to the mission file")
+    units: Literal["m", "cm", "mm"] = setting("m", doc="length unit of the mesh file")
+    offset: Vec3 = setting((0.0, 0.0, 0.0), length=3, doc="where the mesh origin goes, ENU (m)")
+
+    def _check(self, path: str) -> list[str]:
+        if not self.path.is_file():
+            return [f"{path}.path: file not found: {self.path}"]
+        return []
+
+
+@dataclass(frozen=True)
+class ExtruderSettings:
+    """The extruder arm below each UAV and the emulated deposition."""
+
+    length: float = setting(0.5, gt=0, le=5, doc="l_ex: tip straight below the body (m)")
+    bbox_height: float = setting(0.5, gt=0, doc="h of the extruder's bounding rectangle (m)")
+    bbox_length: float = setting(0.5, gt=0, doc="l of the extruder's bounding rectangle (m)")
+    marker_radius: float = setting(0.003, gt=0, doc="radius of an emulated deposition marker (m)")
+    spray_offset: float = setting(0.1, ge=0, doc="markers sit this far below the tip (m)")
+
+
+@dataclass(frozen=True)
+class UavSettings:
+    """One vehicle of the fleet."""
+
+    name: str = setting(doc="unique name shown in logs and the console")
+    material_m3: float = setting(gt=0, doc="material load carried per sortie (m^3)")
+    base: Vec3 = setting(length=3, doc="home pad position, ENU (m)")
+    battery_wh: float = setting(100.0, gt=0, doc="usable battery energy per sortie (Wh)")
+    mass_kg: float = setting(1.5, gt=0, doc="nominal take-off mass without material (kg)")
+    hover_thrust: float = setting(0.5, gt=0, lt=1, doc="normalised throttle that hovers")
+    address: str = setting("", doc="MAVLink address of a real vehicle, e.g. udpin://0.0.0.0:14540; "
+                                    "empty: the bundled emulator provides it")
+
+
+@dataclass(frozen=True)
+class FleetSettings:
+    """The UAVs that share the print."""
+
+    uavs: list[UavSettings] = setting(default_factory=list, doc="array of [[fleet.uavs]] tables")
+    material_density: float = setting(30.0, gt=0, doc="deposited material density (kg/m^3)")
+
+    def _check(self, path: str) -> list[str]:
+        problems = []
+        if not self.uavs:
+            problems.append(f"{path}.uavs: the fleet needs at least one UAV")
+        names = [u.name for u in self.uavs]
+        for i, name in enumerate(names):
+            if names.index(name) != i:
+                problems.append(f"{path}.uavs[{i}].name: {name!r} is used twice")
+        return problems
+
+
+@dataclass(frozen=True)
+class SearchSettings:
+    """Beam search for the planar cuts (paper Sec. 'Chunks Generation')."""
+
+    normals: int = setting(64, ge=1, le=4096, doc="normals sampled on the sphere cap")
+    plane_spacing: float = setting(0.05, gt=0, doc="delta: offset between parallel planes (m)")
+    w_inner: int = setting(4, ge=1, doc="best children kept per expanded tree")
+    w_outer: int = setting(4, ge=1, doc="best trees kept per iteration")
+    phi_conn_max: float = setting(math.radians(45.0), angle=True, gt=0, le=math.pi / 2,
+                                  doc="phi_conn_max: cut slope limit for chunk connectivity")
+    g_disp: float = setting(200.0, ge=0, doc="G_disp: weight of the volume dispersion")
+    g_part: float = setting(10.0, ge=0, doc="G_part: reward per seed chunk")
+    g_faces: float = setting(20.0, ge=0, doc="G_faces: reward per positive face of a seed")
+    max_cuts: int = setting(12, ge=1, le=64, doc="give up after this many cuts")
+    min_chunk_volume: float = setting(1e-6, ge=0, doc="ignore slivers smaller than this (m^3)")
+    seed: int = setting(0, ge=0, doc="random seed of the normal sampling")
+    workers: int = setting(0, ge=0, doc="parallel workers for candidate evaluation, 0 = auto")
+
+
+@dataclass(frozen=True)
+class SlicerSettings:
+    """Chunks to G-code to timed paths (paper Sec. 'UAV Execution')."""
+
+    backend: Literal["builtin", "cura", "prusa"] = setting("builtin", doc="which slicer")
+    layer_height: float = setting(0.02, gt=0, doc="layer height (m), one world-z grid")
+    bead_width: float = setting(0.025, gt=0, doc="extruded bead width (m)")
+    perimeters: int = setting(1, ge=1, le=20, doc="closed perimeters per layer")
+    infill_density: float = setting(0.0, ge=0, le=1, doc="infill density 0..1")
+    infill_angle: float = setting(math.radians(45.0), angle=True, doc="infill direction")
+    print_speed: float = setting(0.1, gt=0, doc="constant tip speed while extruding (m/s)")
+    travel_speed: float = setting(0.3, gt=0, doc="speed of non-extruding moves (m/s)")
+    max_acceleration: float = setting(0.5, gt=0, doc="acceleration limit of the path (m/s^2)")
+    travel_lift: float = setting(0.05, ge=0, doc="lift above printed material on travel (m)")
+    safe_height: float = setting(1.0, gt=0, doc="approach/departure height above the chunk (m)")
+    layer_hover: float = setting(1.0, ge=0, doc="hover time at each layer change (s)")
+
+
+@dataclass(frozen=True)
+class NmpcSettings:
+    """The NMPC of the paper (Sec. 'UAV Motion Planning Framework'); radians, SI."""
+
+    dt: float = setting(0.05, gt=0, doc="sampling time (s)")
+    horizon: int = setting(40, ge=2, le=400, doc="prediction steps N")
+    q_x: list[float] = setting(default_factory=lambda: [15, 15, 25, 4, 4, 4, 8, 8], length=8,
+                               ge=0, doc="Q_x diagonal: p(3), v(3), roll, pitch")
+    q_u: list[float] = setting(default_factory=lambda: [3, 15, 15], length=3, ge=0,
+                               doc="Q_u diagonal: T, roll_ref, pitch_ref")
+    q_du: list[float] = setting(default_factory=lambda: [3, 15, 15], length=3, ge=0,
+                                doc="Q_du diagonal")
+    u_min: list[float] = setting(default_factory=lambda: [3.0, -0.2, -0.2], length=3,
+                                 doc="lower input bounds: T (m/s^2), roll_ref, pitch_ref (rad)")
+    u_max: list[float] = setting(default_factory=lambda: [15.5, 0.2, 0.2], length=3,
+                                 doc="upper input bounds")
+    rate_max: float = setting(0.04, gt=0, doc="|delta roll_ref|, |delta pitch_ref| per step (rad)")
+    drag: list[float] = setting(default_factory=lambda: [0.1, 0.1, 0.2], length=3, ge=0,
+                                doc="A_x, A_y, A_z linear damping (1/s)")
+    tau_roll: float = setting(0.4, gt=0, doc="roll time constant (s)")
+    tau_pitch: float = setting(0.47, gt=0, doc="pitch time constant (s)")
+    k_roll: float = setting(1.0, gt=0, doc="roll gain")
+    k_pitch: float = setting(1.0, gt=0, doc="pitch gain")
+    gravity: float = setting(9.81, gt=0, doc="g (m/s^2)")
+    backend: Literal["embedded", "open-rust"] = setting("embedded",
+                                                        doc="PANOC implementation")
+    max_iterations: int = setting(500, ge=1, doc="inner PANOC iterations per solve")
+    tolerance: float = setting(1e-5, gt=0, doc="PANOC fixed-point residual tolerance")
+    time_budget: float = setting(0.02, gt=0, doc="wall-time budget per solve (s)")
+
+    def _check(self, path: str) -> list[str]:
+        return [
+            f"{path}.u_min[{i}]: must be < u_max[{i}] ({lo} >= {hi})"
+            for i, (lo, hi) in enumerate(zip(self.u_min, self.u_max))
+            if lo >= hi
+        ]
+
+
+@dataclass(frozen=True)
+class SitlSettings:
+    """The bundled emulator and the disturbances it applies (ignored for real vehicles)."""
+
+    enabled: bool = setting(True, doc="start the bundled sitl_emulator for the fleet")
+    speed: float = setting(10.0, gt=0, le=1000, doc="simulation speed factor")
+    seed: int = setting(0, ge=0, doc="random seed of noise, wind and dropouts")
+    base_port: int = setting(14540, ge=1024, le=65000, doc="UDP port of vehicle 0")
+    odometry_rate: float = setting(100.0, gt=0, le=1000, doc="mocap odometry rate (Hz)")
+    mocap_position_noise: float = setting(0.001, ge=0, doc="std of mocap position noise (m)")
+    mocap_attitude_noise: float = setting(math.radians(0.2), angle=True, ge=0,
+                                          doc="std of mocap attitude noise")
+    mocap_latency: float = setting(0.01, ge=0, doc="mocap latency (s)")
+    mocap_dropout_rate: float = setting(0.0, ge=0, le=1, doc="probability a sample is lost")
+    mass_factor: float = setting(1.1, gt=0, doc="true mass / controller's nominal")
+    drag_factor: float = setting(1.2, gt=0, doc="true drag / controller's nominal")
+    wind_mean: Vec3 = setting((0.0, 0.0, 0.0), length=3, doc="mean wind, ENU (m/s)")
+    wind_gust_std: float = setting(0.5, ge=0, doc="std of wind gusts (m/s)")
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """How the fleet prints: allocation, safety margins, timing."""
+
+    allocation: Literal["sequential", "parallel"] = setting("sequential",
+                                                            doc="paper's rule or parallel")
+    separation: float = setting(1.0, gt=0, doc="minimum distance between UAV bodies (m)")
+    control_rate: float = setting(20.0, gt=0, le=200, doc="NMPC rate (Hz)")
+    takeoff_height: float = setting(1.0, gt=0, doc="take-off height above the base (m)")
+    battery_reserve: float = setting(0.25, ge=0, lt=1, doc="go home below this battery fraction")
+    link_timeout: float = setting(1.0, gt=0, doc="no telemetry for this long: link lost (s)")
+    out_dir: Path = setting(Path("runs"), doc="where run folders go (relative to the cwd "
+                                              "when left at the default)")
+
+
+@dataclass(frozen=True)
+class LoggingSettings:
+    """The MCAP recorder."""
+
+    flush_interval: float = setting(1.0, gt=0, le=10, doc="flush the log at least this often (s)")
+    chunk_size: int = setting(262144, ge=4096, doc="MCAP chunk size (bytes)")
+    compression: Literal["zstd", "lz4", "none"] = setting("zstd", doc="MCAP chunk compression")
+    snapshot_interval: float = setting(2.0, gt=0, doc="cumulative deposition snapshot period (s)")
+
+
+@dataclass(frozen=True)
+class Mission:
+    """A whole mission file, validated."""
+
+    name: str = setting(doc="short name of the mission")
+    mesh: MeshSettings = setting(doc="[mesh] section")
+    fleet: FleetSettings = setting(doc="[fleet] section")
+    description: str = setting("", doc="free text")
+    extruder: ExtruderSettings = setting(default_factory=ExtruderSettings)
+    search: SearchSettings = setting(default_factory=SearchSettings)
+    slicer: SlicerSettings = setting(default_factory=SlicerSettings)
+    nmpc: NmpcSettings = setting(default_factory=NmpcSettings)
+    sitl: SitlSettings = setting(default_factory=SitlSettings)
+    run: RunSettings = setting(default_factory=RunSettings)
+    logging: LoggingSettings = setting(default_factory=LoggingSettings)
+    source: Path | None = field(default=None, compare=False)
+
+    @property
+    def phi_extr_max(self) -> float:
+        """Slope limit from the extruder's bounding rectangle: atan(h / l) (radians)."""
+        return math.atan2(self.extruder.bbox_height, self.extruder.bbox_length)
+
+    @property
+    def phi_max(self) -> float:
+        """The paper's unified cut-slope bound: max(phi_conn_max, phi_extr_max) (radians)."""
+        return max(self.search.phi_conn_max, self.phi_extr_max)

@@ -1,0 +1,1 @@
+"""Mesh decomposition: BSP tree of planar cuts chosen by beam search, and the print order."""

@@ -1,0 +1,45 @@
+"""Regenerate the bundled meshes deterministically: ``python missions/meshes/generate.py``.
+
+The paper's structure is a 2 m x 2 m x 0.5 m hollow rectangle with 0.1 m walls, standing on the
+floor (z = 0) and centred on the origin of the ENU world frame.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import manifold3d as m3d
+import numpy as np
+import trimesh
+
+HERE = Path(__file__).resolve().parent
+
+
+def hollow_rectangle(width: float, depth: float, height: float, wall: float) -> trimesh.Trimesh:
+    """An open-topped-and-bottomed rectangular wall, like the paper's test structure."""
+    outer = m3d.Manifold.cube([width, depth, height], center=True)
+    inner = m3d.Manifold.cube([width - 2 * wall, depth - 2 * wall, height * 2], center=True)
+    solid = (outer - inner).translate([0.0, 0.0, height / 2])
+    return _to_trimesh(solid)
+
+
+def ring(outer_radius: float, wall: float, height: float, segments: int = 48) -> trimesh.Trimesh:
+    """A round wall: a small structure for quick demos and end-to-end tests."""
+    outer = m3d.Manifold.cylinder(height, outer_radius, outer_radius, segments)
+    inner = m3d.Manifold.cylinder(height * 3, outer_radius - wall, outer_radius - wall, segments)
+    return _to_trimesh(outer - inner.translate([0.0, 0.0, -height]))
+
+
+def _to_trimesh(solid: m3d.Manifold) -> trimesh.Trimesh:
+    mesh = solid.to_mesh()
+    verts = np.asarray(mesh.vert_properties)[:, :3].astype(np.float64)
+    return trimesh.Trimesh(verts, np.asarray(mesh.tri_verts), process=True)
+
+
+def main() -> None:
+    hollow_rectangle(2.0, 2.0, 0.5, 0.1).export(HERE / "paper_rectangle.stl")
+    ring(0.5, 0.1, 0.2).export(HERE / "small_ring.stl")
+
+
+if __name__ == "__main__":
+    main()
