@@ -1,0 +1,114 @@
+"""Start and stop the bundled ``sitl-emulator`` as a separate process for a mission's fleet.
+
+A separate process on purpose: the ground station talks to it over real MAVLink/UDP exactly as
+it would to real PX4 vehicles, and the emulator's physics does not compete with the ground
+station's event loop for the GIL. The emulator never imports the ground station; this module
+writes its configuration file (see docs/sitl.md) from the mission.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from ..errors import FleetError
+from ..mission import Mission
+
+
+def emulator_config(mission: Mission) -> dict:
+    """The emulator's config (docs/sitl.md) for this mission's fleet and disturbances."""
+    s = mission.sitl
+    sl = mission.slicer
+    flow = sl.bead_width * sl.layer_height * sl.print_speed  # m^3/s while extruding
+    vehicles = [{
+        "start": list(u.base),
+        "mass_kg": u.mass_kg,
+        "hover_thrust": u.hover_thrust,
+        "battery_wh": u.battery_wh,
+        "material_m3": u.material_m3,
+        "material_density": mission.fleet.material_density,
+        "extruder_flow": flow,
+    } for u in mission.fleet.uavs]
+    return {
+        "vehicles": vehicles,
+        "speed": s.speed,
+        "seed": s.seed,
+        "base_port": s.base_port,
+        "mocap": {
+            "rate": s.odometry_rate,
+            "position_noise": s.mocap_position_noise,
+            "attitude_noise_deg": s.mocap_attitude_noise * 180.0 / 3.141592653589793,
+            "latency": s.mocap_latency,
+            "dropout_rate": s.mocap_dropout_rate,
+        },
+        "disturbances": {
+            "mass_factor": s.mass_factor,
+            "drag_factor": s.drag_factor,
+            "wind_mean": list(s.wind_mean),
+            "wind_gust_std": s.wind_gust_std,
+        },
+    }
+
+
+class EmulatorProcess:
+    """The emulator subprocess; use as a context manager so it always stops."""
+
+    def __init__(self, mission: Mission, run_dir: Path) -> None:
+        self.mission = mission
+        self.run_dir = Path(run_dir)
+        self.config_path = self.run_dir / "sitl_config.json"
+        self.log_path = self.run_dir / "sitl.log"
+        self.proc: subprocess.Popen | None = None
+
+    def addresses(self) -> list[str]:
+        """MAVSDK connection URLs, one per UAV (the ground station listens, udpin)."""
+        base = self.mission.sitl.base_port
+        return [f"udpin://127.0.0.1:{base + i}" for i in range(len(self.mission.fleet.uavs))]
+
+    def start(self) -> None:
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.config_path.write_text(json.dumps(emulator_config(self.mission), indent=2))
+        cmd = [sys.executable, "-m", "sitl_emulator.cli", "--config", str(self.config_path),
+               "--vehicles", str(len(self.mission.fleet.uavs))]
+        self._log = open(self.log_path, "wb")  # noqa: SIM115 - closed in stop()
+        self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, start_new_session=True,
+                                     env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        time.sleep(0.3)
+        if self.proc.poll() is not None:
+            raise FleetError(f"the emulator exited at once (code {self.proc.returncode}); "
+                             f"see {self.log_path}:\n{self.log_tail()}")
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def log_tail(self, lines: int = 20) -> str:
+        with contextlib.suppress(OSError):
+            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-lines:])
+        return ""
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """SIGTERM, then SIGKILL if it does not stop in time. Idempotent."""
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout)
+        if getattr(self, "_log", None) is not None:
+            self._log.close()
+            self._log = None
+
+    def __enter__(self) -> EmulatorProcess:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()

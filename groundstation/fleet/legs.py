@@ -1,0 +1,117 @@
+"""A leg: one reference the pilot tracks from start to end (take-off, transit, a chunk, hover).
+
+The pilot only knows legs; what they mean (which chunk, which layers) is the runner's business.
+A leg's path is any object with the ``ReferencePath`` shape below (the slicer's ``TimedPath``
+implements it; so do the simple paths built here for take-off and transit).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+
+class ReferencePath(Protocol):
+    """Timed UAV reference: times from 0 to ``duration`` in seconds, positions ENU metres."""
+
+    @property
+    def duration(self) -> float: ...
+
+    def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def extruding_at(self, t: float) -> bool: ...
+
+    def layer_at(self, t: float) -> int: ...
+
+
+@dataclass
+class Leg:
+    """A path to fly, with what it is for; ``t0`` is set on the vehicle clock when it starts."""
+
+    kind: str  # "takeoff", "transit", "print", "hover"
+    path: ReferencePath
+    chunk_id: int | None = None
+    settle_tolerance: float = 0.08  # m from the final point before the leg counts as done
+    settle_timeout: float = 8.0  # s after the path ends: done anyway, with a warning
+    t0: float | None = None
+    finished_late: bool = False
+    stop_at_layer_end: bool = False  # set to end a print leg when its current layer is done
+    interrupted_at_layer: int | None = None  # first layer not printed, if it ended early
+    meta: dict = field(default_factory=dict)
+
+
+class PolylinePath:
+    """Straight segments flown with trapezoidal speed profiles, stopping at each corner.
+
+    Used for take-off, transit and return legs, where stopping at corners is what we want
+    (climb, cross at a safe height, descend). Never extrudes.
+    """
+
+    def __init__(self, points: np.ndarray, speed: float, acceleration: float,
+                 hold_end: float = 0.0) -> None:
+        pts = np.asarray(points, dtype=float).reshape(-1, 3)
+        keep = [0] + [i for i in range(1, len(pts))
+                      if np.linalg.norm(pts[i] - pts[i - 1]) > 1e-9]
+        self.points = pts[keep]
+        self.speed = float(speed)
+        self.acceleration = float(acceleration)
+        seg = np.diff(self.points, axis=0)
+        self._lengths = np.linalg.norm(seg, axis=1)
+        self._dirs = seg / np.maximum(self._lengths, 1e-12)[:, None]
+        self._durations = np.array([self._segment_time(L) for L in self._lengths])
+        self._starts = np.concatenate([[0.0], np.cumsum(self._durations)])
+        self._duration = float(self._starts[-1] + hold_end)
+
+    @property
+    def duration(self) -> float:
+        return self._duration
+
+    @property
+    def end_position(self) -> np.ndarray:
+        return self.points[-1]
+
+    def _segment_time(self, length: float) -> float:
+        a, v = self.acceleration, self.speed
+        if length <= v * v / a:  # triangular profile
+            return 2.0 * np.sqrt(length / a)
+        return length / v + v / a
+
+    def _profile(self, length: float, duration: float, tau: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        a = self.acceleration
+        v_peak = min(self.speed, np.sqrt(length * a))
+        t_acc = v_peak / a
+        s = np.where(tau < t_acc, 0.5 * a * tau ** 2,
+                     np.where(tau > duration - t_acc,
+                              length - 0.5 * a * (duration - tau) ** 2,
+                              0.5 * a * t_acc ** 2 + v_peak * (tau - t_acc)))
+        v = np.where(tau < t_acc, a * tau, np.where(tau > duration - t_acc,
+                                                    a * (duration - tau), v_peak))
+        return np.clip(s, 0.0, length), np.clip(v, 0.0, None)
+
+    def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        p = np.repeat(self.points[-1][None, :], len(t), axis=0)
+        v = np.zeros((len(t), 3))
+        if len(self._lengths) == 0:
+            return p, v
+        idx = np.clip(np.searchsorted(self._starts, t, side="right") - 1, 0,
+                      len(self._lengths) - 1)
+        moving = t < self._starts[-1]
+        for i in np.unique(idx[moving]):
+            sel = moving & (idx == i)
+            tau = np.clip(t[sel] - self._starts[i], 0.0, self._durations[i])
+            s, speed = self._profile(self._lengths[i], self._durations[i], tau)
+            p[sel] = self.points[i] + s[:, None] * self._dirs[i]
+            v[sel] = speed[:, None] * self._dirs[i]
+        p[t <= 0] = self.points[0]
+        v[t <= 0] = 0.0
+        return p, v
+
+    def extruding_at(self, t: float) -> bool:
+        return False
+
+    def layer_at(self, t: float) -> int:
+        return -1

@@ -1,0 +1,306 @@
+"""Flies one UAV: the NMPC on the vehicle clock, the extruder, emulated deposition, the log.
+
+Control runs inside the odometry callback: each mocap sample whose vehicle time reaches the next
+control instant triggers one NMPC step and one attitude setpoint, so the loop follows the vehicle
+clock at any simulation speed and never runs on stale state. Between legs the pilot holds the
+last point of the previous leg; it always has something to track while in offboard.
+
+A watchdog (wall clock) stops offboard when no fresh setpoint went out for ``stale_after``:
+MAVSDK would otherwise repeat the last attitude setpoint forever.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..mission import Mission
+from .deposition import MarkerEmitter, extruder_tip, rotation_matrix
+from .legs import Leg, PolylinePath
+from .tracking import AxisErrors
+from .vehicle_link import VehicleLink
+from .vehicle_state import Odometry
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class PilotStats:
+    """What the pilot measured, for summary.json."""
+
+    body_errors: AxisErrors = field(default_factory=AxisErrors)
+    tip_errors: AxisErrors = field(default_factory=AxisErrors)
+    solve_times: list[float] = field(default_factory=list)
+    solver_failures: int = 0
+    control_steps: int = 0
+    odometry_received: int = 0
+    odometry_gaps: int = 0  # samples missing, judged from the odometry timestamps
+    setpoints_logged: int = 0
+    markers: int = 0
+    watchdog_trips: int = 0
+
+
+class Pilot:
+    """One UAV's control loop; see the module docstring."""
+
+    def __init__(self, link: VehicleLink, controller: object, mission: Mission,
+                 run_log: object, colour_index: int,
+                 on_markers: Callable[[str, np.ndarray], None] | None = None) -> None:
+        self.link = link
+        self.name = link.name
+        self.controller = controller
+        self.mission = mission
+        self.log = run_log
+        self.colour_index = colour_index
+        self.on_markers = on_markers
+        self.stats = PilotStats()
+        self.dt = 1.0 / mission.run.control_rate
+        self.l_ex = mission.extruder.length
+        self.gravity = mission.nmpc.gravity
+        self.emitter = MarkerEmitter(mission.extruder.marker_radius, mission.extruder.spray_offset)
+        self.leg: Leg | None = None
+        self.layer = -1
+        self.extruder_commanded = False
+        self.extruder_confirmed: bool | None = False
+        self.yaw = float("nan")  # heading held during the flight (ENU), set on the first sample
+        self.stale_after = 0.2  # s of wall time without a fresh setpoint
+        self.offboard_active = False
+        self._next_control_t: float | None = None
+        self._leg_done: asyncio.Future | None = None
+        self._last_setpoint_wall = 0.0
+        self._last_odometry_t: float | None = None
+        self._pending_markers: list[np.ndarray] = []
+        self._marker_batch_t = 0.0
+        self._marker_batches = 0
+        self._status_t = -1.0
+        self._extruder_task: asyncio.Task | None = None
+        self._watchdog: asyncio.Task | None = None
+        self.link.on_odometry = self._on_odometry
+
+    # -- public ----------------------------------------------------------------------------------
+    @property
+    def position(self) -> np.ndarray | None:
+        return None if self.link.latest is None else self.link.latest.position
+
+    async def fly(self, leg: Leg) -> Leg:
+        """Track ``leg`` until it is done (end reached and settled, or its timeout passed)."""
+        loop = asyncio.get_running_loop()
+        self._leg_done = loop.create_future()
+        leg.t0 = None  # set by the next odometry sample, on the vehicle clock
+        self.leg = leg
+        try:
+            await self._leg_done
+        finally:
+            self._leg_done = None
+        return leg
+
+    def hold_here(self) -> None:
+        """Track the current position (used before take-off and after a leg is cancelled)."""
+        if self.link.latest is None:
+            return
+        p = self.link.latest.position.copy()
+        self.leg = Leg("hover", PolylinePath(p[None, :], 1.0, 1.0))
+        self.leg.t0 = None
+
+    async def start_offboard(self) -> None:
+        """Stream setpoints first (PX4 refuses offboard otherwise), then switch mode."""
+        self.hold_here()
+        self._send_hover_setpoint()
+        await asyncio.sleep(0.1)
+        await self.link.start_offboard()
+        self.offboard_active = True
+        if self._watchdog is None:
+            self._watchdog = asyncio.create_task(self._watch(), name=f"watchdog-{self.name}")
+
+    async def stop(self) -> None:
+        """Extruder off and offboard off; the caller lands or holds the vehicle."""
+        await self.set_extruder(False)
+        self.offboard_active = False
+        if self._watchdog is not None:
+            self._watchdog.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._watchdog
+            self._watchdog = None
+        self._flush_markers(force=True)
+
+    async def set_extruder(self, on: bool) -> None:
+        """Command the extruder and wait for the vehicle's acknowledgement."""
+        self.extruder_commanded = on
+        try:
+            await self.link.set_extruder(on)
+            self.extruder_confirmed = on
+        except Exception as exc:  # noqa: BLE001 - reported, the print goes on without markers
+            self.extruder_confirmed = None
+            self.log.event(self._now(), "error", self.name, f"extruder command failed: {exc}")
+        if not on:
+            self.emitter.reset()
+
+    # -- the loop --------------------------------------------------------------------------------
+    def _on_odometry(self, od: Odometry) -> None:
+        st = self.stats
+        st.odometry_received += 1
+        if self._last_odometry_t is not None:
+            expected = 1.0 / self.mission.sitl.odometry_rate
+            gap = od.t - self._last_odometry_t
+            if gap > 1.5 * expected:
+                st.odometry_gaps += int(round(gap / expected)) - 1
+        self._last_odometry_t = od.t
+        if not np.isfinite(self.yaw):
+            self.yaw = od.yaw
+        rot = rotation_matrix(od.q_enu_flu)
+        tip = extruder_tip(od.position, od.q_enu_flu, self.l_ex)
+        self.log.odometry(self.name, od.t, od.position, od.velocity, od.q_enu_flu, od.roll,
+                          od.pitch, od.yaw, tip)
+        self._deposit(od, tip, -rot[:, 2])
+        if od.t - self._status_t >= 0.5:
+            self._log_status(od.t)
+        if self._next_control_t is None or od.t + 1e-9 >= self._next_control_t:
+            self._control(od, tip)
+            base = od.t if self._next_control_t is None else self._next_control_t
+            self._next_control_t = max(base + self.dt, od.t + 0.5 * self.dt)
+
+    def _control(self, od: Odometry, tip: np.ndarray) -> None:
+        leg = self.leg
+        if leg is None or not self.offboard_active:
+            return
+        if leg.t0 is None:
+            leg.t0 = od.t
+        t_rel = od.t - leg.t0
+        out = self.controller.step(t_rel, od.model_state(), leg.path)
+        u = np.asarray(out.u, dtype=float)
+        self.link.send_attitude(u[0], u[1], u[2], self.yaw, self.gravity)
+        self._last_setpoint_wall = time.monotonic()
+        st = self.stats
+        st.control_steps += 1
+        stats = out.stats
+        st.solve_times.append(float(stats.solve_time))
+        if not getattr(stats, "usable", True):
+            st.solver_failures += 1
+        p_ref, v_ref = leg.path.sample(np.array([t_rel]))
+        p_ref, v_ref = p_ref[0], v_ref[0]
+        tip_ref = p_ref - np.array([0.0, 0.0, self.l_ex])
+        extrude = leg.kind == "print" and leg.path.extruding_at(t_rel)
+        layer = leg.path.layer_at(t_rel) if leg.kind == "print" else -1
+        thrust_norm = min(1.0, max(0.0, u[0] / self.gravity * self.link._hover_thrust))
+        self.log.setpoint(self.name, od.t, float(u[0]), float(u[1]), float(u[2]), thrust_norm)
+        st.setpoints_logged += 1
+        self.log.nmpc(self.name, od.t, stats.iterations, str(stats.status),
+                      float(stats.solve_time), float(getattr(stats, "residual", float("nan"))),
+                      float(getattr(stats, "cost", float("nan"))))
+        self.log.reference(self.name, od.t, p_ref, v_ref, tip_ref, extrude, layer, leg.chunk_id,
+                           leg.kind)
+        self.log.transform(self.name, od.t, od.position, od.q_enu_flu)
+        if extrude and self.extruder_confirmed:
+            st.body_errors.add(p_ref, od.position)
+            st.tip_errors.add(tip_ref, tip)
+        if leg.kind == "print":
+            if layer != self.layer and layer >= 0:
+                self.layer = layer
+            if extrude != self.extruder_commanded:
+                self._switch_extruder(extrude)
+        self._check_leg_done(leg, t_rel, od.position, p_ref)
+
+    def _check_leg_done(self, leg: Leg, t_rel: float, p: np.ndarray, p_ref: np.ndarray) -> None:
+        if self._leg_done is None or self._leg_done.done():
+            return
+        if leg.stop_at_layer_end and leg.kind == "print":
+            layer = leg.path.layer_at(t_rel)
+            if leg.meta.get("stop_layer") is None:
+                leg.meta["stop_layer"] = layer
+            elif layer != leg.meta["stop_layer"]:  # the layer in progress is complete
+                leg.interrupted_at_layer = layer
+                self._end_leg(leg, p)
+                return
+        if t_rel < leg.path.duration:
+            return
+        settled = np.linalg.norm(p - p_ref) <= leg.settle_tolerance
+        late = t_rel > leg.path.duration + leg.settle_timeout
+        if settled or late:
+            leg.finished_late = late and not settled
+            self._end_leg(leg, p_ref)
+
+    def _end_leg(self, leg: Leg, hold_at: np.ndarray) -> None:
+        """Finish ``leg`` and keep holding ``hold_at`` until the next leg arrives."""
+        if leg.kind == "print" and self.extruder_commanded:
+            self._switch_extruder(False)
+        self.leg = Leg("hover", PolylinePath(np.asarray(hold_at)[None, :], 1.0, 1.0))
+        self._leg_done.set_result(leg)
+
+    def _switch_extruder(self, on: bool) -> None:
+        self.extruder_commanded = on
+        if self._extruder_task is not None and not self._extruder_task.done():
+            self._extruder_task.add_done_callback(
+                lambda _t: self._switch_extruder(self.extruder_commanded)
+                if self.extruder_confirmed != self.extruder_commanded else None)
+            return
+        self._extruder_task = asyncio.get_running_loop().create_task(self.set_extruder(on))
+
+    def _send_hover_setpoint(self) -> None:
+        od = self.link.latest
+        yaw = od.yaw if od is not None else 0.0
+        self.yaw = yaw
+        self.link.send_attitude(self.mission.nmpc.u_min[0], 0.0, 0.0, yaw, self.gravity)
+        self._last_setpoint_wall = time.monotonic()
+
+    # -- deposition ------------------------------------------------------------------------------
+    def _deposit(self, od: Odometry, tip: np.ndarray, down: np.ndarray) -> None:
+        on = bool(self.extruder_confirmed) and self.link.status.extruder_on is not False
+        new = self.emitter.update(tip, down, on)
+        if len(new):
+            self._pending_markers.append(new)
+            self.stats.markers += len(new)
+            if self.on_markers is not None:
+                self.on_markers(self.name, new)
+        if od.t - self._marker_batch_t >= 0.5:
+            self._flush_markers(t=od.t)
+
+    def _flush_markers(self, t: float | None = None, force: bool = False) -> None:
+        if not self._pending_markers:
+            if t is not None:
+                self._marker_batch_t = t
+            return
+        t = self._now() if t is None else t
+        pts = np.vstack(self._pending_markers)
+        self._pending_markers.clear()
+        self._marker_batches += 1
+        self.log.markers(t, f"markers/{self.name}/{self._marker_batches}", pts,
+                         self.mission.extruder.marker_radius, self.colour_index)
+        self._marker_batch_t = t
+
+    # -- status and watchdog ---------------------------------------------------------------------
+    def _log_status(self, t: float) -> None:
+        s = self.link.status
+        ext = "unknown" if s.extruder_on is None else ("on" if s.extruder_on else "off")
+        self.log.status(self.name, t, mode=s.flight_mode, armed=s.armed,
+                        battery=_finite(s.battery_fraction), voltage=_finite(s.battery_voltage),
+                        extruder=ext, material=_finite(s.material_fraction),
+                        state=self.leg.kind if self.leg else "idle")
+        self._status_t = t
+
+    def _now(self) -> float:
+        return self.link.latest.t if self.link.latest is not None else 0.0
+
+    async def _watch(self) -> None:
+        period = min(0.05, self.stale_after / 4)
+        while True:
+            await asyncio.sleep(period)
+            if not self.offboard_active:
+                continue
+            if time.monotonic() - self._last_setpoint_wall > self.stale_after:
+                self.stats.watchdog_trips += 1
+                self.offboard_active = False
+                self.log.event(self._now(), "error", self.name,
+                               "setpoints stale: offboard stopped, vehicle holds")
+                with contextlib.suppress(Exception):
+                    await self.link.stop_offboard()
+                    await self.link.hold()
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None

@@ -1,0 +1,64 @@
+"""A live, read-only picture of a run for front ends (progress bars, the Textual console).
+
+The runner updates it; front ends poll it at their own redraw rate. It holds plain values only,
+so a front end never reaches into links, pilots or the allocator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass
+class UavView:
+    name: str
+    state: str = "idle"
+    link: str = "connecting"
+    heartbeat_age: float = float("nan")
+    mode: str = "UNKNOWN"
+    armed: bool = False
+    battery: float = float("nan")
+    voltage: float = float("nan")
+    material: float = float("nan")
+    chunk: int | None = None
+    layer: int = -1
+    layers: int = 0
+    progress: float = 0.0
+    tracking_error: float = float("nan")
+    solve_time_ms: float = float("nan")
+    position: tuple[float, float, float] | None = None
+    paused: bool = False
+
+
+@dataclass
+class ChunkView:
+    id: int
+    order: int
+    volume_m3: float
+    seed: bool
+    depends_on: tuple[int, ...]
+    layers: int = 0
+    status: str = "pending"  # pending, printing, interrupted, done, failed
+    uav: str | None = None
+    layer: int = -1
+    start: float | None = None
+    end: float | None = None
+
+
+@dataclass
+class RunState:
+    phase: str = "starting"  # starting, planning, slicing, connecting, printing, landing, done
+    vehicle_time: float = 0.0
+    uavs: dict[str, UavView] = field(default_factory=dict)
+    chunks: dict[int, ChunkView] = field(default_factory=dict)
+    events: list[tuple[float, str, str]] = field(default_factory=list)  # (t, level, text)
+    markers: int = 0
+    error: str = ""
+
+    def add_event(self, t: float, level: str, text: str) -> None:
+        self.events.append((t, level, text))
+        del self.events[:-500]
+
+    @property
+    def chunks_done(self) -> int:
+        return sum(1 for c in self.chunks.values() if c.status == "done")

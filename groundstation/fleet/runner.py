@@ -1,0 +1,497 @@
+"""The mission runner: plan, slice, connect, print every chunk, come home, leave a full log.
+
+One runner serves both front ends (``groundstation run`` headless and the Textual console): it
+exposes a :class:`RunState` to poll and a few commands (pause, resume, return to base, land,
+emergency stop) and contains all of the run's logic.
+
+Flight of one sortie: take off from the base (if on the ground), climb to the UAV's own transit
+altitude (altitudes are layered per UAV, one separation apart, so transits never cross at the
+same height), cross, descend to the chunk's approach point, print, climb back, return to the
+hover point above the base. A UAV that cannot carry the next chunk lands and is serviced
+(battery and material renewed by the ground crew, emulated by the SITL after its service time).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import FleetError
+from ..mission import Mission
+from .allocation import Allocator, Assignment, Job, UavRecord, UavState
+from .legs import Leg, PolylinePath
+from .pilot import Pilot
+from .run_state import ChunkView, RunState, UavView
+from .vehicle_link import VehicleLink
+
+log = logging.getLogger(__name__)
+
+TRANSIT_SPEED = 0.6  # m/s, take-off, transit and return legs
+TRANSIT_ACCEL = 0.4  # m/s^2
+BASE_HOVER = 1.0  # m above the pad while idle in the air
+
+
+@dataclass
+class PreparedChunk:
+    """What the runner needs of one sliced chunk."""
+
+    chunk_id: int
+    order: int
+    depends_on: tuple[int, ...]
+    path: object  # the slicer's TimedPath (UAV reference), see legs.ReferencePath
+    layers: int
+    material_m3: float
+    top_z: float
+    tip_points: np.ndarray  # extruding tip path, for the log's tool-path view
+    mesh_vertices: np.ndarray
+    mesh_faces: np.ndarray
+
+
+@dataclass
+class UavRuntime:
+    """Everything the runner keeps per UAV."""
+
+    index: int
+    name: str
+    base: np.ndarray
+    link: VehicleLink
+    pilot: Pilot
+    record: UavRecord
+    airborne: bool = False
+    task: asyncio.Task | None = None
+    battery_at_takeoff: float | None = None
+    takeoff_t: float | None = None
+    paused: bool = False
+    recall: bool = False  # return to base requested by the operator
+    stops: list[str] = field(default_factory=list)
+
+
+class MissionRunner:
+    """Runs one mission; see the module docstring."""
+
+    def __init__(self, mission: Mission, chunks: list[PreparedChunk], run_dir: Path,
+                 run_log: object, addresses: list[str], controller_factory: object,
+                 structure_top: float) -> None:
+        self.mission = mission
+        self.chunks = {c.chunk_id: c for c in chunks}
+        self.run_dir = Path(run_dir)
+        self.log = run_log
+        self.addresses = addresses
+        self.controller_factory = controller_factory
+        self.structure_top = structure_top
+        self.state = RunState()
+        self.uavs: dict[str, UavRuntime] = {}
+        self.deposited: list[np.ndarray] = []
+        self.chunk_records: dict[int, dict] = {}
+        self.allocator = Allocator(
+            {c.chunk_id: Job(c.chunk_id, c.order, c.depends_on, c.material_m3,
+                             c.path.duration, c.layers) for c in chunks},
+            policy=mission.run.allocation, battery_reserve=mission.run.battery_reserve)
+        self._stop = asyncio.Event()
+        self._changed = asyncio.Event()
+        self._cloud_t = -1e9
+        self._wall_start = time.monotonic()
+        self.errors: list[str] = []
+        for c in chunks:
+            self.state.chunks[c.chunk_id] = ChunkView(c.chunk_id, c.order, c.material_m3,
+                                                      False, c.depends_on, layers=c.layers)
+
+    # -- operator commands -----------------------------------------------------------------------
+    def request_stop(self, reason: str = "stop requested") -> None:
+        """Stop printing: extruders off, everyone home and landed, log closed."""
+        if not self._stop.is_set():
+            self._event("warning", f"{reason}: extruders off, all UAVs return to base")
+        self._stop.set()
+        self._changed.set()
+
+    def pause(self, name: str) -> None:
+        self.uavs[name].paused = True
+        self._event("info", f"{name}: paused (no new chunks)")
+
+    def resume(self, name: str) -> None:
+        self.uavs[name].paused = False
+        self._changed.set()
+        self._event("info", f"{name}: resumed")
+
+    def return_to_base(self, name: str) -> None:
+        u = self.uavs[name]
+        u.recall = True
+        u.pilot.leg and setattr(u.pilot.leg, "stop_at_layer_end", True)
+        self._event("info", f"{name}: return to base requested")
+
+    # -- main ------------------------------------------------------------------------------------
+    async def run(self) -> dict:
+        """Fly the whole mission; returns the summary (also written to summary.json)."""
+        try:
+            self.state.phase = "connecting"
+            await self._connect()
+            await self._preflight()
+            self.state.phase = "printing"
+            await self._print_all()
+        except FleetError as exc:
+            self.errors.append(exc.message)
+            self.state.error = exc.message
+            self._event("error", exc.message)
+        finally:
+            self.state.phase = "landing"
+            await self._all_home()
+            self.state.phase = "done"
+            for u in self.uavs.values():
+                await u.link.close()
+        return self.summary()
+
+    async def _connect(self) -> None:
+        uav_settings = self.mission.fleet.uavs
+
+        async def one(i: int) -> UavRuntime:
+            s = uav_settings[i]
+            link = VehicleLink(s.name, s.address or self.addresses[i])
+            await link.connect(timeout=30.0)
+            await link.read_hover_thrust()
+            pilot = Pilot(link, self.controller_factory(), self.mission, self.log, i,
+                          on_markers=self._on_markers)
+            record = UavRecord(s.name, material_m3=s.material_m3,
+                               material_capacity_m3=s.material_m3,
+                               battery_drain_per_s=1.0 / 1200.0)
+            link.on_status_text = lambda sev, text, n=s.name: self._event(
+                "warning" if sev in ("warning", "error", "critical", "emergency", "alert")
+                else "info", f"{n}: {text}")
+            self.state.uavs[s.name] = UavView(s.name, link="up")
+            return UavRuntime(i, s.name, np.asarray(s.base, dtype=float), link, pilot, record)
+
+        runtimes = await asyncio.gather(*(one(i) for i in range(len(uav_settings))))
+        self.uavs = {u.name: u for u in runtimes}
+        self._event("info", f"connected to {len(self.uavs)} UAV(s)")
+
+    async def _preflight(self) -> None:
+        """Wait for odometry and battery, then check each vehicle is fit to fly."""
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline:
+            if all(u.link.latest is not None and np.isfinite(u.link.status.battery_fraction)
+                   for u in self.uavs.values()):
+                break
+            await asyncio.sleep(0.05)
+        problems = []
+        for u in self.uavs.values():
+            checks = self.preflight_checks(u)
+            for name, ok, detail in checks:
+                self._event("info" if ok else "error",
+                            f"{u.name} preflight {name}: {'pass' if ok else 'FAIL'} {detail}")
+                if not ok:
+                    problems.append(f"{u.name}: {name} {detail}")
+        if problems:
+            raise FleetError("preflight failed: " + "; ".join(problems))
+
+    def preflight_checks(self, u: UavRuntime) -> list[tuple[str, bool, str]]:
+        """(check, passed, detail) for one UAV; shown by the console before arming."""
+        od, st = u.link.latest, u.link.status
+        out = [("odometry", od is not None, "" if od else "no mocap odometry")]
+        out.append(("battery", np.isfinite(st.battery_fraction)
+                    and st.battery_fraction > self.mission.run.battery_reserve + 0.1,
+                    f"{st.battery_fraction:.0%}" if np.isfinite(st.battery_fraction) else "none"))
+        if od is not None:
+            dist = float(np.linalg.norm(od.position[:2] - u.base[:2]))
+            out.append(("on its base", dist < 0.5, f"{dist:.2f} m from the pad"))
+            level = abs(od.roll) < 0.1 and abs(od.pitch) < 0.1
+            out.append(("level", level, f"roll {od.roll:.2f} pitch {od.pitch:.2f} rad"))
+        return out
+
+    # -- allocation loop -------------------------------------------------------------------------
+    async def _print_all(self) -> None:
+        impossible = self.allocator.impossible(u.record for u in self.uavs.values())
+        if impossible:
+            ids = ", ".join(str(j.chunk_id) for j in impossible)
+            raise FleetError(f"no UAV of this fleet can carry chunk(s) {ids}")
+        while not self.allocator.finished and not self._stop.is_set():
+            self._refresh_records()
+            for a in self.allocator.assign([u.record for u in self.uavs.values()
+                                            if not u.paused and not u.recall]):
+                u = self.uavs[a.uav]
+                u.task = asyncio.create_task(self._sortie(u, a), name=f"sortie-{u.name}")
+            busy = [u.task for u in self.uavs.values() if u.task and not u.task.done()]
+            for u in self.uavs.values():
+                if u.task is not None and u.task.done():
+                    exc = u.task.exception()
+                    u.task = None
+                    if exc is not None:
+                        raise exc
+            if not busy and not self.allocator.finished and self._stuck():
+                raise FleetError("no UAV can take the next chunk (battery or material too "
+                                 "low and no service possible)")
+            self._changed.clear()
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(self._changed.wait(), timeout=0.2)
+        for u in self.uavs.values():  # let sorties end their legs cleanly
+            if u.task is not None:
+                with contextlib.suppress(Exception):
+                    await u.task
+
+    def _stuck(self) -> bool:
+        return all(u.record.state in (UavState.INACTIVE,) or u.paused
+                   for u in self.uavs.values()) and not any(
+            u.record.state is UavState.SERVICING for u in self.uavs.values())
+
+    def _refresh_records(self) -> None:
+        for u in self.uavs.values():
+            st = u.link.status
+            if np.isfinite(st.battery_fraction):
+                u.record.battery_fraction = st.battery_fraction
+            if np.isfinite(st.material_fraction):
+                u.record.material_m3 = st.material_fraction * u.record.material_capacity_m3
+            if (u.takeoff_t is not None and u.battery_at_takeoff is not None
+                    and u.link.latest is not None):
+                air = u.link.latest.t - u.takeoff_t
+                used = u.battery_at_takeoff - u.record.battery_fraction
+                if air > 60.0 and used > 0.01:
+                    u.record.battery_drain_per_s = used / air
+            self._update_view(u)
+
+    # -- one sortie ------------------------------------------------------------------------------
+    async def _sortie(self, u: UavRuntime, a: Assignment) -> None:
+        chunk = self.chunks[a.chunk_id]
+        view = self.state.chunks[a.chunk_id]
+        t = self._t(u)
+        self.log.chunk_event(t, a.chunk_id, u.name, "assigned", a.start_layer)
+        view.status, view.uav = "printing", u.name
+        path = chunk.path if a.start_layer == 0 else chunk.path.from_layer(a.start_layer)
+        await self._ensure_airborne(u)
+        start = np.asarray(path.sample(np.array([0.0]))[0][0])
+        await u.pilot.fly(Leg("transit", self._transit(u, start)))
+        t = self._t(u)
+        if view.start is None:
+            view.start = t
+        self.log.chunk_event(t, a.chunk_id, u.name, "started", a.start_layer)
+        rec = self.chunk_records.setdefault(a.chunk_id, {"chunk": a.chunk_id, "sorties": []})
+        sortie = {"uav": u.name, "start": t, "start_layer": a.start_layer}
+        rec["sorties"].append(sortie)
+        u.pilot.layer = -1
+        leg = Leg("print", path, chunk_id=a.chunk_id, settle_timeout=2.0)
+        fly = asyncio.create_task(u.pilot.fly(leg))
+        while not fly.done():
+            await asyncio.wait({fly}, timeout=0.1)
+            if leg.t0 is not None:
+                layer = path.layer_at(u.pilot.link.latest.t - leg.t0)
+                view.layer = layer
+            if self._stop.is_set() or u.recall or self._battery_low(u):
+                if not leg.stop_at_layer_end:
+                    why = ("stop" if self._stop.is_set() else
+                           "recalled" if u.recall else "battery low")
+                    self._event("warning", f"{u.name}: {why}, chunk {a.chunk_id} stops at "
+                                           "the end of the current layer")
+                leg.stop_at_layer_end = True
+        await fly
+        t = self._t(u)
+        sortie["end"] = t
+        if leg.interrupted_at_layer is not None:
+            next_layer = leg.interrupted_at_layer
+            sortie["end_layer"] = next_layer
+            rest = chunk.path.from_layer(next_layer)
+            left = chunk.material_m3 * (1 - next_layer / max(1, chunk.layers))
+            self.allocator.interrupt(a.chunk_id, next_layer, left, rest.duration)
+            view.status, view.uav = "interrupted", None
+            self.log.chunk_event(t, a.chunk_id, u.name, "interrupted", next_layer)
+        else:
+            sortie["end_layer"] = chunk.layers
+            self.allocator.complete(a.chunk_id)
+            view.status, view.end = "done", t
+            self.log.chunk_event(t, a.chunk_id, u.name, "done")
+        u.record.state = UavState.RETURNING
+        u.record.current_chunk = None
+        await self._after_sortie(u)
+        self._changed.set()
+
+    async def _after_sortie(self, u: UavRuntime) -> None:
+        """Hover above the base if the UAV can take the next chunk, otherwise land."""
+        await u.pilot.fly(Leg("transit", self._transit(u, u.base + [0, 0, BASE_HOVER])))
+        self._refresh_records()
+        nxt = self.allocator.pending()
+        fit = bool(nxt) and self.allocator.can_carry(u.record, nxt[0])
+        if fit and not self._stop.is_set() and not u.recall:
+            u.record.state = UavState.IDLE
+            return
+        await self._land(u)
+        if self._stop.is_set() or not nxt:
+            u.record.state = UavState.INACTIVE
+            return
+        u.record.state = UavState.SERVICING
+        await self._service(u)
+
+    async def _service(self, u: UavRuntime) -> None:
+        """Wait on the pad until battery and material are renewed (the emulator's crew)."""
+        self._event("info", f"{u.name}: landed for battery and material service")
+        deadline = time.monotonic() + 120.0
+        while time.monotonic() < deadline and not self._stop.is_set():
+            st = u.link.status
+            if st.battery_fraction > 0.95 and (not np.isfinite(st.material_fraction)
+                                               or st.material_fraction > 0.95):
+                self._refresh_records()
+                u.record.state = UavState.IDLE if not u.recall else UavState.INACTIVE
+                self._event("info", f"{u.name}: serviced, ready")
+                self._changed.set()
+                return
+            await asyncio.sleep(0.1)
+        u.record.state = UavState.INACTIVE
+        self._event("warning", f"{u.name}: not serviced, out of the print")
+        self._changed.set()
+
+    def _battery_low(self, u: UavRuntime) -> bool:
+        b = u.link.status.battery_fraction
+        return bool(np.isfinite(b) and b < self.mission.run.battery_reserve)
+
+    # -- flight primitives -----------------------------------------------------------------------
+    def _transit_altitude(self, u: UavRuntime) -> float:
+        return (self.structure_top + self.mission.extruder.length
+                + self.mission.slicer.safe_height + u.index * self.mission.run.separation)
+
+    def _transit(self, u: UavRuntime, target: np.ndarray) -> PolylinePath:
+        p = u.link.latest.position.copy()
+        z = max(self._transit_altitude(u), p[2], target[2])
+        pts = np.array([p, [p[0], p[1], z], [target[0], target[1], z], target])
+        return PolylinePath(pts, TRANSIT_SPEED, TRANSIT_ACCEL, hold_end=0.5)
+
+    async def _ensure_airborne(self, u: UavRuntime) -> None:
+        if u.airborne:
+            return
+        pilot = u.pilot
+        await u.link.arm()
+        await pilot.start_offboard()
+        u.airborne = True
+        u.takeoff_t = self._t(u)
+        u.battery_at_takeoff = u.link.status.battery_fraction
+        p = u.link.latest.position.copy()
+        up = p + [0, 0, self.mission.run.takeoff_height]
+        self.log.event(self._t(u), "info", u.name, "take-off")
+        await pilot.fly(Leg("takeoff", PolylinePath(np.array([p, up]), 0.5, 0.5, 1.0),
+                            settle_tolerance=0.15))
+
+    async def _land(self, u: UavRuntime) -> None:
+        if not u.airborne:
+            return
+        await u.pilot.stop()
+        with contextlib.suppress(FleetError):
+            await u.link.land()
+        deadline = time.monotonic() + 60.0
+        while u.link.status.armed and time.monotonic() < deadline:
+            await asyncio.sleep(0.05)
+        u.airborne = False
+        self.log.event(self._t(u), "info", u.name, "landed")
+
+    async def _all_home(self) -> None:
+        """Extruders off; every airborne UAV flies home and lands. Never raises."""
+        async def home(u: UavRuntime) -> None:
+            try:
+                if u.task is not None and not u.task.done():
+                    u.task.cancel()
+                    with contextlib.suppress(BaseException):
+                        await u.task
+                await u.pilot.set_extruder(False)
+                if u.airborne and u.pilot.offboard_active:
+                    await asyncio.wait_for(u.pilot.fly(Leg("transit", self._transit(
+                        u, u.base + [0, 0, BASE_HOVER]))), timeout=120.0)
+                await self._land(u)
+            except Exception as exc:  # noqa: BLE001 - keep bringing the others home
+                self.errors.append(f"{u.name}: return home failed: {exc}")
+                with contextlib.suppress(Exception):
+                    await u.link.land()
+
+        await asyncio.gather(*(home(u) for u in self.uavs.values()))
+
+    # -- bookkeeping -----------------------------------------------------------------------------
+    def _t(self, u: UavRuntime) -> float:
+        return u.link.latest.t if u.link.latest is not None else 0.0
+
+    def _now(self) -> float:
+        return max((self._t(u) for u in self.uavs.values()), default=0.0)
+
+    def _event(self, level: str, text: str) -> None:
+        t = self._now()
+        self.state.add_event(t, level, text)
+        self.log.event(t, level, "runner", text)
+
+    def _on_markers(self, uav: str, pts: np.ndarray) -> None:
+        self.deposited.append(pts)
+        self.state.markers += len(pts)
+        t = self._now()
+        if t - self._cloud_t >= self.mission.logging.snapshot_interval:
+            self.log.cloud(t, np.vstack(self.deposited))
+            self._cloud_t = t
+
+    def _update_view(self, u: UavRuntime) -> None:
+        v = self.state.uavs[u.name]
+        st = u.link.status
+        v.state = u.record.state.value
+        v.mode, v.armed = st.flight_mode, st.armed
+        v.battery, v.voltage, v.material = st.battery_fraction, st.battery_voltage, (
+            u.record.material_m3 / max(u.record.material_capacity_m3, 1e-12))
+        v.heartbeat_age = time.monotonic() - st.last_odometry_wall if st.odometry_count else float(
+            "nan")
+        v.link = "up" if v.heartbeat_age < self.mission.run.link_timeout else "lost"
+        v.chunk = u.record.current_chunk
+        v.layer = u.pilot.layer
+        v.paused = u.paused
+        if u.pilot.stats.solve_times:
+            v.solve_time_ms = 1e3 * float(np.median(u.pilot.stats.solve_times[-40:]))
+        if u.link.latest is not None:
+            v.position = tuple(float(x) for x in u.link.latest.position)
+        self.state.vehicle_time = self._now()
+
+    def summary(self) -> dict:
+        """The run's metrics (summary.json)."""
+        from .tracking import AxisErrors
+
+        body, tip = AxisErrors(), AxisErrors()
+        solve: list[float] = []
+        per_uav = {}
+        for u in self.uavs.values():
+            s = u.pilot.stats
+            body._rows.extend(s.body_errors._rows)
+            tip._rows.extend(s.tip_errors._rows)
+            solve.extend(s.solve_times)
+            per_uav[u.name] = {
+                "odometry_received": s.odometry_received, "odometry_lost": s.odometry_gaps,
+                "setpoints_sent": u.link.setpoints_sent, "setpoints_logged": s.setpoints_logged,
+                "control_steps": s.control_steps, "solver_failures": s.solver_failures,
+                "markers": s.markers, "watchdog_trips": s.watchdog_trips,
+                "body_error": s.body_errors.summary(), "tip_error": s.tip_errors.summary(),
+            }
+        chunks = []
+        for cid, view in sorted(self.state.chunks.items(), key=lambda kv: kv[1].order):
+            rec = self.chunk_records.get(cid, {"sorties": []})
+            chunks.append({"chunk": cid, "order": view.order, "status": view.status,
+                           "start": view.start, "end": view.end, "layers": view.layers,
+                           "uav": [s["uav"] for s in rec["sorties"]],
+                           "sorties": rec["sorties"]})
+        starts = [c["start"] for c in chunks if c["start"] is not None]
+        ends = [c["end"] for c in chunks if c["end"] is not None]
+        st = np.array(solve) if solve else np.array([np.nan])
+        wall = time.monotonic() - self._wall_start
+        sim = self._now()
+        return {
+            "mission": self.mission.name,
+            "completed": self.allocator.finished and not self.errors,
+            "chunks_done": self.state.chunks_done, "chunks_total": len(self.state.chunks),
+            "errors": list(self.errors),
+            "makespan_s": (max(ends) - min(starts)) if ends and starts else None,
+            "vehicle_time_s": sim, "wall_time_s": wall,
+            "realtime_factor": sim / wall if wall > 0 else None,
+            "chunks": chunks,
+            "tracking": {"uav": body.summary(), "extruder_tip": tip.summary()},
+            "nmpc_solve_time_s": {"median": float(np.nanmedian(st)),
+                                  "p95": float(np.nanpercentile(st, 95)),
+                                  "max": float(np.nanmax(st)), "count": len(solve)},
+            "markers": self.state.markers,
+            "uavs": per_uav,
+        }
+
+
+def write_summary(summary: dict, run_dir: Path) -> Path:
+    path = Path(run_dir) / "summary.json"
+    path.write_text(json.dumps(summary, indent=2, default=float))
+    return path

@@ -1,0 +1,154 @@
+"""The run's log: every topic we record, named and typed in one place.
+
+Times are the vehicles' clock (seconds) plus a fixed epoch chosen when the run starts, so that
+Foxglove shows wall-clock-like dates while every message keeps the simulation time base.
+Topics (``{uav}`` is the UAV's name):
+
+=============================  ==========================  ==================================
+topic                          schema                      content
+=============================  ==========================  ==================================
+/uav/{uav}/pose                foxglove.PoseInFrame        body pose from mocap odometry
+/tf                            foxglove.FrameTransform     world -> {uav} (control rate)
+/uav/{uav}/state               aerial_print.UavState       t, p, v, roll, pitch, yaw, tip
+/uav/{uav}/reference           aerial_print.Reference      UAV and tip reference, extrude flag
+/uav/{uav}/setpoint            aerial_print.Setpoint       T, roll, pitch; MAVLink angles
+/uav/{uav}/nmpc                aerial_print.NmpcStats      iterations, status, solve time
+/uav/{uav}/status              aerial_print.UavStatus      mode, armed, battery, extruder
+/deposition/markers            foxglove.SceneUpdate        new markers (spheres), batched
+/deposition/cloud              foxglove.PointCloud         every marker so far, low rate
+/plan/chunks                   foxglove.SceneUpdate        chunk meshes coloured by status
+/plan/toolpaths                foxglove.SceneUpdate        tool paths per chunk
+/chunks/lifecycle              aerial_print.ChunkEvent     assigned, started, layer, done...
+/events                        foxglove.Log                lifecycle, STATUSTEXT, warnings
+=============================  ==========================  ==================================
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import foxglove as fx
+from .mcap_writer import McapRecorder
+
+UAV_STATE = "aerial_print.UavState"
+REFERENCE = "aerial_print.Reference"
+SETPOINT = "aerial_print.Setpoint"
+NMPC_STATS = "aerial_print.NmpcStats"
+UAV_STATUS = "aerial_print.UavStatus"
+CHUNK_EVENT = "aerial_print.ChunkEvent"
+
+
+def _obj(**props: str) -> dict:
+    return {"type": "object", "properties": {k: {"type": v} for k, v in props.items()}}
+
+
+SCHEMAS = {
+    UAV_STATE: _obj(t="number", p="array", v="array", roll="number", pitch="number",
+                    yaw="number", tip="array"),
+    REFERENCE: _obj(t="number", p="array", v="array", tip="array", extrude="boolean",
+                    layer="integer", chunk="integer", leg="string"),
+    SETPOINT: _obj(t="number", thrust="number", roll="number", pitch="number",
+                   thrust_normalised="number"),
+    NMPC_STATS: _obj(t="number", iterations="integer", status="string", solve_time="number",
+                     residual="number", cost="number"),
+    UAV_STATUS: _obj(t="number", mode="string", armed="boolean", battery="number",
+                     voltage="number", extruder="string", material="number", state="string"),
+    CHUNK_EVENT: _obj(t="number", chunk="integer", uav="string", event="string",
+                      layer="integer"),
+}
+
+
+class RunLog:
+    """Typed writers over one :class:`McapRecorder`."""
+
+    def __init__(self, path: Path, *, flush_interval: float = 1.0, chunk_size: int = 262144,
+                 compression: str = "zstd", epoch_ns: int | None = None) -> None:
+        self.recorder = McapRecorder(path, flush_interval=flush_interval, chunk_size=chunk_size,
+                                     compression=compression)
+        self.epoch_ns = time.time_ns() if epoch_ns is None else epoch_ns
+        self.path = Path(path)
+
+    def ns(self, t: float) -> int:
+        """Vehicle time (s) to log time (ns)."""
+        return self.epoch_ns + int(round(t * 1e9))
+
+    def _json(self, topic: str, schema: str, t: float, payload: dict) -> None:
+        self.recorder.write_json(topic, schema, payload, self.ns(t), SCHEMAS[schema])
+
+    # -- per UAV ---------------------------------------------------------------------------------
+    def odometry(self, uav: str, t: float, p: np.ndarray, v: np.ndarray, q_wxyz: np.ndarray,
+                 roll: float, pitch: float, yaw: float, tip: np.ndarray) -> None:
+        ns = self.ns(t)
+        self.recorder.write_proto(f"/uav/{uav}/pose", fx.pose_in_frame(ns, p, q_wxyz), ns)
+        self._json(f"/uav/{uav}/state", UAV_STATE, t, {
+            "t": t, "p": _r(p), "v": _r(v), "roll": roll, "pitch": pitch, "yaw": yaw,
+            "tip": _r(tip)})
+
+    def transform(self, uav: str, t: float, p: np.ndarray, q_wxyz: np.ndarray) -> None:
+        ns = self.ns(t)
+        self.recorder.write_proto("/tf", fx.frame_transform(ns, uav, p, q_wxyz), ns)
+
+    def reference(self, uav: str, t: float, p: np.ndarray, v: np.ndarray, tip: np.ndarray,
+                  extrude: bool, layer: int, chunk: int | None, leg: str) -> None:
+        self._json(f"/uav/{uav}/reference", REFERENCE, t, {
+            "t": t, "p": _r(p), "v": _r(v), "tip": _r(tip), "extrude": bool(extrude),
+            "layer": int(layer), "chunk": -1 if chunk is None else int(chunk), "leg": leg})
+
+    def setpoint(self, uav: str, t: float, thrust: float, roll: float, pitch: float,
+                 thrust_normalised: float) -> None:
+        self._json(f"/uav/{uav}/setpoint", SETPOINT, t, {
+            "t": t, "thrust": thrust, "roll": roll, "pitch": pitch,
+            "thrust_normalised": thrust_normalised})
+
+    def nmpc(self, uav: str, t: float, iterations: int, status: str, solve_time: float,
+             residual: float, cost: float) -> None:
+        self._json(f"/uav/{uav}/nmpc", NMPC_STATS, t, {
+            "t": t, "iterations": int(iterations), "status": status,
+            "solve_time": solve_time, "residual": residual, "cost": cost})
+
+    def status(self, uav: str, t: float, **fields: object) -> None:
+        self._json(f"/uav/{uav}/status", UAV_STATUS, t, {"t": t, **fields})
+
+    # -- shared ----------------------------------------------------------------------------------
+    def markers(self, t: float, entity: str, centres: np.ndarray, radius: float,
+                colour_index: int) -> None:
+        ns = self.ns(t)
+        msg = fx.spheres(ns, entity, centres, radius, fx.color(colour_index))
+        self.recorder.write_proto("/deposition/markers", msg, ns)
+
+    def cloud(self, t: float, points: np.ndarray) -> None:
+        ns = self.ns(t)
+        self.recorder.write_proto("/deposition/cloud", fx.point_cloud(ns, points), ns)
+
+    def chunk_mesh(self, t: float, chunk_id: int, vertices: np.ndarray, faces: np.ndarray,
+                   colour_index: int, alpha: float = 0.35) -> None:
+        ns = self.ns(t)
+        msg = fx.triangle_mesh(ns, f"chunk/{chunk_id}", vertices, faces,
+                               fx.color(colour_index, alpha))
+        self.recorder.write_proto("/plan/chunks", msg, ns)
+
+    def toolpath(self, t: float, chunk_id: int, points: np.ndarray, colour_index: int) -> None:
+        ns = self.ns(t)
+        msg = fx.line_strip(ns, f"toolpath/{chunk_id}", points, fx.color(colour_index, 0.8),
+                            thickness=0.004)
+        self.recorder.write_proto("/plan/toolpaths", msg, ns)
+
+    def chunk_event(self, t: float, chunk: int, uav: str, event: str, layer: int = -1) -> None:
+        self._json("/chunks/lifecycle", CHUNK_EVENT, t, {
+            "t": t, "chunk": int(chunk), "uav": uav, "event": event, "layer": int(layer)})
+        self.event(t, "info", "chunks", f"chunk {chunk}: {event} ({uav}"
+                   + (f", layer {layer})" if layer >= 0 else ")"))
+
+    def event(self, t: float, level: str, source: str, message: str) -> None:
+        ns = self.ns(t)
+        self.recorder.write_proto("/events", fx.log(ns, level, source, message), ns)
+
+    def close(self) -> None:
+        self.recorder.close()
+
+
+def _r(v: np.ndarray) -> list[float]:
+    return [round(float(x), 6) for x in v]
