@@ -111,6 +111,20 @@ class SlicerSettings:
     travel_lift: float = setting(0.05, ge=0, doc="lift above printed material on travel (m)")
     safe_height: float = setting(1.0, gt=0, doc="approach/departure height above the chunk (m)")
     layer_hover: float = setting(1.0, ge=0, doc="hover time at each layer change (s)")
+    infill_alternate: bool = setting(True, doc="turn the infill direction 90 deg every layer")
+    infill_overlap: float = setting(0.15, ge=0, le=1,
+                                    doc="infill overlap with the innermost perimeter (beads)")
+    filament_diameter: float = setting(0.00175, gt=0,
+                                       doc="virtual filament diameter that scales G-code E (m)")
+    chord_tolerance: float = setting(0.002, gt=0, doc="max error of linearised G2/G3 arcs (m)")
+    corner_tolerance: float = setting(0.01, ge=0, doc="how far the path may round a printing "
+                                                      "corner to keep its speed constant (m)")
+    path_dt: float = setting(0.02, gt=0, le=1, doc="time step of the sampled UAV path (s)")
+    cura_engine: str = setting("CuraEngine", doc="CuraEngine executable (name or path)")
+    cura_definitions: str = setting("", doc="folder holding fdmprinter.def.json; empty: "
+                                            "search the usual install places")
+    prusa_slicer: str = setting("prusa-slicer", doc="PrusaSlicer executable (name or path)")
+    external_timeout: float = setting(300.0, gt=0, doc="time limit of an external slicer run (s)")
 
 
 @dataclass(frozen=True)
@@ -142,6 +156,21 @@ class NmpcSettings:
     max_iterations: int = setting(500, ge=1, doc="inner PANOC iterations per solve")
     tolerance: float = setting(1e-5, gt=0, doc="PANOC fixed-point residual tolerance")
     time_budget: float = setting(0.02, gt=0, doc="wall-time budget per solve (s)")
+    max_outer_iterations: int = setting(10, ge=1, le=100, doc="ALM outer iterations per solve")
+    initial_tolerance: float = setting(1e-4, gt=0,
+                                       doc="PANOC tolerance of the first ALM inner problem")
+    inner_tolerance_update_factor: float = setting(0.1, gt=0, le=1,
+                                                   doc="inner tolerance shrink per ALM iteration")
+    constraints_tolerance: float = setting(1e-4, gt=0,
+                                           doc="ALM delta: rate-limit violation accepted (rad)")
+    initial_penalty: float = setting(10.0, ge=1, doc="ALM penalty c of a cold start")
+    penalty_update_factor: float = setting(5.0, gt=1, doc="ALM penalty growth factor")
+    sufficient_decrease_coefficient: float = setting(
+        0.1, gt=0, lt=1, doc="keep the penalty when ||y+ - y|| shrank below this fraction")
+    max_penalty: float = setting(1e8, ge=1, doc="cap of the ALM penalty")
+    lbfgs_memory: int = setting(10, ge=1, le=100, doc="L-BFGS memory of PANOC")
+    open_rust_dir: str = setting("", doc="folder of the built OpEn Rust solver (backend "
+                                         "open-rust); empty: build/nmpc_open next to the cwd")
 
     def _check(self, path: str) -> list[str]:
         return [

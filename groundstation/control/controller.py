@@ -1,0 +1,126 @@
+"""The per-UAV NMPC controller the mission runner calls at 20 Hz on the vehicle clock.
+
+It owns the warm start (the previous solution shifted by one step, its multipliers and penalty)
+and the last applied input, because the rate limit includes the step from that input. Whatever
+happens, ``step`` returns an input that satisfies every bound and rate limit: when the state is
+not finite or the solver fails, it returns the hover input moved towards level by at most the
+rate limit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..mission.schema import NmpcSettings
+from .errors import ControlError
+from .problem import NmpcProblem
+from .reference import ReferenceTrajectory, horizon_reference
+from .solution import ExitStatus, NmpcSolution, NmpcSolver, SolverStats
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """The input to apply now ``[T (m/s^2), roll_ref, pitch_ref (rad, ENU, see model.py)]``, the
+    full solution (predicted states and inputs) and the solver statistics."""
+
+    u: np.ndarray
+    solution: NmpcSolution | None
+    stats: SolverStats
+    fallback: bool = False
+
+
+def make_solver(settings: NmpcSettings, problem: NmpcProblem) -> NmpcSolver:
+    """The backend named by ``settings.backend``."""
+    if settings.backend == "embedded":
+        from .embedded import EmbeddedPanocSolver
+
+        return EmbeddedPanocSolver(settings, problem)
+    if settings.backend == "open-rust":
+        from .open_rust import OpenRustSolver
+
+        return OpenRustSolver(settings, problem)
+    raise ControlError(f"nmpc.backend: unknown backend {settings.backend!r}")
+
+
+class NmpcController:
+    """Receding-horizon NMPC for one UAV (no I/O)."""
+
+    def __init__(self, settings: NmpcSettings, solver: NmpcSolver | None = None) -> None:
+        self.settings = settings
+        self.problem = NmpcProblem.from_settings(settings)
+        self.solver = solver if solver is not None else make_solver(settings, self.problem)
+        self.reset()
+
+    @property
+    def last_input(self) -> np.ndarray:
+        return self._u_last.copy()
+
+    def reset(self, u_last: np.ndarray | None = None) -> None:
+        """Forget the warm start; the next rate limit counts from ``u_last`` (default hover)."""
+        if u_last is None:
+            u_last = self.problem.hover_input
+        u_last = np.asarray(u_last, dtype=float).reshape(-1)
+        if u_last.shape != (3,) or not np.all(np.isfinite(u_last)):
+            raise ControlError("NmpcController.reset: u_last must be 3 finite numbers "
+                               "[T, roll_ref, pitch_ref]")
+        self._u_last = u_last.copy()
+        self._u_warm: np.ndarray | None = None
+        self._y_warm: np.ndarray | None = None
+        self._penalty: float | None = None
+
+    def hover_input(self) -> np.ndarray:
+        """Hover thrust with roll/pitch moved towards zero by at most the rate limit."""
+        p = self.problem
+        u = p.hover_input.copy()
+        step = p.rate_max
+        u[1:] = np.clip(0.0, self._u_last[1:] - step, self._u_last[1:] + step)
+        return np.clip(u, p.u_min, p.u_max)
+
+    def step(self, t: float, x: np.ndarray, reference: ReferenceTrajectory) -> ControlOutput:
+        """Solve at time ``t`` (s, vehicle clock) from state ``x`` (8,) towards ``reference``."""
+        x = np.asarray(x, dtype=float).reshape(-1)
+        if x.shape != (8,):
+            raise ControlError(f"NmpcController.step: state must have 8 entries "
+                               f"[p, v, roll, pitch], got {x.shape}")
+        p = self.problem
+        if not np.all(np.isfinite(x)) or not np.isfinite(t):
+            return self._fallback(ExitStatus.INVALID_INPUT)
+        x_ref = horizon_reference(reference, float(t), p.model.dt, p.horizon)
+        try:
+            solution = self.solver.solve(x, self._u_last, x_ref, p.hover_input,
+                                         u_init=self._u_warm, y_init=self._y_warm,
+                                         penalty_init=self._penalty)
+        except ControlError:
+            raise
+        except Exception:  # a numerical failure must never leave the vehicle without input
+            return self._fallback(ExitStatus.SOLVER_FAILED)
+        if solution.stats.exit_status == ExitStatus.NOT_FINITE \
+                or not np.all(np.isfinite(solution.inputs)):
+            return self._fallback(ExitStatus.NOT_FINITE, solution)
+        u = solution.first_input
+        self._remember(solution)
+        self._u_last = u.copy()
+        return ControlOutput(u=u, solution=solution, stats=solution.stats)
+
+    def _remember(self, solution: NmpcSolution) -> None:
+        inputs = solution.inputs
+        self._u_warm = np.vstack([inputs[1:], inputs[-1:]]).reshape(-1)
+        y = solution.multipliers.reshape(-1, 2)
+        self._y_warm = np.vstack([y[1:], y[-1:]]).reshape(-1)
+        self._penalty = max(self.settings.initial_penalty,
+                            solution.stats.penalty / self.settings.penalty_update_factor)
+
+    def _fallback(self, status: str, solution: NmpcSolution | None = None) -> ControlOutput:
+        u = self.hover_input()
+        self._u_last = u.copy()
+        self._u_warm = None
+        self._y_warm = None
+        self._penalty = None
+        stats = SolverStats(exit_status=status, iterations=0, outer_iterations=0,
+                            fpr=float("nan"), delta_y=float("nan"), rate_violation=0.0,
+                            penalty=float("nan"), solve_time=0.0, cost=float("nan"))
+        if solution is not None:
+            stats = replace(solution.stats, exit_status=status)
+        return ControlOutput(u=u, solution=None, stats=stats, fallback=True)
