@@ -1,0 +1,249 @@
+"""Beam search over sets of planar cuts (paper Sec. "Chunks Generation", after Chopper).
+
+Each iteration applies every candidate plane to every tree of the beam that still needs cuts
+(a plane cuts every chunk of the tree it meets), keeps the best ``w_inner`` children of each
+tree, then the best ``w_outer`` trees overall; trees whose chunks all fit a UAV are terminal and
+compete unchanged. Children are scored from the chunks' cached statistics (see
+``cut_kernel``), so scoring a (tree, plane) pair costs a few array operations; only the trees
+that enter the beam are cut for real with manifold3d.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import manifold3d as m3d
+import numpy as np
+
+from ..errors import PlanningError
+from .chunk import Chunk, ScoreWeights, make_chunk
+from .heuristic import Weights, is_terminal, tree_score, volume_dispersion
+from .sampling import CandidatePlanes
+
+
+@dataclass(eq=False)
+class SearchTree:
+    """One state of the search: the chunks after cutting the mesh by ``plane_ids`` (cut order)."""
+
+    chunks: tuple[Chunk, ...]
+    plane_ids: tuple[int, ...]
+    h: float
+    max_volume: float
+    terminal: bool
+
+    @property
+    def key(self) -> frozenset[int]:
+        """Cuts that all meet the mesh give the same chunks in any order: the set is the tree."""
+        return frozenset(self.plane_ids)
+
+
+@dataclass(frozen=True)
+class SearchProgress:
+    """Reported to the progress callback after every iteration."""
+
+    iteration: int
+    max_iterations: int
+    candidates_evaluated: int
+    best_h: float
+    best_chunks: int
+    terminal_trees: int
+    beam_size: int
+    done: bool
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    """The chosen tree and what the search cost."""
+
+    best: SearchTree
+    beam: tuple[SearchTree, ...]
+    iterations: int
+    candidates_evaluated: int
+    chunks_evaluated: int
+    wall_time_s: float
+    best_h_per_iteration: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class BeamSettings:
+    """Beam widths and limits of one search."""
+
+    w_inner: int
+    w_outer: int
+    max_cuts: int
+    min_chunk_volume: float
+    tolerance: float
+
+
+ProgressCallback = Callable[[SearchProgress], None]
+
+
+class BeamSearch:
+    """Runs the search for one mesh against one fixed set of candidate planes."""
+
+    def __init__(self, solid: m3d.Manifold, planes: CandidatePlanes, weights: Weights,
+                 settings: BeamSettings, progress: ProgressCallback | None = None) -> None:
+        self.planes = planes
+        self.weights = weights
+        self.settings = settings
+        self.progress = progress
+        self.score_weights = ScoreWeights(weights.g_part, weights.g_faces, settings.tolerance)
+        self._cuts: dict[tuple[int, int], tuple[Chunk, ...] | None] = {}
+        self._alive: list[Chunk] = []
+        self.chunks_evaluated = 0
+        self.candidates_evaluated = 0
+        bodies = [b for b in solid.decompose() if b.volume() > 0]
+        if not bodies:
+            raise PlanningError("the mesh has no volume to decompose")
+        root_chunks = tuple(make_chunk(b, planes, (), (), settings.tolerance) for b in bodies)
+        self.root = self._tree(root_chunks, ())
+
+    # -- trees -----------------------------------------------------------------------------------
+    def _tree(self, chunks: tuple[Chunk, ...], plane_ids: tuple[int, ...]) -> SearchTree:
+        volumes = np.array([c.volume for c in chunks])
+        scores = np.array([c.score(self.score_weights) for c in chunks])
+        max_volume = float(volumes.max())
+        return SearchTree(chunks=chunks, plane_ids=plane_ids,
+                          h=tree_score(volumes, scores, self.weights), max_volume=max_volume,
+                          terminal=bool(is_terminal(max_volume, self.weights.max_load)))
+
+    def child_scores(self, tree: SearchTree) -> tuple[np.ndarray, np.ndarray]:
+        """Estimated h of cutting ``tree`` by every candidate, and which candidates are valid."""
+        stats = []
+        for chunk in tree.chunks:
+            if not chunk.has_stats:
+                self.chunks_evaluated += 1
+            stats.append(chunk.stats(self.planes, self.score_weights))
+        touched = np.stack([s["touched"] for s in stats])
+        vol = np.array([c.volume for c in tree.chunks])[:, None]
+        g = np.array([c.score(self.score_weights) for c in tree.chunks])[:, None]
+
+        def merged(name: str, untouched: np.ndarray) -> np.ndarray:
+            return np.where(touched, np.stack([s[name] for s in stats]), untouched)
+
+        n = merged("n_pieces", np.ones_like(vol)).sum(axis=0)
+        sum_v = merged("sum_v", vol).sum(axis=0)
+        sum_v2 = merged("sum_v2", vol * vol).sum(axis=0)
+        sum_g = merged("sum_g", g).sum(axis=0)
+        min_v = merged("min_v", np.full_like(vol, np.inf)).min(axis=0)
+        meets = touched.any(axis=0)
+        valid = meets & (min_v >= self.settings.min_chunk_volume)
+        h = self.weights.g_disp * volume_dispersion(n, sum_v, sum_v2) - sum_g
+        self.candidates_evaluated += int(meets.sum())
+        return h, valid
+
+    def cut(self, tree: SearchTree, plane_id: int) -> SearchTree | None:
+        """Cut every chunk of ``tree`` that ``plane_id`` meets, exactly, with manifold3d."""
+        new_chunks: list[Chunk] = []
+        for chunk in tree.chunks:
+            if not chunk.stats(self.planes, self.score_weights)["touched"][plane_id]:
+                new_chunks.append(chunk)
+                continue
+            pieces = self._cut_chunk(chunk, plane_id)
+            if pieces is None:
+                return None
+            new_chunks.extend(pieces)
+        return self._tree(tuple(new_chunks), tree.plane_ids + (plane_id,))
+
+    def _cut_chunk(self, chunk: Chunk, plane_id: int) -> tuple[Chunk, ...] | None:
+        key = (id(chunk), plane_id)
+        if key not in self._cuts:
+            n = self.planes.normal(plane_id)
+            t = float(self.planes.offsets[plane_id])
+            positive, negative = chunk.solid.split_by_plane(n.tolist(), t)
+            sides = tuple(chunk.side_of(p) for p in chunk.plane_ids)
+            pieces: list[Chunk] | None = []
+            for side, part in ((-1, negative), (1, positive)):
+                for body in part.decompose():
+                    volume = body.volume()
+                    if volume <= 0.0:
+                        continue
+                    if volume < self.settings.min_chunk_volume:
+                        pieces = None
+                        break
+                    pieces.append(make_chunk(body, self.planes, chunk.plane_ids + (plane_id,),
+                                             sides + (side,), self.settings.tolerance))
+                if pieces is None:
+                    break
+            self._cuts[key] = tuple(pieces) if pieces is not None else None
+            # The cache is keyed by id(); holding the chunk keeps its id from being reused.
+            self._alive.append(chunk)
+        return self._cuts[key]
+
+    # -- the search ------------------------------------------------------------------------------
+    def run(self) -> SearchResult:
+        """Search until every tree of the beam is terminal or ``max_cuts`` cuts were made."""
+        start = time.perf_counter()
+        s = self.settings
+        beam: list[SearchTree] = [self.root]
+        history: list[float] = []
+        iteration = 0
+        while iteration < s.max_cuts and not all(t.terminal for t in beam):
+            iteration += 1
+            pool: list[tuple[float, int, int, SearchTree, int]] = []
+            for rank, tree in enumerate(beam):
+                if tree.terminal:
+                    pool.append((tree.h, rank, -1, tree, -1))
+                    continue
+                h, valid = self.child_scores(tree)
+                candidates = np.flatnonzero(valid)
+                if candidates.size == 0:
+                    continue
+                best = candidates[np.lexsort((candidates, h[candidates]))][: s.w_inner]
+                pool.extend((float(h[j]), rank, int(j), tree, int(j)) for j in best)
+            new_beam = self._select(pool)
+            if not new_beam:
+                break
+            beam = new_beam
+            history.append(min(t.h for t in beam))
+            self._report(iteration, beam, done=False)
+        terminal = [t for t in beam if t.terminal]
+        elapsed = time.perf_counter() - start
+        if not terminal:
+            largest = max(beam, key=lambda t: -t.max_volume)
+            raise PlanningError(
+                f"no decomposition found within {s.max_cuts} cuts where every chunk fits a UAV: "
+                f"the best tree still has a {largest.max_volume:.4g} m^3 chunk and the largest "
+                f"material load is {self.weights.max_load:.4g} m^3; raise [search].max_cuts, "
+                "the UAVs' material_m3, or sample more normals / closer planes")
+        best = min(terminal, key=lambda t: (t.h, len(t.plane_ids), sorted(t.plane_ids)))
+        self._report(iteration, beam, done=True)
+        return SearchResult(best=best, beam=tuple(beam), iterations=iteration,
+                            candidates_evaluated=self.candidates_evaluated,
+                            chunks_evaluated=self.chunks_evaluated, wall_time_s=elapsed,
+                            best_h_per_iteration=tuple(history))
+
+    def _select(self, pool: list[tuple[float, int, int, SearchTree, int]]) -> list[SearchTree]:
+        """Top ``w_outer`` distinct trees; children are cut for real only when they get in."""
+        pool.sort(key=lambda item: (item[0], item[1], item[2]))
+        chosen: list[SearchTree] = []
+        seen: set[frozenset[int]] = set()
+        for _, _, _, tree, plane_id in pool:
+            if len(chosen) >= self.settings.w_outer:
+                break
+            if plane_id >= 0:
+                key = tree.key | {plane_id}
+                if key in seen:
+                    continue
+                child = self.cut(tree, plane_id)
+                if child is None:
+                    continue
+                tree = child
+            if tree.key in seen:
+                continue
+            seen.add(tree.key)
+            chosen.append(tree)
+        chosen.sort(key=lambda t: (t.h, sorted(t.plane_ids)))
+        return chosen
+
+    def _report(self, iteration: int, beam: list[SearchTree], done: bool) -> None:
+        if self.progress is None:
+            return
+        best = min(beam, key=lambda t: t.h)
+        self.progress(SearchProgress(
+            iteration=iteration, max_iterations=self.settings.max_cuts,
+            candidates_evaluated=self.candidates_evaluated, best_h=best.h,
+            best_chunks=len(best.chunks), terminal_trees=sum(t.terminal for t in beam),
+            beam_size=len(beam), done=done))

@@ -1,0 +1,135 @@
+"""Load the structure to print and refuse meshes the planner cannot cut correctly.
+
+A planar-cut decomposition is only meaningful for a closed, outward-oriented solid of a plausible
+size, so every such assumption is checked here, once, with a message that says what is wrong
+and how to fix it. Conversions between trimesh (files, rendering) and manifold3d (cuts) live here
+too.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import manifold3d as m3d
+import numpy as np
+import trimesh
+
+from ..errors import MeshError
+
+UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+SUPPORTED_SUFFIXES = (".stl", ".obj", ".ply", ".3mf", ".off", ".glb", ".gltf")
+# A structure printed by a few drones: larger than a sugar cube, smaller than a stadium.
+MIN_EXTENT_M = 0.01
+MAX_EXTENT_M = 100.0
+FLOOR_TOLERANCE_M = 1e-3
+
+
+def load_mesh(path: Path | str, units: str = "m",
+              offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
+              on_floor: bool = False) -> trimesh.Trimesh:
+    """Read a mesh file in world ENU metres and check it is a printable solid.
+
+    ``units`` is the unit of the file's coordinates; ``on_floor`` first drops the mesh so its
+    lowest point is at z = 0, then ``offset`` (metres) moves it. Raises :class:`MeshError` with a
+    specific message when the file is unreadable, empty, open, inverted, degenerate, of an absurd
+    size, or below the floor.
+    """
+    path = Path(path)
+    if units not in UNIT_SCALE:
+        raise MeshError(f"{path}: unknown mesh unit {units!r} (use one of m, cm, mm)")
+    mesh = _read(path)
+    mesh.apply_scale(UNIT_SCALE[units])
+    check_mesh(mesh, str(path), units)
+    if on_floor:
+        mesh.apply_translation([0.0, 0.0, -float(mesh.bounds[0][2])])
+    mesh.apply_translation(np.asarray(offset, dtype=float))
+    lowest = float(mesh.bounds[0][2])
+    if lowest < -FLOOR_TOLERANCE_M:
+        raise MeshError(f"{path}: the mesh reaches {lowest:.3f} m below the floor (z = 0); set "
+                        "[mesh].on_floor = true or raise [mesh].offset")
+    return mesh
+
+
+def _read(path: Path) -> trimesh.Trimesh:
+    if not path.exists():
+        raise MeshError(f"mesh file not found: {path}")
+    if not path.is_file():
+        raise MeshError(f"not a mesh file: {path}")
+    if path.suffix.lower() not in SUPPORTED_SUFFIXES:
+        raise MeshError(f"{path}: unsupported mesh format {path.suffix!r} "
+                        f"(use one of {', '.join(SUPPORTED_SUFFIXES)})")
+    try:
+        loaded = trimesh.load(path, force="mesh", process=True)
+    except Exception as exc:  # trimesh raises many unrelated types for corrupt files
+        raise MeshError(f"{path}: cannot read the mesh ({type(exc).__name__}: {exc})") from None
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+        raise MeshError(f"{path}: the file holds no triangles")
+    return loaded
+
+
+def check_mesh(mesh: trimesh.Trimesh, label: str = "mesh", units: str = "m") -> None:
+    """Raise :class:`MeshError` unless ``mesh`` (in metres) is a closed, outward solid."""
+    vertices = np.asarray(mesh.vertices)
+    if not np.all(np.isfinite(vertices)):
+        raise MeshError(f"{label}: the mesh has NaN or infinite vertex coordinates")
+    mesh.update_faces(mesh.nondegenerate_faces())
+    mesh.remove_unreferenced_vertices()
+    if len(mesh.faces) < 4:
+        raise MeshError(f"{label}: the mesh is degenerate (fewer than 4 non-degenerate "
+                        "triangles, it cannot enclose a volume)")
+    extent = float(np.max(mesh.extents))
+    if extent > MAX_EXTENT_M:
+        hint = " The file is probably in millimetres: pass --units mm or set [mesh].units = " \
+               "\"mm\"." if units == "m" else ""
+        raise MeshError(f"{label}: the mesh is {extent:.4g} m across, larger than "
+                        f"{MAX_EXTENT_M:g} m.{hint}")
+    if extent < MIN_EXTENT_M:
+        hint = " The file is probably in metres while [mesh].units says otherwise." \
+            if units != "m" else ""
+        raise MeshError(f"{label}: the mesh is only {extent:.3g} m across, smaller than "
+                        f"{MIN_EXTENT_M:g} m.{hint}")
+    if not mesh.is_watertight:
+        open_edges = _count_open_edges(mesh)
+        raise MeshError(f"{label}: the mesh is not watertight ({open_edges} open or "
+                        "non-manifold edges); close the holes before planning")
+    if not mesh.is_winding_consistent:
+        raise MeshError(f"{label}: inconsistent triangle winding (some faces point inwards, "
+                        "others outwards); repair the normals before planning")
+    volume = float(mesh.volume)
+    if not np.isfinite(volume) or abs(volume) < 1e-9:
+        raise MeshError(f"{label}: the mesh encloses no volume (flat or degenerate)")
+    if volume < 0:
+        raise MeshError(f"{label}: the mesh is inside out (negative volume {volume:.4g} m^3, "
+                        "normals point inwards); flip its faces")
+
+
+def _count_open_edges(mesh: trimesh.Trimesh) -> int:
+    edges = np.sort(mesh.edges, axis=1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    return int(np.sum(counts != 2))
+
+
+def to_manifold(mesh: trimesh.Trimesh) -> m3d.Manifold:
+    """The manifold3d solid of a checked trimesh (raises :class:`MeshError` if it refuses it)."""
+    gl = m3d.Mesh64(vert_properties=np.asarray(mesh.vertices, dtype=np.float64),
+                    tri_verts=np.asarray(mesh.faces, dtype=np.uint64))
+    solid = m3d.Manifold(gl)
+    status = solid.status()
+    if solid.is_empty() or str(status) not in ("Error.NoError", "NoError"):
+        raise MeshError(f"the mesh is not a valid 2-manifold solid ({status}); repair it "
+                        "(for example merge duplicate vertices) before planning")
+    return solid
+
+
+def manifold_arrays(solid: m3d.Manifold) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (float64, n x 3) and triangles (int64, m x 3) of a manifold3d solid."""
+    gl = solid.to_mesh64()
+    vertices = np.asarray(gl.vert_properties, dtype=np.float64)[:, :3]
+    triangles = np.asarray(gl.tri_verts, dtype=np.int64)
+    return vertices, triangles
+
+
+def to_trimesh(solid: m3d.Manifold) -> trimesh.Trimesh:
+    """A trimesh copy of a manifold3d solid (for files and pictures)."""
+    vertices, triangles = manifold_arrays(solid)
+    return trimesh.Trimesh(vertices, triangles, process=False)
