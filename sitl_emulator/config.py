@@ -1,0 +1,305 @@
+"""The emulator's configuration: what the vehicles are and how the world disturbs them.
+
+Why a schema of its own: the emulator must not import ``groundstation``, yet the ground station
+writes a file for it (TOML or JSON, same keys). Every key has a default, bounds and a doc string
+in its field's metadata; :func:`config_from_dict` reports *every* problem at once, names its key
+path, and rejects unknown keys so that a typo never silently falls back to a default. Angles are
+written in degrees (``*_deg`` keys) and held in radians.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import SitlConfigError
+
+Vec3 = tuple[float, float, float]
+VEHICLE_SPACING = 2.0  # m, east spacing of vehicles whose start is not given
+
+
+def _opt(default: Any = dataclasses.MISSING, *, doc: str, angle: bool = False,
+         gt: float | None = None, ge: float | None = None, lt: float | None = None,
+         le: float | None = None, default_factory: Any = dataclasses.MISSING) -> Any:
+    meta = {"doc": doc, "angle": angle, "gt": gt, "ge": ge, "lt": lt, "le": le}
+    if default_factory is not dataclasses.MISSING:
+        return field(default_factory=default_factory, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class MocapConfig:
+    """The emulated motion-capture system (Vicon-like) that sends ODOMETRY."""
+
+    rate: float = _opt(100.0, gt=0, le=1000, doc="ODOMETRY rate (Hz, simulation time)")
+    position_noise: float = _opt(0.0005, ge=0, le=1, doc="std of white position noise (m)")
+    attitude_noise: float = _opt(math.radians(0.1), angle=True, ge=0, le=math.radians(30),
+                                 doc="std of attitude noise per axis")
+    velocity_noise: float = _opt(0.01, ge=0, le=10, doc="std of velocity noise (m/s)")
+    rate_noise: float = _opt(0.005, ge=0, le=10, doc="std of angular-rate noise (rad/s)")
+    latency: float = _opt(0.005, ge=0, le=1, doc="delay from capture to sending (s)")
+    dropout_rate: float = _opt(0.0, ge=0, lt=1, doc="long-run fraction of samples lost")
+    dropout_duration: float = _opt(0.05, gt=0, le=10,
+                                   doc="mean length of one dropout burst (s)")
+
+
+@dataclass(frozen=True)
+class DisturbanceConfig:
+    """How the true vehicles and the air differ from what a controller assumes."""
+
+    mass_factor: float = _opt(1.0, gt=0.2, le=5, doc="true dry mass / nominal mass")
+    inertia_factor: float = _opt(1.0, gt=0.2, le=5, doc="true inertia / nominal inertia")
+    drag_factor: float = _opt(1.0, ge=0, le=20, doc="true drag / nominal drag")
+    motor_factor: float = _opt(1.0, gt=0.2, le=2,
+                               doc="true motor thrust / nominal (below 1: weak motors)")
+    wind_mean: Vec3 = _opt((0.0, 0.0, 0.0), doc="mean wind, ENU (m/s)")
+    wind_gust_std: float = _opt(0.0, ge=0, le=20, doc="std of wind gusts per axis (m/s)")
+    wind_gust_time: float = _opt(2.0, gt=0, le=600,
+                                 doc="correlation time of the gusts (s)")
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """One emulated vehicle; vehicle i gets system id i + 1 and UDP port base_port + i."""
+
+    start: Vec3 | None = _opt(None, doc="start (base pad) position, ENU (m); default: "
+                                        f"vehicles in a row {VEHICLE_SPACING} m apart on x")
+    yaw: float = _opt(0.0, angle=True, ge=-math.pi, le=math.pi,
+                      doc="start heading, ENU (0 faces east, counter-clockwise)")
+    mass_kg: float = _opt(1.5, gt=0.05, le=100, doc="nominal mass without material (kg)")
+    hover_thrust: float = _opt(0.5, gt=0.05, lt=0.95,
+                               doc="normalised thrust that hovers the nominal vehicle")
+    inertia: Vec3 = _opt((0.029, 0.029, 0.055), doc="nominal principal inertia, FLU (kg m^2)")
+    battery_wh: float = _opt(100.0, gt=0, le=10000, doc="battery capacity (Wh)")
+    battery_cells: int = _opt(4, ge=1, le=14, doc="LiPo cells in series")
+    battery_start: float = _opt(1.0, ge=0, le=1, doc="state of charge at start (0..1)")
+    hover_power_w: float = _opt(250.0, gt=0, le=100000,
+                                doc="electrical power to hover the nominal vehicle (W)")
+    material_m3: float = _opt(0.0005, ge=0, le=1, doc="material load (m^3)")
+    material_density: float = _opt(30.0, gt=0, le=10000, doc="material density (kg/m^3)")
+    extruder_flow: float = _opt(1e-6, gt=0, le=1, doc="material flow while on (m^3/s)")
+
+
+@dataclass(frozen=True)
+class FleetConfig:
+    """Everything one emulator process runs."""
+
+    vehicles: list[VehicleConfig] = _opt(default_factory=lambda: [VehicleConfig()],
+                                         doc="array of [[vehicles]] tables, one per vehicle")
+    speed: float = _opt(1.0, gt=0, doc="simulation speed factor (K times real time)")
+    seed: int = _opt(0, ge=0, doc="random seed of noise, wind and dropouts")
+    base_port: int = _opt(14540, ge=1024, le=65535, doc="UDP port of vehicle 0")
+    host: str = _opt("127.0.0.1", doc="address the ground station listens on")
+    physics_rate: float = _opt(500.0, ge=250, le=5000, doc="plant integration rate (Hz)")
+    mocap: MocapConfig = _opt(default_factory=MocapConfig, doc="[mocap] table")
+    disturbances: DisturbanceConfig = _opt(default_factory=DisturbanceConfig,
+                                           doc="[disturbances] table")
+
+    def start_of(self, index: int) -> Vec3:
+        """Start position of vehicle ``index`` (ENU), filling in the default row."""
+        start = self.vehicles[index].start
+        if start is None:
+            return (VEHICLE_SPACING * index, 0.0, 0.0)
+        return start
+
+    def check(self) -> None:
+        """Validate a programmatically built config the same way a file is validated."""
+        config_from_dict(config_to_dict(self))
+
+    def replace(self, **changes: Any) -> FleetConfig:
+        return dataclasses.replace(self, **changes)
+
+
+def fleet_of(count: int, **changes: Any) -> FleetConfig:
+    """A config of ``count`` default vehicles, with top-level fields changed."""
+    return FleetConfig(vehicles=[VehicleConfig() for _ in range(count)], **changes)
+
+
+# --- loading ---------------------------------------------------------------------------------
+
+
+def load_config(path: str | Path) -> FleetConfig:
+    """Read a TOML (``.toml``) or JSON (``.json``) file into a validated :class:`FleetConfig`."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise SitlConfigError([f"cannot read the file: {exc.strerror or exc}"], str(path)) from None
+    try:
+        data = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
+    except (ValueError, tomllib.TOMLDecodeError) as exc:
+        raise SitlConfigError([f"not valid {path.suffix.lstrip('.') or 'TOML'}: {exc}"],
+                              str(path)) from None
+    if not isinstance(data, dict):
+        raise SitlConfigError(["the top level must be a table/object"], str(path))
+    return config_from_dict(data, source=str(path))
+
+
+def config_from_dict(data: dict[str, Any], source: str = "config") -> FleetConfig:
+    """Build and validate a config, raising :class:`SitlConfigError` with every problem."""
+    problems: list[str] = []
+    config = _build(FleetConfig, data, "", problems)
+    if config is not None:
+        _cross_checks(config, problems)
+    if problems:
+        raise SitlConfigError(problems, source)
+    return config
+
+
+def config_to_dict(config: Any) -> dict[str, Any]:
+    """The inverse of :func:`config_from_dict` (angles back in degrees, None left out)."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if value is None:
+            continue
+        key = f.name + "_deg" if f.metadata.get("angle") else f.name
+        if f.metadata.get("angle"):
+            value = math.degrees(value)
+        if dataclasses.is_dataclass(value):
+            value = config_to_dict(value)
+        elif isinstance(value, list):
+            value = [config_to_dict(v) for v in value]
+        elif isinstance(value, tuple):
+            value = list(value)
+        out[key] = value
+    return out
+
+
+def _cross_checks(config: FleetConfig, problems: list[str]) -> None:
+    n = len(config.vehicles)
+    if n == 0:
+        problems.append("vehicles: at least one vehicle is needed")
+    if n > 250:
+        problems.append("vehicles: at most 250 vehicles (system ids 1..250)")
+    if config.base_port + n - 1 > 65535:
+        problems.append(f"base_port: {config.base_port} + {n} vehicles runs past port 65535")
+
+
+def _build(cls: type, data: Any, path: str, problems: list[str]) -> Any:
+    if not isinstance(data, dict):
+        problems.append(f"{path or '<top>'}: must be a table, got {type(data).__name__}")
+        return None
+    fields = {(f.name + "_deg" if f.metadata.get("angle") else f.name): f
+              for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in fields:
+            known = ", ".join(sorted(fields))
+            problems.append(f"{_join(path, key)}: unknown key (known keys: {known})")
+    kwargs: dict[str, Any] = {}
+    for key, f in fields.items():
+        if key not in data:
+            continue
+        value = _convert(cls, f, data[key], _join(path, key), problems)
+        if value is not _BAD:
+            kwargs[f.name] = value
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:  # pragma: no cover - all fields have defaults
+        problems.append(f"{path or '<top>'}: {exc}")
+        return None
+
+
+_BAD = object()
+
+
+def _convert(cls: type, f: dataclasses.Field, value: Any, path: str,
+             problems: list[str]) -> Any:
+    sub = {"mocap": MocapConfig, "disturbances": DisturbanceConfig}
+    if cls is FleetConfig and f.name in sub:
+        built = _build(sub[f.name], value, path, problems)
+        return built if built is not None else _BAD
+    if cls is FleetConfig and f.name == "vehicles":
+        if not isinstance(value, list):
+            problems.append(f"{path}: must be an array of tables")
+            return _BAD
+        items = [_build(VehicleConfig, v, f"{path}[{i}]", problems) for i, v in enumerate(value)]
+        return items if all(i is not None for i in items) else _BAD
+    default = f.default
+    if f.name in ("start", "wind_mean", "inertia"):
+        return _vector(value, path, problems, positive=f.name == "inertia")
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            problems.append(f"{path}: must be true or false")
+            return _BAD
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            problems.append(f"{path}: must be an integer, got {value!r}")
+            return _BAD
+        return value if _bounds(f, value, path, problems) else _BAD
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(
+                value):
+            problems.append(f"{path}: must be a finite number, got {value!r}")
+            return _BAD
+        value = float(value)
+        if f.metadata.get("angle"):
+            value = math.radians(value)
+        return value if _bounds(f, value, path, problems) else _BAD
+    if isinstance(default, str):
+        if not isinstance(value, str) or not value:
+            problems.append(f"{path}: must be a non-empty string")
+            return _BAD
+        return value
+    problems.append(f"{path}: unsupported value")  # pragma: no cover
+    return _BAD
+
+
+def _vector(value: Any, path: str, problems: list[str], positive: bool) -> Any:
+    ok = (isinstance(value, list) and len(value) == 3
+          and all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                  for v in value))
+    if not ok:
+        problems.append(f"{path}: must be an array of 3 finite numbers, got {value!r}")
+        return _BAD
+    if positive and any(v <= 0 for v in value):
+        problems.append(f"{path}: every component must be > 0")
+        return _BAD
+    return tuple(float(v) for v in value)
+
+
+def _bounds(f: dataclasses.Field, value: float, path: str, problems: list[str]) -> bool:
+    m = f.metadata
+    shown = math.degrees(value) if m.get("angle") else value
+    unit = lambda b: math.degrees(b) if m.get("angle") else b  # noqa: E731
+    for name, test, text in (("gt", lambda b: value > b, ">"), ("ge", lambda b: value >= b, ">="),
+                             ("lt", lambda b: value < b, "<"), ("le", lambda b: value <= b, "<=")):
+        bound = m.get(name)
+        if bound is not None and not test(bound):
+            problems.append(f"{path}: must be {text} {unit(bound):g}, got {shown:g}")
+            return False
+    return True
+
+
+def _join(path: str, key: str) -> str:
+    return f"{path}.{key}" if path else key
+
+
+def reference_rows() -> list[tuple[str, str, str]]:
+    """(key, default, doc) of every key, for the documentation and its test."""
+    rows: list[tuple[str, str, str]] = []
+
+    def walk(cls: type, prefix: str) -> None:
+        for f in dataclasses.fields(cls):
+            key = f.name + "_deg" if f.metadata.get("angle") else f.name
+            if f.name in ("mocap", "disturbances"):
+                walk(MocapConfig if f.name == "mocap" else DisturbanceConfig, f"{f.name}.")
+                continue
+            if f.name == "vehicles":
+                walk(VehicleConfig, "vehicles[].")
+                continue
+            default = f.default
+            if f.metadata.get("angle"):
+                default = round(math.degrees(default), 6)
+            if isinstance(default, tuple):
+                default = list(default)
+            rows.append((prefix + key, json.dumps(default), f.metadata["doc"]))
+
+    walk(FleetConfig, "")
+    return rows

@@ -1,0 +1,373 @@
+"""The MAVLink side of one vehicle: a UDP socket, the parser, command handling, streams.
+
+The vehicle sends to ``host:port`` (where the ground station listens with
+``udpin://host:port``) and receives on the socket it sends from, as PX4 SITL does. Anything
+that arrives is parsed defensively: random bytes, truncated frames and unknown messages are
+dropped without disturbing the vehicle; commands and setpoints for other system ids are ignored.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from . import frames, telemetry
+from .autopilot import Result, Severity
+from .errors import SitlNetworkError
+from .modes import FlightMode, mode_from_px4, px4_mode_name
+from .params import Parameters
+from .vehicle import EmulatedVehicle
+
+FORCE_MAGIC = 21196  # param2 of ARM_DISARM that forces it (PX4)
+FORCE_ARM_MAGIC = 2989
+ATTITUDE_IGNORE = 128  # SET_ATTITUDE_TARGET type_mask bits
+THRUST_IGNORE = 64
+RATES_IGNORE = 7
+MAX_DATAGRAMS_PER_POLL = 256
+
+M = mavlink  # shorthand
+
+
+class VehicleEndpoint:
+    """Owns one vehicle's socket and speaks MAVLink 2 as system ``sysid``, component 1."""
+
+    def __init__(self, vehicle: EmulatedVehicle, host: str, port: int, speed: float) -> None:
+        self.vehicle = vehicle
+        self.sysid = vehicle.sysid
+        self.remote = (host, port)
+        try:
+            self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self.sock.bind((host, 0))
+            self.sock.setblocking(False)
+        except OSError as exc:
+            raise SitlNetworkError(f"vehicle {self.sysid}: cannot open a UDP socket on {host}: "
+                                   f"{exc.strerror or exc}") from None
+        self.encoder = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=1)
+        self.parser = mavlink.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.sent = 0
+        self.received = 0
+        self.rejected = 0
+        # heartbeats at least once per wall-clock second even when the simulation runs slow
+        self.intervals: dict[int, float] = {
+            msg_id: 1.0 / rate for msg_id, rate in telemetry.DEFAULT_RATES.items()}
+        if speed < 1.0:
+            self.intervals[M.MAVLINK_MSG_ID_HEARTBEAT] = speed
+        self.default_intervals = dict(self.intervals)
+        self.next_send = {msg_id: 0.0 for msg_id in self.intervals}
+        self.next_any = 0.0
+        self.odometry_enabled = True
+
+    # --- sending -----------------------------------------------------------------------------
+    def send(self, msg: Any) -> None:
+        buf = msg.pack(self.encoder)
+        self.encoder.seq = (self.encoder.seq + 1) % 256
+        try:
+            self.sock.sendto(buf, self.remote)
+            self.sent += 1
+        except OSError:  # nobody listening yet, or the buffer is full: drop, as radios do
+            pass
+
+    def tick(self, now: float) -> None:
+        """Send whatever is due at simulation time ``now``."""
+        v = self.vehicle
+        ap = v.autopilot
+        while ap.outbox:
+            severity, text = ap.outbox.popleft()
+            self.send(M.MAVLink_statustext_message(int(severity), text.encode()[:50]))
+        if ap.heartbeat_due:
+            ap.heartbeat_due = False
+            self.send(telemetry.heartbeat(v))
+            self.next_send[M.MAVLINK_MSG_ID_HEARTBEAT] = now + self.intervals[
+                M.MAVLINK_MSG_ID_HEARTBEAT]
+        for sample in v.mocap.due(now):
+            if self.odometry_enabled:
+                self.send(telemetry.odometry(sample))
+        if now < self.next_any:
+            return
+        upcoming = math.inf
+        for msg_id, due in self.next_send.items():
+            if due <= now:
+                self.send(telemetry.BUILDERS[msg_id](v))
+                due = max(due + self.intervals[msg_id], now)
+                self.next_send[msg_id] = due
+            upcoming = min(upcoming, due)
+        self.next_any = upcoming
+
+    # --- receiving ---------------------------------------------------------------------------
+    def poll(self) -> None:
+        """Read and handle every datagram waiting on the socket."""
+        for _ in range(MAX_DATAGRAMS_PER_POLL):
+            try:
+                data = self.sock.recv(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # e.g. ICMP port unreachable reported on the socket
+                continue
+            self.feed(data)
+
+    def feed(self, data: bytes) -> None:
+        """Parse raw bytes; never raises, whatever they contain."""
+        parser = self.parser
+        try:
+            messages = parser.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 - hostile input must never stop the vehicle
+            self.rejected += 1
+            messages = []
+        # a datagram holds whole frames: never let a truncated one swallow the next datagram
+        parser.buf = bytearray()
+        parser.buf_index = 0
+        parser.expected_length = mavlink.HEADER_LEN_V1 + 2
+        for msg in messages:
+            try:
+                self.handle(msg)
+            except Exception:  # noqa: BLE001 - a malformed field: drop that message only
+                self.rejected += 1
+
+    def handle(self, msg: Any) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA" or kind.startswith("UNKNOWN"):
+            self.rejected += 1
+            return
+        self.received += 1
+        handler = _HANDLERS.get(kind)
+        if handler is not None:
+            handler(self, msg)
+
+    def _for_me(self, msg: Any, exact: bool = False) -> bool:
+        target = getattr(msg, "target_system", 0)
+        component = getattr(msg, "target_component", 0)
+        if exact:
+            return target == self.sysid and component in (0, 1)
+        return target in (0, self.sysid) and component in (0, 1)
+
+    # --- commands ----------------------------------------------------------------------------
+    def _on_command(self, msg: Any) -> None:
+        if not self._for_me(msg):
+            return
+        is_int = msg.get_type() == "COMMAND_INT"
+        params = [msg.param1, msg.param2, msg.param3, msg.param4,
+                  float(msg.x) if is_int else msg.param5,
+                  float(msg.y) if is_int else msg.param6,
+                  float(msg.z) if is_int else msg.param7]
+        frame = msg.frame if is_int else None
+        try:
+            result = self._command(msg.command, params, frame)
+        except (ValueError, TypeError, OverflowError):
+            result = Result.FAILED
+        self.send(M.MAVLink_command_ack_message(msg.command, int(result), 0, 0,
+                                                msg.get_srcSystem(), msg.get_srcComponent()))
+        self.tick_heartbeat_now()
+
+    def tick_heartbeat_now(self) -> None:
+        ap = self.vehicle.autopilot
+        if ap.heartbeat_due:
+            ap.heartbeat_due = False
+            self.send(telemetry.heartbeat(self.vehicle))
+
+    def _command(self, command: int, p: list[float], frame: int | None) -> Result:
+        v = self.vehicle
+        ap = v.autopilot
+        if command == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            force = _int(p[1]) in (FORCE_MAGIC, FORCE_ARM_MAGIC)
+            if p[0] >= 0.5:
+                return ap.arm(force=force)
+            return ap.disarm(force=_int(p[1]) == FORCE_MAGIC)
+        if command == M.MAV_CMD_NAV_TAKEOFF:
+            return ap.takeoff(self._takeoff_height(p[6], frame))
+        if command == M.MAV_CMD_NAV_LAND:
+            return ap.land()
+        if command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return ap.return_home()
+        if command == M.MAV_CMD_NAV_LOITER_UNLIM:
+            return ap.hold()
+        if command == M.MAV_CMD_DO_SET_MODE:
+            return self._set_mode(p)
+        if command == M.MAV_CMD_DO_SET_ACTUATOR:
+            return self._set_actuator(p)
+        if command == M.MAV_CMD_DO_FLIGHTTERMINATION:
+            if p[0] >= 0.5:
+                ap.disarm(force=True)
+                ap.say(Severity.EMERGENCY, "Flight termination active")
+            return Result.ACCEPTED
+        if command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self._set_interval(_int(p[0]), p[1])
+        if command == M.MAV_CMD_GET_MESSAGE_INTERVAL:
+            msg_id = _int(p[0])
+            if msg_id not in self.intervals and msg_id != M.MAVLINK_MSG_ID_ODOMETRY:
+                return Result.UNSUPPORTED
+            self.send(M.MAVLink_message_interval_message(msg_id, self._interval_us(msg_id)))
+            return Result.ACCEPTED
+        if command == M.MAV_CMD_REQUEST_MESSAGE:
+            return self._request(_int(p[0]))
+        if command == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            return self._request(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        return Result.UNSUPPORTED
+
+    def _takeoff_height(self, altitude: float, frame: int | None) -> float | None:
+        if not math.isfinite(altitude):
+            return None
+        relative_frames = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+        if frame in relative_frames:
+            return altitude
+        height = frames.amsl_to_enu_z(altitude) - self.vehicle.plant.floor
+        return height if height > 0.0 else None
+
+    def _set_mode(self, p: list[float]) -> Result:
+        ap = self.vehicle.autopilot
+        if not _int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            ap.say(Severity.CRITICAL, "Only PX4 custom modes are supported")
+            return Result.UNSUPPORTED
+        main, sub = _int(p[1]), _int(p[2])
+        mode = mode_from_px4(main, sub)
+        if mode is None:
+            ap.say(Severity.CRITICAL, f"Mode {px4_mode_name(main, sub)} not available (no RC)")
+            return Result.DENIED
+        return ap.set_mode(mode)
+
+    def _set_actuator(self, p: list[float]) -> Result:
+        if _int(p[6]) != 0:  # actuator sets beyond the first have nothing attached
+            return Result.DENIED
+        value = p[0]
+        if not math.isfinite(value):  # NaN: leave actuator 1 (the extruder) as it is
+            return Result.ACCEPTED
+        ok = self.vehicle.set_extruder(value > 0.5)
+        self.next_send[M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS] = 0.0  # report it at once
+        self.next_any = 0.0
+        return Result.ACCEPTED if ok else Result.DENIED
+
+    def _interval_us(self, msg_id: int) -> int:
+        if msg_id == M.MAVLINK_MSG_ID_ODOMETRY:
+            return int(self.vehicle.mocap.period * 1e6) if self.odometry_enabled else -1
+        interval = self.intervals[msg_id]
+        return -1 if math.isinf(interval) else int(interval * 1e6)
+
+    def _set_interval(self, msg_id: int, interval_us: float) -> Result:
+        if msg_id == M.MAVLINK_MSG_ID_ODOMETRY:
+            mocap = self.vehicle.mocap
+            if interval_us < 0:
+                self.odometry_enabled = False
+            else:
+                self.odometry_enabled = True
+                mocap.period = (1.0 / mocap.config.rate if interval_us == 0
+                                else max(1e-3, interval_us * 1e-6))
+            return Result.ACCEPTED
+        if msg_id not in self.intervals or not math.isfinite(interval_us):
+            return Result.UNSUPPORTED
+        if interval_us < 0:
+            self.intervals[msg_id] = math.inf
+        elif interval_us == 0:
+            self.intervals[msg_id] = self.default_intervals[msg_id]
+        else:
+            self.intervals[msg_id] = max(1e-3, interval_us * 1e-6)
+        self.next_send[msg_id] = self.vehicle.time + min(self.intervals[msg_id], 1e9)
+        self.next_any = 0.0
+        return Result.ACCEPTED
+
+    def _request(self, msg_id: int) -> Result:
+        builder = telemetry.BUILDERS.get(msg_id)
+        if builder is None:
+            return Result.UNSUPPORTED
+        self.send(builder(self.vehicle))
+        return Result.ACCEPTED
+
+    # --- setpoints and parameters -------------------------------------------------------------
+    def _on_attitude_target(self, msg: Any) -> None:
+        if not self._for_me(msg, exact=True):
+            return
+        mask = msg.type_mask
+        attitude = rates = None
+        if not mask & ATTITUDE_IGNORE:
+            w, x, y, z = msg.q
+            n = math.sqrt(w * w + x * x + y * y + z * z)
+            if not (n > 0.5 and math.isfinite(n)):
+                return
+            attitude = frames.attitude_ned_frd_to_enu_flu((w / n, x / n, y / n, z / n))
+        elif (mask & RATES_IGNORE) != RATES_IGNORE:
+            r = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate)
+            if not all(math.isfinite(c) for c in r):
+                return
+            rates = frames.frd_to_flu(r)
+        thrust = None if mask & THRUST_IGNORE else float(msg.thrust)
+        self.vehicle.autopilot.offboard_setpoint(attitude, rates, thrust)
+
+    def _param_value(self, params: Parameters, name: str) -> None:
+        i = params.index[name]
+        self.send(M.MAVLink_param_value_message(name.encode(), params.encode(name),
+                                                params.specs[i].kind, len(params), i))
+
+    def _on_param_request_list(self, msg: Any) -> None:
+        if not self._for_me(msg):
+            return
+        params = self.vehicle.params
+        for spec in params.specs:
+            self._param_value(params, spec.name)
+
+    def _on_param_request_read(self, msg: Any) -> None:
+        if not self._for_me(msg):
+            return
+        params = self.vehicle.params
+        name = _param_name(msg.param_id)
+        if msg.param_index >= 0:
+            if msg.param_index >= len(params):
+                return
+            name = params.specs[msg.param_index].name
+        if name in params.index:
+            self._param_value(params, name)
+
+    def _on_param_set(self, msg: Any) -> None:
+        if not self._for_me(msg):
+            return
+        params = self.vehicle.params
+        name = _param_name(msg.param_id)
+        if name not in params.index:
+            return
+        if not params.set(name, params.decode(name, msg.param_value)):
+            self.vehicle.autopilot.say(Severity.WARNING, f"Param {name}: value out of range")
+        self._param_value(params, name)
+
+    def _on_mission_request_list(self, msg: Any) -> None:
+        if self._for_me(msg):
+            self.send(M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                      0, getattr(msg, "mission_type", 0)))
+
+    def _on_timesync(self, msg: Any) -> None:
+        if msg.tc1 == 0:
+            self.send(M.MAVLink_timesync_message(int(self.vehicle.time * 1e9), msg.ts1))
+
+    def _on_ping(self, msg: Any) -> None:
+        if msg.target_system == 0:
+            self.send(M.MAVLink_ping_message(int(self.vehicle.time * 1e6), msg.seq,
+                                             msg.get_srcSystem(), msg.get_srcComponent()))
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def _int(value: float) -> int:
+    """A command parameter as an integer; NaN (\"unused\") and infinities read as 0."""
+    return int(round(value)) if math.isfinite(value) else 0
+
+
+def _param_name(raw: Any) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return str(raw).split("\x00", 1)[0].strip()
+
+
+_HANDLERS = {
+    "COMMAND_LONG": VehicleEndpoint._on_command,
+    "COMMAND_INT": VehicleEndpoint._on_command,
+    "SET_ATTITUDE_TARGET": VehicleEndpoint._on_attitude_target,
+    "PARAM_REQUEST_LIST": VehicleEndpoint._on_param_request_list,
+    "PARAM_REQUEST_READ": VehicleEndpoint._on_param_request_read,
+    "PARAM_SET": VehicleEndpoint._on_param_set,
+    "MISSION_REQUEST_LIST": VehicleEndpoint._on_mission_request_list,
+    "TIMESYNC": VehicleEndpoint._on_timesync,
+    "PING": VehicleEndpoint._on_ping,
+}
+
+__all__ = ["VehicleEndpoint", "FlightMode"]

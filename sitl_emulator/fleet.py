@@ -1,0 +1,193 @@
+"""N vehicles in one process on one shared simulation clock, paced at ``speed`` x real time.
+
+One loop (a thread for in-process use, the main thread for the CLI) steps every vehicle at the
+physics rate, sends what is due and reads the sockets between steps. The simulation clock
+advances in fixed steps and never runs ahead of ``speed`` x the wall clock; when the machine
+cannot keep up it runs as fast as it can and re-anchors, so it never bursts to catch up.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import select
+import threading
+import time
+from collections.abc import Callable, Iterator
+
+from .config import FleetConfig
+from .endpoint import VehicleEndpoint
+from .errors import SitlConfigError
+from .vehicle import EmulatedVehicle, TrueState
+
+POLL_EVERY = 8  # physics steps between socket polls when running flat out
+MAX_LAG = 0.25  # s of wall time behind schedule before re-anchoring the clock
+
+
+class EmulatedFleet:
+    """The in-process API: ``EmulatedFleet(config).start()`` ... ``.stop()``.
+
+    ``network=False`` runs the same simulation without sockets (for unit tests and
+    benchmarks of the plant); ``clock`` replaces ``time.monotonic`` in pacing tests.
+    """
+
+    def __init__(self, config: FleetConfig, *, network: bool = True,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        config.check()
+        if not config.speed > 0:
+            raise SitlConfigError(["speed: must be > 0"])
+        self.config = config
+        self.dt = 1.0 / config.physics_rate
+        self.speed = config.speed
+        self.clock = clock
+        self.time = 0.0
+        self.steps = 0
+        self.vehicles = [EmulatedVehicle(config, i) for i in range(len(config.vehicles))]
+        self.endpoints: list[VehicleEndpoint] = []
+        self.network = network
+        self.lock = threading.RLock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._wall0 = 0.0
+        self._sim0 = 0.0
+        self.reanchors = 0
+        self.error: BaseException | None = None
+
+    # --- life cycle ------------------------------------------------------------------------------
+    def open(self) -> None:
+        """Open one UDP socket per vehicle (raises SitlNetworkError)."""
+        if self.network and not self.endpoints:
+            try:
+                for i, v in enumerate(self.vehicles):
+                    self.endpoints.append(VehicleEndpoint(v, self.config.host,
+                                                          self.config.base_port + i, self.speed))
+            except Exception:
+                self.close()
+                raise
+
+    def start(self) -> EmulatedFleet:
+        """Open the sockets and run the simulation in a background thread."""
+        self.open()
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run_guarded, name="sitl-emulator",
+                                        daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop the loop, join the thread and close the sockets (idempotent)."""
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=5.0)
+        self._thread = None
+        self.close()
+
+    def close(self) -> None:
+        for ep in self.endpoints:
+            ep.close()
+        self.endpoints = []
+
+    def request_stop(self) -> None:
+        """Ask the loop to end (safe from signal handlers and other threads)."""
+        self._stop.set()
+
+    def __enter__(self) -> EmulatedFleet:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def _run_guarded(self) -> None:
+        try:
+            self.run()
+        except BaseException as exc:  # noqa: BLE001 - kept for the owner to inspect
+            self.error = exc
+            raise
+
+    # --- the loop ----------------------------------------------------------------------------
+    def run(self, duration: float | None = None) -> None:
+        """Run until stopped (or for ``duration`` simulation seconds), paced by the wall clock."""
+        self.open()
+        end = math.inf if duration is None else self.time + duration
+        self._wall0, self._sim0 = self.clock(), self.time
+        socks = [ep.sock for ep in self.endpoints]
+        by_sock = {ep.sock: ep for ep in self.endpoints}
+        free_running = math.isinf(self.speed)
+        while not self._stop.is_set() and self.time < end - 1e-12:
+            target = math.inf if free_running else (
+                self._sim0 + (self.clock() - self._wall0) * self.speed)
+            if self.time + self.dt > target + 1e-12:
+                wait = (self.time + self.dt - target) / self.speed
+                self._wait(socks, by_sock, min(wait, 0.05))
+                continue
+            with self.lock:
+                n = 0
+                while (self.time + self.dt <= target + 1e-12 and n < POLL_EVERY
+                       and self.time < end - 1e-12):
+                    self._step()
+                    n += 1
+            if socks:
+                self._wait(socks, by_sock, 0.0)
+            if not free_running and target - self.time > MAX_LAG * self.speed:
+                # too slow for this speed: carry on from here instead of bursting to catch up
+                self._wall0, self._sim0 = self.clock(), self.time
+                self.reanchors += 1
+
+    def _wait(self, socks: list, by_sock: dict, timeout: float) -> None:
+        if not socks:
+            if timeout > 0:
+                time.sleep(timeout)
+            return
+        try:
+            ready, _, _ = select.select(socks, [], [], timeout)
+        except (OSError, ValueError):  # a socket closed under us by stop()
+            return
+        if ready:
+            with self.lock:
+                for s in ready:
+                    by_sock[s].poll()
+                for s in ready:
+                    by_sock[s].tick_heartbeat_now()
+
+    def _step(self) -> None:
+        self.time = (self.steps + 1) * self.dt
+        self.steps += 1
+        now = self.time
+        dt = self.dt
+        for v in self.vehicles:
+            v.step(now, dt)
+        for ep in self.endpoints:
+            ep.tick(now)
+
+    def step(self, count: int = 1) -> None:
+        """Advance ``count`` physics steps at once, ignoring the wall clock (tests)."""
+        with self.lock:
+            for _ in range(count):
+                self._step()
+
+    # --- access for tests and the ground station ---------------------------------------------
+    def truth(self, index: int) -> TrueState:
+        with self.lock:
+            return self.vehicles[index].truth()
+
+    @contextlib.contextmanager
+    def paused(self) -> Iterator[list[EmulatedVehicle]]:
+        """Hold the simulation still while the caller changes a vehicle (battery, pose...)."""
+        with self.lock:
+            yield self.vehicles
+
+    def wait_until(self, sim_time: float, timeout: float = 30.0) -> bool:
+        """Block until the simulation clock reaches ``sim_time`` (False on wall timeout)."""
+        deadline = time.monotonic() + timeout
+        while self.time < sim_time:
+            if time.monotonic() > deadline or not self.running:
+                return False
+            time.sleep(0.005)
+        return True
+
+    def ports(self) -> list[int]:
+        return [self.config.base_port + i for i in range(len(self.vehicles))]

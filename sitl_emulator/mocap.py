@@ -1,0 +1,90 @@
+"""An emulated motion-capture system (Vicon-like) observing one vehicle.
+
+It samples the true pose at its own rate, adds white position, attitude, velocity and rate
+noise, delays each sample by a fixed latency and loses samples in bursts, as marker occlusions
+do. The loss is a two-state (Gilbert) Markov chain whose long-run loss fraction is
+``dropout_rate`` and whose mean burst length is ``dropout_duration``.
+"""
+
+from __future__ import annotations
+
+import random
+from collections import deque
+from dataclasses import dataclass
+
+from .config import MocapConfig
+from .quat import Quat, Vec, from_rotation_vector, multiply, normalize
+
+
+@dataclass(frozen=True)
+class MocapSample:
+    """One observation, ENU/FLU, stamped with the simulation time it was captured at."""
+
+    capture_time: float
+    position: Vec
+    attitude: Quat
+    velocity: Vec  # world ENU
+    rates: Vec  # body FLU
+
+
+class Mocap:
+    """Produces samples at ``config.rate``; :meth:`due` hands out the ones whose latency passed."""
+
+    def __init__(self, config: MocapConfig, rng: random.Random) -> None:
+        self.config = config
+        self.rng = rng
+        self.period = 1.0 / config.rate
+        self.next_capture = 0.0
+        self.queue: deque[tuple[float, MocapSample]] = deque()
+        self.in_dropout = False
+        samples_per_burst = max(1.0, config.dropout_duration * config.rate)
+        self.p_recover = 1.0 / samples_per_burst
+        r = config.dropout_rate
+        self.p_drop = min(1.0, r * self.p_recover / (1.0 - r)) if r > 0 else 0.0
+        self.captured = 0
+        self.dropped = 0
+
+    def observe(self, now: float, position: Vec, attitude: Quat, velocity: Vec,
+                rates: Vec) -> None:
+        """Capture a sample if one is due at simulation time ``now``."""
+        if now + 1e-9 < self.next_capture:
+            return
+        self.next_capture += self.period
+        if self.next_capture < now:  # a long pause (e.g. set-up): resynchronise
+            self.next_capture = now + self.period
+        self.captured += 1
+        rng = self.rng
+        if self.in_dropout:
+            if rng.random() < self.p_recover:
+                self.in_dropout = False
+        elif self.p_drop > 0.0 and rng.random() < self.p_drop:
+            self.in_dropout = True
+        if self.in_dropout:
+            self.dropped += 1
+            return
+        c = self.config
+        g = rng.gauss
+        sp, sa, sv, sr = c.position_noise, c.attitude_noise, c.velocity_noise, c.rate_noise
+        noisy_q = attitude
+        if sa > 0.0:
+            noisy_q = normalize(multiply(attitude, from_rotation_vector(
+                g(0.0, sa), g(0.0, sa), g(0.0, sa))))
+        sample = MocapSample(
+            capture_time=now,
+            position=(position[0] + g(0.0, sp), position[1] + g(0.0, sp),
+                      position[2] + g(0.0, sp)) if sp > 0 else position,
+            attitude=noisy_q,
+            velocity=(velocity[0] + g(0.0, sv), velocity[1] + g(0.0, sv),
+                      velocity[2] + g(0.0, sv)) if sv > 0 else velocity,
+            rates=(rates[0] + g(0.0, sr), rates[1] + g(0.0, sr),
+                   rates[2] + g(0.0, sr)) if sr > 0 else rates,
+        )
+        self.queue.append((now + c.latency, sample))
+
+    def due(self, now: float) -> list[MocapSample]:
+        """Samples whose latency has elapsed by ``now``, oldest first."""
+        out = []
+        q = self.queue
+        while q and q[0][0] <= now + 1e-9:
+            out.append(q.popleft()[1])
+        return out
