@@ -1,0 +1,151 @@
+"""Centre lines of regions too thin for an inset perimeter (walls about one bead wide).
+
+The paper's structure has 0.1 m walls printed with one 0.1 m bead: insetting the outline by half
+a bead leaves nothing, yet the wall must be printed along its middle. The middle is the medial
+axis, approximated here by the Voronoi diagram of densely sampled outline points: Voronoi
+vertices inside the region lie on the axis, their distance to the outline is the local half
+width. Spurs running into corners (half width falling to zero) are pruned, and open ends are
+trimmed to where the region is half a local width away, so a bead with its rounded end fills the
+region to its end.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import numpy as np
+import shapely
+from scipy.spatial import Voronoi, cKDTree
+from shapely.geometry import LineString, Polygon
+
+
+def _outline_points(poly: Polygon, spacing: float) -> np.ndarray:
+    dense = shapely.segmentize(poly, spacing)
+    rings = [dense.exterior, *dense.interiors]
+    return np.concatenate([np.asarray(r.coords)[:-1, :2] for r in rings])
+
+
+def _walk(adj: dict[int, set[int]], start: int, nxt: int) -> list[int]:
+    chain = [start, nxt]
+    prev, cur = start, nxt
+    while len(adj[cur]) == 2 and cur != start:
+        a, b = adj[cur]
+        prev, cur = cur, (b if a == prev else a)
+        chain.append(cur)
+    return chain
+
+
+def _chain_length(chain: list[int], xy: np.ndarray) -> float:
+    pts = xy[chain]
+    return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+
+
+def _remove_chain(adj: dict[int, set[int]], chain: list[int]) -> None:
+    for a, b in zip(chain[:-1], chain[1:]):
+        adj[a].discard(b)
+        adj[b].discard(a)
+    for node in chain:
+        if not adj[node]:
+            del adj[node]
+
+
+def _prune_spurs(adj: dict[int, set[int]], xy: np.ndarray, max_len: float) -> None:
+    """Remove leaf chains shorter than ``max_len`` that hang off a junction."""
+    changed = True
+    while changed:
+        changed = False
+        for leaf in [n for n, nb in adj.items() if len(nb) == 1]:
+            if leaf not in adj or len(adj[leaf]) != 1:
+                continue
+            chain = _walk(adj, leaf, next(iter(adj[leaf])))
+            end = chain[-1]
+            if len(adj.get(end, ())) >= 3 and _chain_length(chain, xy) < max_len:
+                _remove_chain(adj, chain[:-1] + [end])
+                changed = True
+
+
+def _trim_ends(adj: dict[int, set[int]], xy: np.ndarray, radius: np.ndarray,
+               reach: float) -> None:
+    """Trim each open end back to where the half width reaches its local value."""
+    for leaf in [n for n, nb in adj.items() if len(nb) == 1]:
+        if leaf not in adj or len(adj[leaf]) != 1:
+            continue
+        chain = _walk(adj, leaf, next(iter(adj[leaf])))
+        pts = xy[chain]
+        along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+        near = along <= reach
+        local = float(radius[chain][near].max())
+        keep_from = 0
+        while keep_from < len(chain) - 2 and radius[chain[keep_from]] < 0.95 * local:
+            keep_from += 1
+        if keep_from:
+            _remove_chain(adj, chain[:keep_from + 1])
+            adj.setdefault(chain[keep_from], set())
+
+
+def _polylines(adj: dict[int, set[int]]) -> list[tuple[list[int], bool]]:
+    """Split the graph into open polylines between junctions/ends, and closed loops."""
+    seen: set[tuple[int, int]] = set()
+    out: list[tuple[list[int], bool]] = []
+    for node in [n for n, nb in adj.items() if len(nb) != 2]:
+        for nb in adj[node]:
+            if (node, nb) in seen:
+                continue
+            chain = _walk(adj, node, nb)
+            for a, b in zip(chain[:-1], chain[1:]):
+                seen.add((a, b))
+                seen.add((b, a))
+            out.append((chain, False))
+    for node in list(adj):
+        for nb in adj[node]:
+            if (node, nb) in seen:
+                continue
+            chain = _walk(adj, node, nb)
+            for a, b in zip(chain[:-1], chain[1:]):
+                seen.add((a, b))
+                seen.add((b, a))
+            out.append((chain, chain[0] == chain[-1]))
+    return out
+
+
+def centrelines(poly: Polygon, bead_width: float, min_width_fraction: float = 0.5
+                ) -> list[tuple[np.ndarray, bool]]:
+    """Centre lines of a thin polygon as ``(points (k, 2), closed)`` pairs.
+
+    Parts narrower than ``min_width_fraction * bead_width`` are not printed (slivers where an
+    inclined face meets a layer).
+    """
+    spacing = bead_width / 5.0
+    pts = _outline_points(poly, spacing)
+    if len(pts) < 4:
+        return []
+    vor = Voronoi(pts)
+    verts = vor.vertices
+    inside = shapely.contains_xy(poly, verts[:, 0], verts[:, 1])
+    radius = cKDTree(pts).query(verts)[0]
+    keep = inside & (radius >= 0.5 * min_width_fraction * bead_width)
+    ridges = np.asarray(vor.ridge_vertices)
+    ridges = ridges[(ridges >= 0).all(axis=1)]
+    ridges = ridges[keep[ridges].all(axis=1)]
+    if len(ridges) == 0:
+        return []
+    adj: dict[int, set[int]] = defaultdict(set)
+    for a, b in ridges:
+        if a != b:
+            adj[int(a)].add(int(b))
+            adj[int(b)].add(int(a))
+    _prune_spurs(adj, verts, max_len=1.5 * bead_width)
+    _trim_ends(adj, verts, radius, reach=1.5 * bead_width)
+    _prune_spurs(adj, verts, max_len=0.5 * bead_width)
+    result = []
+    for chain, closed in _polylines(adj):
+        coords = verts[chain]
+        length = float(np.linalg.norm(np.diff(coords, axis=0), axis=1).sum())
+        if length < 0.5 * bead_width and not closed:
+            continue
+        line = LineString(coords).simplify(spacing / 2.0)
+        xy = np.asarray(line.coords)
+        if closed and len(xy) < 4:
+            continue
+        result.append((xy, closed))
+    return result
