@@ -1,0 +1,94 @@
+"""``sitl-emulator``: run N emulated PX4-like vehicles until Ctrl-C or SIGTERM."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from collections.abc import Sequence
+
+from .config import FleetConfig, VehicleConfig, load_config
+from .errors import SitlConfigError, SitlError
+from .fleet import EmulatedFleet
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="sitl-emulator",
+        description="PX4-like quadrotors over MAVLink with mocap-style odometry. Vehicle i has "
+                    "system id i+1 and sends to HOST:BASE_PORT+i (connect with MAVSDK "
+                    "udpin://127.0.0.1:PORT).")
+    p.add_argument("--vehicles", type=int, metavar="N",
+                   help="number of vehicles (default: as many as the config lists, else 1)")
+    p.add_argument("--base-port", type=int, metavar="PORT", help="UDP port of vehicle 0 (14540)")
+    p.add_argument("--speed", type=float, metavar="K", help="run K times faster than real time")
+    p.add_argument("--seed", type=int, metavar="S", help="random seed")
+    p.add_argument("--config", metavar="FILE", help="TOML or JSON configuration (docs/sitl.md)")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    return p
+
+
+def resolve_config(args: argparse.Namespace) -> FleetConfig:
+    """The config file (or the defaults) with the command-line overrides applied, validated."""
+    config = load_config(args.config) if args.config else FleetConfig()
+    problems = []
+    vehicles = list(config.vehicles)
+    if args.vehicles is not None:
+        if args.vehicles < 1:
+            problems.append(f"--vehicles: must be >= 1, got {args.vehicles}")
+        elif args.config and len(vehicles) > 1 and args.vehicles != len(vehicles):
+            problems.append(f"--vehicles {args.vehicles} disagrees with the {len(vehicles)} "
+                            f"vehicles listed in {args.config}")
+        elif len(vehicles) != args.vehicles:
+            template = vehicles[0] if vehicles else VehicleConfig()
+            vehicles = [template.__class__(**{**template.__dict__, "start": None})
+                        for _ in range(args.vehicles)]
+    changes: dict = {"vehicles": vehicles}
+    if args.base_port is not None:
+        changes["base_port"] = args.base_port
+    if args.speed is not None:
+        changes["speed"] = args.speed
+    if args.seed is not None:
+        changes["seed"] = args.seed
+    if problems:
+        raise SitlConfigError(problems, "command line")
+    config = config.replace(**changes)
+    try:
+        config.check()
+    except SitlConfigError as exc:
+        raise SitlConfigError(exc.problems, "command line") from None
+    return config
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        config = resolve_config(args)
+        fleet = EmulatedFleet(config)
+        fleet.open()
+    except SitlError as exc:
+        print(f"sitl-emulator: {exc.message}", file=sys.stderr)
+        return exc.exit_code
+
+    def stop(signum: int, _frame: object) -> None:
+        fleet.request_stop()
+
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+    if not args.quiet:
+        for i, port in enumerate(fleet.ports()):
+            x, y, z = config.start_of(i)
+            print(f"vehicle {i}: system id {i + 1} -> udp {config.host}:{port} "
+                  f"(start ENU {x:.2f} {y:.2f} {z:.2f})", flush=True)
+        print(f"running at {config.speed:g}x real time; Ctrl-C to stop", flush=True)
+    try:
+        fleet.run()
+    finally:
+        fleet.close()
+    if not args.quiet:
+        print(f"stopped at simulation time {fleet.time:.2f} s", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
