@@ -26,6 +26,8 @@ class MeshSettings:
     path: Path = setting(doc="STL, OBJ, PLY or 3MF file, relative to the mission file")
     units: Literal["m", "cm", "mm"] = setting("m", doc="length unit of the mesh file")
     offset: Vec3 = setting((0.0, 0.0, 0.0), length=3, doc="where the mesh origin goes, ENU (m)")
+    on_floor: bool = setting(False, doc="first drop the mesh so its lowest point is at z = 0, "
+                                        "then apply offset")
 
     def _check(self, path: str) -> list[str]:
         if not self.path.is_file():

@@ -202,10 +202,10 @@ class BeamSearch:
         terminal = [t for t in beam if t.terminal]
         elapsed = time.perf_counter() - start
         if not terminal:
-            largest = max(beam, key=lambda t: -t.max_volume)
+            closest = min(beam, key=lambda t: t.max_volume)
             raise PlanningError(
                 f"no decomposition found within {s.max_cuts} cuts where every chunk fits a UAV: "
-                f"the best tree still has a {largest.max_volume:.4g} m^3 chunk and the largest "
+                f"the closest tree still has a {closest.max_volume:.4g} m^3 chunk and the largest "
                 f"material load is {self.weights.max_load:.4g} m^3; raise [search].max_cuts, "
                 "the UAVs' material_m3, or sample more normals / closer planes")
         best = min(terminal, key=lambda t: (t.h, len(t.plane_ids), sorted(t.plane_ids)))

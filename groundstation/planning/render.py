@@ -44,14 +44,13 @@ def render_chunks(plan: Plan, meshes: dict[int, trimesh.Trimesh], path: Path) ->
         face_colours = np.clip(shade[:, None] * base[None, :], 0, 1)
         ax.add_collection3d(Poly3DCollection(tris, facecolors=face_colours, edgecolors="none"))
         c = mesh.centroid
-        ax.text(c[0], c[1], hi[2] + 0.02 * (hi[2] - lo[2] + 1e-9) if chunk.seed else c[2],
-                f"C{chunk.id}", fontsize=7, ha="center")
-    span = float(np.max(hi - lo)) / 2 or 1.0
-    mid = (hi + lo) / 2
-    ax.set_xlim(mid[0] - span, mid[0] + span)
-    ax.set_ylim(mid[1] - span, mid[1] + span)
-    ax.set_zlim(max(0.0, mid[2] - span), mid[2] + span)
-    ax.set_box_aspect((1, 1, 1))
+        ax.text(c[0], c[1], c[2], f"C{chunk.id}", fontsize=7, ha="center", zorder=10,
+                bbox={"boxstyle": "round,pad=0.15", "fc": "white", "alpha": 0.7, "lw": 0})
+    size = np.maximum(hi - lo, 1e-3)
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(lo[2], hi[2])
+    ax.set_box_aspect(tuple(size / size.max()))
     ax.set_xlabel("x east (m)")
     ax.set_ylabel("y north (m)")
     ax.set_zlabel("z up (m)")
@@ -117,9 +116,11 @@ def render_tree(plan: Plan, path: Path) -> Path:
     order_text = " → ".join(f"C{c}" for c in plan.order)
     ax.text(0.5, -0.02, "P_ord: " + order_text, transform=ax.transAxes, ha="center", va="top",
             fontsize=8, wrap=True)
-    planes_text = "   ".join(
+    plane_lines = [
         f"Π{p.id}: n=({p.normal[0]:.2f}, {p.normal[1]:.2f}, {p.normal[2]:.2f}) "
-        f"p=({p.origin[0]:.2f}, {p.origin[1]:.2f}, {p.origin[2]:.2f})" for p in plan.planes)
+        f"p=({p.origin[0]:.2f}, {p.origin[1]:.2f}, {p.origin[2]:.2f})" for p in plan.planes]
+    planes_text = "\n".join("    ".join(plane_lines[i:i + 3])
+                            for i in range(0, len(plane_lines), 3))
     ax.set_title(f"BSP tree ({len(plan.planes)} planes, {len(plan.chunks)} chunks)\n"
                  + planes_text, fontsize=7)
     ax.set_xlim(-1, max(1, len(leaves)))

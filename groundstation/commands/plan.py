@@ -1,0 +1,52 @@
+"""``groundstation plan MISSION``: decompose the mission's mesh into chunks and a print order."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from ..mission import load_mission
+from ..planning import SearchProgress, plan_mission, write_plan_outputs
+
+NAME = "plan"
+HELP = "cut the mission's mesh into printable chunks (beam search) and write the plan"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("mission", help="mission TOML file")
+    parser.add_argument("--mesh", type=Path, help="plan this mesh instead of the mission's")
+    parser.add_argument("--units", choices=["m", "cm", "mm"],
+                        help="unit of the mesh file (default: the mission's [mesh].units)")
+    parser.add_argument("--out", type=Path, help="output folder (default: out/<mission name>)")
+    parser.add_argument("--seed", type=int, help="random seed of the normal sampling")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    mission = load_mission(args.mission)
+    if args.seed is not None and args.seed < 0:
+        parser_error = "--seed must be >= 0"
+        Console(stderr=True).print(f"error: {parser_error}")
+        return 2
+    out_dir = args.out or Path("out") / mission.name
+    console = Console(stderr=True)
+    with Progress(TextColumn("[bold]search[/]"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("cuts  {task.fields[info]}"), TimeElapsedColumn(),
+                  console=console, disable=args.quiet, transient=True) as bar:
+        task = bar.add_task("search", total=mission.search.max_cuts, info="")
+
+        def on_progress(p: SearchProgress) -> None:
+            info = (f"best h {p.best_h:.1f}, {p.best_chunks} chunks, "
+                    f"{p.candidates_evaluated} candidates")
+            bar.update(task, completed=p.max_iterations if p.done else p.iteration, info=info)
+
+        result = plan_mission(mission, mesh_path=args.mesh, seed=args.seed,
+                              progress=on_progress, units=args.units)
+    write_plan_outputs(result, out_dir)
+    print(result.summary())
+    print(f"  wrote {out_dir / 'plan.json'}, {len(result.plan.chunks)} chunk STLs, "
+          f"chunks.png, bsp_tree.png")
+    return 0

@@ -1,0 +1,226 @@
+"""Mission in, plan out: the planner's public entry points.
+
+``plan_mission`` loads and checks the mesh, samples the candidate planes, runs the beam search,
+rebuilds the BSP tree in the paper's order, derives P_ord and the chunk dependency graph, and
+returns everything in memory; ``write_plan_outputs`` puts it on disk (plan.json, one STL per
+chunk, chunks.png, bsp_tree.png). Nothing here prints: progress goes through a callback.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from ..errors import PlanningError
+from ..mission.schema import Mission
+from .beam_search import BeamSearch, BeamSettings, ProgressCallback, SearchResult
+from .bsp import OrderedPlane, build_bsp, in_order_chunks, order_planes_by_origin_z, relabel
+from .chunk import Chunk
+from .dependencies import CutFace, dependency_graph, respecting_order, violations
+from .heuristic import Weights
+from .mesh_io import load_mesh, to_manifold, to_trimesh
+from .plan_file import (
+    PLAN_FILE_NAME,
+    PLAN_FORMAT_VERSION,
+    Plan,
+    PlanChunk,
+    PlanPlane,
+    read_plan,
+    write_plan,
+)
+from .render import render_chunks, render_tree
+from .sampling import CandidatePlanes, plane_families, sample_normals
+
+ALGORITHM_VERSION = "beam-v1"
+CHUNK_DIR = "chunks"
+
+
+@dataclass
+class PlanResult:
+    """A plan with its chunk meshes and how it was found (all in memory)."""
+
+    plan: Plan
+    chunk_meshes: dict[int, trimesh.Trimesh]
+    mesh: trimesh.Trimesh
+    search: SearchResult
+    candidate_planes: int
+    order_repaired: bool = False
+    notes: list[str] = field(default_factory=list)
+
+    def summary(self) -> str:
+        """A few lines for the console."""
+        p = self.plan
+        volumes = [c.volume_m3 for c in p.chunks]
+        seeds = sum(c.seed for c in p.chunks)
+        s = self.search
+        lines = [
+            f"plan {p.mission_name!r}: {len(p.planes)} planes, {len(p.chunks)} chunks "
+            f"({seeds} seeds), h = {s.best.h:.2f}",
+            f"  chunk volume {min(volumes):.4f} .. {max(volumes):.4f} m^3, "
+            f"total {sum(volumes):.4f} m^3 (mesh {self.mesh.volume:.4f} m^3)",
+            f"  P_ord {' '.join(f'C{c}' for c in p.order)}",
+            f"  search {s.iterations} iterations, {s.candidates_evaluated} candidate cuts "
+            f"({self.candidate_planes} planes) in {s.wall_time_s:.2f} s",
+        ]
+        lines.extend(f"  note: {n}" for n in self.notes)
+        return "\n".join(lines)
+
+
+def resolve_mesh(mission: Mission, mesh_path: Path | str | None, units: str | None
+                 ) -> tuple[Path, str]:
+    """The mesh file and unit to plan: the mission's unless overridden."""
+    path = Path(mesh_path) if mesh_path is not None else mission.mesh.path
+    return path, units or mission.mesh.units
+
+
+def plan_settings_hash(mission: Mission, mesh_path: Path | str | None = None,
+                       seed: int | None = None, units: str | None = None) -> str:
+    """A digest of everything the plan depends on: mesh bytes and all planning settings."""
+    path, unit = resolve_mesh(mission, mesh_path, units)
+    digest = hashlib.sha256()
+    try:
+        digest.update(path.read_bytes())
+    except OSError:
+        digest.update(str(path).encode())
+    search = dataclasses.asdict(mission.search)
+    if seed is not None:
+        search["seed"] = seed
+    settings = {
+        "format": PLAN_FORMAT_VERSION, "algorithm": ALGORITHM_VERSION, "units": unit,
+        "offset": list(mission.mesh.offset), "on_floor": mission.mesh.on_floor,
+        "search": search, "phi_max": mission.phi_max,
+        "loads": sorted(u.material_m3 for u in mission.fleet.uavs),
+    }
+    digest.update(json.dumps(settings, sort_keys=True, default=str).encode())
+    return digest.hexdigest()
+
+
+def load_cached_plan(out_dir: Path | str, expected_hash: str) -> Plan | None:
+    """The plan in ``out_dir`` if it was made from the same mesh and settings, else None."""
+    path = Path(out_dir) / PLAN_FILE_NAME
+    if not path.is_file():
+        return None
+    try:
+        plan = read_plan(path)
+    except PlanningError:
+        return None
+    return plan if plan.settings_hash == expected_hash else None
+
+
+def plan_mission(mission: Mission, mesh_path: Path | str | None = None, seed: int | None = None,
+                 progress: ProgressCallback | None = None, units: str | None = None
+                 ) -> PlanResult:
+    """Decompose the mission's mesh (or ``mesh_path``) into chunks and a print order."""
+    path, unit = resolve_mesh(mission, mesh_path, units)
+    mesh = load_mesh(path, unit, mission.mesh.offset, mission.mesh.on_floor)
+    solid = to_manifold(mesh)
+    search = mission.search
+    if not mission.fleet.uavs:
+        raise PlanningError("the fleet has no UAV to print with")
+    use_seed = search.seed if seed is None else int(seed)
+    normals = sample_normals(search.normals, mission.phi_max, use_seed)
+    planes = plane_families(np.asarray(mesh.vertices), normals, search.plane_spacing)
+    if len(planes) == 0:
+        raise PlanningError(f"no candidate plane: the mesh is thinner than the plane spacing "
+                            f"{search.plane_spacing} m along every sampled normal")
+    extent = float(np.max(mesh.extents))
+    tolerance = 1e-7 * max(extent, 1.0)
+    weights = Weights(search.g_disp, search.g_part, search.g_faces,
+                      max(u.material_m3 for u in mission.fleet.uavs))
+    beam = BeamSettings(search.w_inner, search.w_outer, search.max_cuts,
+                        search.min_chunk_volume, tolerance)
+    _set_threads(search.workers)
+    result = BeamSearch(solid, planes, weights, beam, progress).run()
+    plan, meshes, repaired, notes = _assemble(mission, result, planes)
+    plan = dataclasses.replace(plan, settings_hash=plan_settings_hash(mission, path, use_seed,
+                                                                      unit))
+    return PlanResult(plan=plan, chunk_meshes=meshes, mesh=mesh, search=result,
+                      candidate_planes=len(planes), order_repaired=repaired, notes=notes)
+
+
+def _set_threads(workers: int) -> None:
+    import numba
+
+    limit = numba.config.NUMBA_NUM_THREADS
+    numba.set_num_threads(min(workers, limit) if workers > 0 else limit)
+
+
+def _assemble(mission: Mission, result: SearchResult, planes: CandidatePlanes
+              ) -> tuple[Plan, dict[int, trimesh.Trimesh], bool, list[str]]:
+    """Reorder the cuts by origin z, build the BSP tree, number chunks in P_ord, add the DAG."""
+    best = result.best
+    chunks: list[Chunk] = list(best.chunks)
+    used = list(best.plane_ids)
+    ordered = [OrderedPlane(planes.normal(j), float(planes.offsets[j]), planes.origins[j])
+               for j in used]
+    z_order = order_planes_by_origin_z(ordered)
+    tree = build_bsp([c.centroid for c in chunks], ordered, z_order)
+    leaf_order = in_order_chunks(tree)
+    chunk_id = {index: new for new, index in enumerate(leaf_order)}
+    plane_id = {index: new for new, index in enumerate(z_order)}
+    candidate_to_plane = {j: plane_id[i] for i, j in enumerate(used)}
+    faces = [CutFace(chunk_id[i], candidate_to_plane[j], c.side_of(j), c.face_triangles(j))
+             for i, c in enumerate(chunks) for j in c.plane_ids]
+    normals = {plane_id[i]: ordered[i].normal for i in range(len(ordered))}
+    depends = dependency_graph(faces, normals, len(chunks))
+    p_ord = list(range(len(chunks)))
+    notes: list[str] = []
+    broken = violations(p_ord, depends)
+    repaired = bool(broken)
+    if broken:
+        p_ord = respecting_order(p_ord, depends)
+        notes.append(f"the in-order P_ord put {len(broken)} chunk(s) before a chunk they rest on "
+                     f"({', '.join(f'C{a} before C{b}' for a, b in broken[:5])}); reordered")
+    position = {c: i for i, c in enumerate(p_ord)}
+    plan_planes = tuple(
+        PlanPlane(plane_id[i], _tuple(ordered[i].normal), _tuple(ordered[i].origin))
+        for i in sorted(range(len(ordered)), key=plane_id.__getitem__))
+    meshes: dict[int, trimesh.Trimesh] = {}
+    plan_chunks = []
+    for index, chunk in sorted(enumerate(chunks), key=lambda item: chunk_id[item[0]]):
+        cid = chunk_id[index]
+        mesh = to_trimesh(chunk.solid)
+        meshes[cid] = mesh
+        lo, hi = chunk.vertices.min(axis=0), chunk.vertices.max(axis=0)
+        plan_chunks.append(PlanChunk(
+            id=cid, mesh_path=Path(CHUNK_DIR) / f"chunk_{cid:03d}.stl", volume_m3=chunk.volume,
+            seed=chunk.seed, positive_faces=chunk.positive_faces, order=position[cid],
+            depends_on=depends[cid], bounds=(_tuple(lo), _tuple(hi))))
+    plan = Plan(mission_name=mission.name, planes=plan_planes, chunks=tuple(plan_chunks),
+                order=tuple(p_ord), tree=relabel(tree, chunk_id, plane_id))
+    return plan, meshes, repaired, notes
+
+
+def _tuple(v: np.ndarray) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def write_plan_outputs(result: PlanResult, out_dir: Path | str) -> Plan:
+    """Write plan.json, ``chunks/chunk_NNN.stl``, chunks.png and bsp_tree.png into ``out_dir``;
+    return the plan as read back (chunk paths absolute)."""
+    out_dir = Path(out_dir)
+    chunk_dir = out_dir / CHUNK_DIR
+    try:
+        chunk_dir.mkdir(parents=True, exist_ok=True)
+        for stale in chunk_dir.glob("chunk_*.stl"):
+            stale.unlink()
+        for chunk in result.plan.chunks:
+            result.chunk_meshes[chunk.id].export(out_dir / chunk.mesh_path)
+    except OSError as exc:
+        raise PlanningError(f"cannot write the plan into {out_dir}: {exc}") from None
+    write_plan(result.plan, out_dir)
+    render_chunks(result.plan, result.chunk_meshes, out_dir / "chunks.png")
+    render_tree(result.plan, out_dir / "bsp_tree.png")
+    return read_plan(out_dir)
+
+
+def phi_of(normal: tuple[float, float, float]) -> float:
+    """Polar angle of a plane normal from +z (radians)."""
+    return math.acos(max(-1.0, min(1.0, normal[2] / math.hypot(*normal))))
