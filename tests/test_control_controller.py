@@ -59,7 +59,7 @@ def test_tracks_a_square_of_position_steps_with_small_steady_error(controller):
     # on each corner before the horizon (2 s) previews the next step, the UAV sits on it
     for leg in range(1, 5):
         k = int((square.hover_time + leg * square.leg_time - 2.0) / SETTINGS.dt) - 1
-        assert np.linalg.norm(result.states[k, :3] - square.corners[leg]) < 0.02
+        assert np.linalg.norm(result.states[k, :3] - square.corners[leg]) < 5e-3
     assert np.linalg.norm(result.states[-1, :3] - square.corners[-1]) < 1e-3
     # the rate limits were actually binding during the 2 m steps
     d_att = np.abs(np.diff(result.inputs[:, 1:], axis=0))
