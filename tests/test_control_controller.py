@@ -33,7 +33,7 @@ class Hold:
 @pytest.fixture(scope="module")
 def controller():
     c = NmpcController(SETTINGS)
-    c.solver.warm_up()
+    assert c.warm_up() > 0
     return c
 
 

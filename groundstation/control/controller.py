@@ -53,6 +53,11 @@ class NmpcController:
         self.solver = solver if solver is not None else make_solver(settings, self.problem)
         self.reset()
 
+    def warm_up(self) -> float:
+        """Compile or load the solver's kernels now (seconds taken), not in the first step."""
+        warm = getattr(self.solver, "warm_up", None)
+        return float(warm()) if warm is not None else 0.0
+
     @property
     def last_input(self) -> np.ndarray:
         return self._u_last.copy()
