@@ -50,18 +50,22 @@ def _remove_chain(adj: dict[int, set[int]], chain: list[int]) -> None:
 
 
 def _prune_spurs(adj: dict[int, set[int]], xy: np.ndarray, max_len: float) -> None:
-    """Remove leaf chains shorter than ``max_len`` that hang off a junction."""
-    changed = True
-    while changed:
-        changed = False
-        for leaf in [n for n, nb in adj.items() if len(nb) == 1]:
-            if leaf not in adj or len(adj[leaf]) != 1:
-                continue
-            chain = _walk(adj, leaf, next(iter(adj[leaf])))
-            end = chain[-1]
-            if len(adj.get(end, ())) >= 3 and _chain_length(chain, xy) < max_len:
-                _remove_chain(adj, chain[:-1] + [end])
-                changed = True
+    """Remove, in one pass, the leaf chains shorter than ``max_len`` that hang off a junction.
+
+    One pass only: once both spurs of an end are gone their junction is the end of the axis,
+    which must not be eaten in turn.
+    """
+    doomed = []
+    for leaf in [n for n, nb in adj.items() if len(nb) == 1]:
+        chain = _walk(adj, leaf, next(iter(adj[leaf])))
+        if len(adj[chain[-1]]) >= 3 and _chain_length(chain, xy) < max_len:
+            doomed.append(chain)
+    for chain in doomed:
+        if all(node in adj for node in chain):
+            _remove_chain(adj, chain)
+            adj.setdefault(chain[-1], set())
+    for node in [n for n, nb in adj.items() if not nb]:
+        del adj[node]
 
 
 def _trim_ends(adj: dict[int, set[int]], xy: np.ndarray, radius: np.ndarray,
@@ -108,6 +112,34 @@ def _polylines(adj: dict[int, set[int]]) -> list[tuple[list[int], bool]]:
     return out
 
 
+def _extend_end(coords: np.ndarray, boundary: shapely.Geometry, reach: float) -> np.ndarray:
+    end = coords[-1]
+    back = coords[0]
+    for p in coords[-2::-1]:
+        back = p
+        if float(np.linalg.norm(end - p)) >= reach:
+            break
+    direction = end - back
+    norm = float(np.linalg.norm(direction))
+    if norm == 0.0:
+        return coords
+    ray = LineString([end, end + direction / norm * 2.0 * reach])
+    hit = ray.intersection(boundary)
+    if hit.is_empty:
+        return coords
+    pts = np.asarray(shapely.get_coordinates(hit))[:, :2]
+    nearest = pts[np.argmin(np.linalg.norm(pts - end, axis=1))]
+    return np.vstack([coords, nearest])
+
+
+def _extend_to_outline(coords: np.ndarray, poly: Polygon, bead_width: float) -> np.ndarray:
+    """Run both open ends on to the outline, so the bead lays the band's whole area
+    (volume = length x width) and meets the bead of the neighbouring chunk across a cut."""
+    boundary = poly.boundary
+    coords = _extend_end(coords, boundary, 0.5 * bead_width)
+    return _extend_end(coords[::-1], boundary, 0.5 * bead_width)[::-1]
+
+
 def centrelines(poly: Polygon, bead_width: float, min_width_fraction: float = 0.5
                 ) -> list[tuple[np.ndarray, bool]]:
     """Centre lines of a thin polygon as ``(points (k, 2), closed)`` pairs.
@@ -134,12 +166,13 @@ def centrelines(poly: Polygon, bead_width: float, min_width_fraction: float = 0.
         if a != b:
             adj[int(a)].add(int(b))
             adj[int(b)].add(int(a))
-    _prune_spurs(adj, verts, max_len=1.5 * bead_width)
+    _prune_spurs(adj, verts, max_len=0.8 * bead_width)
     _trim_ends(adj, verts, radius, reach=1.5 * bead_width)
-    _prune_spurs(adj, verts, max_len=0.5 * bead_width)
     result = []
     for chain, closed in _polylines(adj):
         coords = verts[chain]
+        if not closed:
+            coords = _extend_to_outline(coords, poly, bead_width)
         length = float(np.linalg.norm(np.diff(coords, axis=0), axis=1).sum())
         if length < 0.5 * bead_width and not closed:
             continue
