@@ -47,7 +47,7 @@ def main(seconds_of_flight: float = 60.0, uavs: int = 2) -> dict:
         read_s = time.perf_counter() - r0
     assert len(contents.messages) == count
     return {
-        "benchmark": "logging",
+        "benchmark": "recording",
         "messages": count,
         "write_messages_per_s": round(count / elapsed),
         "write_us_per_message": round(1e6 * elapsed / count, 2),
