@@ -83,6 +83,7 @@ class Autopilot:
         self.mode = FlightMode.HOLD
         self.armed = False
         self.outbox: deque[tuple[Severity, str]] = deque(maxlen=64)
+        self.log: deque[tuple[float, Severity, str]] = deque(maxlen=512)  # (sim time, ...)
         self.heartbeat_due = False
         self.controller = PositionController()
         self.target: PositionTarget | None = None
@@ -103,7 +104,9 @@ class Autopilot:
 
     # --- messages --------------------------------------------------------------------------
     def say(self, severity: Severity, text: str) -> None:
+        """Queue a STATUSTEXT and keep it, stamped with simulation time, in the log."""
         self.outbox.append((severity, text[:50]))
+        self.log.append((self.now, severity, text))
 
     def _set_mode(self, mode: FlightMode) -> None:
         if mode is not self.mode:

@@ -252,8 +252,8 @@ class VehicleEndpoint:
                 self.odometry_enabled = False
             else:
                 self.odometry_enabled = True
-                mocap.period = (1.0 / mocap.config.rate if interval_us == 0
-                                else max(1e-3, interval_us * 1e-6))
+                mocap.set_period(1.0 / mocap.config.rate if interval_us == 0
+                                 else max(1e-3, interval_us * 1e-6))
             return Result.ACCEPTED
         if msg_id not in self.intervals or not math.isfinite(interval_us):
             return Result.UNSUPPORTED

@@ -34,7 +34,8 @@ class Mocap:
         self.config = config
         self.rng = rng
         self.period = 1.0 / config.rate
-        self.next_capture = 0.0
+        self.tick = 1
+        self.next_capture = self.period
         self.queue: deque[tuple[float, MocapSample]] = deque()
         self.in_dropout = False
         samples_per_burst = max(1.0, config.dropout_duration * config.rate)
@@ -49,9 +50,9 @@ class Mocap:
         """Capture a sample if one is due at simulation time ``now``."""
         if now + 1e-9 < self.next_capture:
             return
-        self.next_capture += self.period
-        if self.next_capture < now:  # a long pause (e.g. set-up): resynchronise
-            self.next_capture = now + self.period
+        # captures sit on an exact grid of the period (no drift from adding floats)
+        self.tick = max(self.tick + 1, int(now / self.period + 1e-6) + 1)
+        self.next_capture = self.tick * self.period
         self.captured += 1
         rng = self.rng
         if self.in_dropout:
@@ -80,6 +81,11 @@ class Mocap:
                    rates[2] + g(0.0, sr)) if sr > 0 else rates,
         )
         self.queue.append((now + c.latency, sample))
+
+    def set_period(self, period: float) -> None:
+        """Change the capture rate (SET_MESSAGE_INTERVAL on ODOMETRY), keeping the grid exact."""
+        self.tick = int(self.next_capture / period)
+        self.period = period
 
     def due(self, now: float) -> list[MocapSample]:
         """Samples whose latency has elapsed by ``now``, oldest first."""

@@ -82,11 +82,11 @@ def heartbeat(v: EmulatedVehicle) -> mavlink.MAVLink_message:
 
 
 def _ms(v: EmulatedVehicle) -> int:
-    return int(v.time * 1000.0) & 0xFFFFFFFF
+    return round(v.time * 1000.0) & 0xFFFFFFFF
 
 
 def _us(t: float) -> int:
-    return int(t * 1e6)
+    return round(t * 1e6)
 
 
 def sys_status(v: EmulatedVehicle) -> mavlink.MAVLink_message:
