@@ -1,5 +1,7 @@
 """Regenerate the bundled meshes deterministically: ``python missions/meshes/generate.py``.
 
+The benchmark's 50k-triangle dome is generated on the fly (``dome_shell``) rather than shipped.
+
 The paper's structure is a 2 m x 2 m x 0.5 m hollow rectangle with 0.1 m walls, standing on the
 floor (z = 0) and centred on the origin of the ENU world frame.
 """
@@ -28,6 +30,13 @@ def ring(outer_radius: float, wall: float, height: float, segments: int = 48) ->
     outer = m3d.Manifold.cylinder(height, outer_radius, outer_radius, segments)
     inner = m3d.Manifold.cylinder(height * 3, outer_radius - wall, outer_radius - wall, segments)
     return _to_trimesh(outer - inner.translate([0.0, 0.0, -height]))
+
+
+def dome_shell(radius: float, wall: float, segments: int = 320) -> trimesh.Trimesh:
+    """A hemispherical shell on the floor; 320 segments give about 52k triangles (benchmark)."""
+    outer = m3d.Manifold.sphere(radius, segments)
+    inner = m3d.Manifold.sphere(radius - wall, segments)
+    return _to_trimesh((outer - inner).trim_by_plane([0.0, 0.0, 1.0], 0.0))
 
 
 def _to_trimesh(solid: m3d.Manifold) -> trimesh.Trimesh:

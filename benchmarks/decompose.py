@@ -1,0 +1,100 @@
+"""Benchmark of the mesh decomposition planner: ``python benchmarks/decompose.py``.
+
+Plans the paper mission (hollow rectangle, 64 normals, planes every 0.05 m, W = 4/4) and a
+generated hemispherical dome shell of about 52k triangles with the same search settings, and
+prints one JSON line at the end: wall times, candidate cuts evaluated per second (only cuts that
+meet at least one chunk are counted) and the process's peak resident memory.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "missions" / "meshes"))
+
+from generate import dome_shell  # noqa: E402
+
+from groundstation.mission import load_mission  # noqa: E402
+from groundstation.planning import plan_mission  # noqa: E402
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's cache) the cut kernel so it is not timed as planning."""
+    import numpy as np
+
+    from groundstation.planning.chunk import ScoreWeights, make_chunk
+    from groundstation.planning.mesh_io import to_manifold
+    from groundstation.planning.sampling import plane_families, sample_normals
+
+    start = time.perf_counter()
+    mesh = dome_shell(1.0, 0.1, 16)
+    planes = plane_families(mesh.vertices, sample_normals(2, 0.5, 0), 0.2)
+    make_chunk(to_manifold(mesh), planes, (), (), 1e-9).stats(planes, ScoreWeights(1, 1, 1e-9))
+    np.zeros(1)
+    return time.perf_counter() - start
+
+
+def run(mission, mesh_path=None) -> dict:
+    start = time.perf_counter()
+    result = plan_mission(mission, mesh_path=mesh_path)
+    wall = time.perf_counter() - start
+    s = result.search
+    return {
+        "wall_s": round(wall, 3),
+        "search_s": round(s.wall_time_s, 3),
+        "candidates": s.candidates_evaluated,
+        "candidates_per_s": round(s.candidates_evaluated / max(s.wall_time_s, 1e-9)),
+        "candidate_planes": result.candidate_planes,
+        "iterations": s.iterations,
+        "chunks_scored": s.chunks_evaluated,
+        "triangles": int(len(result.mesh.faces)),
+        "planes": len(result.plan.planes),
+        "chunks": len(result.plan.chunks),
+        "seeds": sum(c.seed for c in result.plan.chunks),
+    }
+
+
+def main() -> None:
+    compile_s = warm_up()
+    paper = load_mission(ROOT / "missions" / "paper_rectangle.toml")
+    paper_figures = run(paper)
+    print("paper mission:", paper_figures, flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        dome = dome_shell(1.0, 0.1, 320)
+        dome_path = Path(tmp) / "dome.stl"
+        dome.export(dome_path)
+        # Same search; loads scaled with the volume so the fleet asks for as many chunks.
+        scale = float(dome.volume) / 0.38
+        fleet = dataclasses.replace(paper.fleet, uavs=[
+            dataclasses.replace(u, material_m3=u.material_m3 * scale) for u in paper.fleet.uavs])
+        dome_mission = dataclasses.replace(paper, name="dome_shell", fleet=fleet)
+        dome_figures = run(dome_mission, dome_path)
+        print("dome shell:", dome_figures, flush=True)
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    print(json.dumps({
+        "benchmark": "decompose",
+        "kernel_compile_or_cache_load_s": round(compile_s, 3),
+        "paper_wall_s": paper_figures["wall_s"],
+        "paper_candidates_per_s": paper_figures["candidates_per_s"],
+        "paper_candidates": paper_figures["candidates"],
+        "paper_planes": paper_figures["planes"],
+        "paper_chunks": paper_figures["chunks"],
+        "dome_triangles": dome_figures["triangles"],
+        "dome_wall_s": dome_figures["wall_s"],
+        "dome_candidates_per_s": dome_figures["candidates_per_s"],
+        "dome_planes": dome_figures["planes"],
+        "dome_chunks": dome_figures["chunks"],
+        "peak_rss_mb": round(peak_mb, 1),
+    }))
+
+
+if __name__ == "__main__":
+    main()
