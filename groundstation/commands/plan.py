@@ -21,16 +21,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--units", choices=["m", "cm", "mm"],
                         help="unit of the mesh file (default: the mission's [mesh].units)")
     parser.add_argument("--out", type=Path, help="output folder (default: out/<mission name>)")
-    parser.add_argument("--seed", type=int, help="random seed of the normal sampling")
+    parser.add_argument("--seed", type=_seed, help="random seed of the normal sampling")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError("must be >= 0")
+    return value
 
 
 def run(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
-    if args.seed is not None and args.seed < 0:
-        parser_error = "--seed must be >= 0"
-        Console(stderr=True).print(f"error: {parser_error}")
-        return 2
     out_dir = args.out or Path("out") / mission.name
     console = Console(stderr=True)
     with Progress(TextColumn("[bold]search[/]"), BarColumn(), MofNCompleteColumn(),
