@@ -13,7 +13,7 @@ import trimesh
 from ..errors import SlicingError
 from ..mission.schema import SlicerSettings
 from .gcode_writer import LayerBeads, WriterSettings, write_gcode
-from .layer_grid import layer_mid_z, layer_top_z, layers_in_range
+from .layer_grid import layer_top_z, layers_in_range, section_z
 from .layer_paths import LayerPathSettings, layer_bead_paths
 from .path_order import order_paths
 from .sections import section_at, to_manifold
@@ -43,7 +43,7 @@ def slice_layers(mesh: trimesh.Trimesh, s: SlicerSettings, name: str = "chunk"
     layers: list[LayerBeads] = []
     here: np.ndarray | None = None
     for k in layers_in_range(z_min, z_max, s.layer_height):
-        region = section_at(solid, layer_mid_z(k, s.layer_height))
+        region = section_at(solid, section_z(k, s.layer_height, z_min, z_max))
         beads = order_paths(layer_bead_paths(region, geometry, k), here)
         if not beads:
             continue

@@ -178,8 +178,7 @@ def _linear_move(state: _State, params: dict[str, float], line: int) -> None:
         state.retractions += 1
     if moves:
         _add_segment(state, state.pos, target, de, line)
-    if state.e_absolute and "E" in params:
-        state.e = params["E"] * state.unit
+    state.e += de
     state.pos = target
 
 
@@ -231,8 +230,7 @@ def _arc_move(state: _State, params: dict[str, float], clockwise: bool, line: Gc
             point[b_i] = centre[1] + r0 * math.sin(angle)
         _add_segment(state, previous, point, de / n, line.number)
         previous = point
-    if state.e_absolute and "E" in params:
-        state.e = params["E"] * state.unit
+    state.e += de
     state.pos = target
 
 

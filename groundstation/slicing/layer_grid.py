@@ -16,10 +16,21 @@ _EPS = 1e-9
 
 
 def layers_in_range(z_min: float, z_max: float, layer_height: float) -> range:
-    """Indices of the layers whose mid-plane lies strictly inside ``(z_min, z_max)``."""
-    first = math.floor((z_min + _EPS) / layer_height - 0.5) + 1
+    """Indices of the layers whose mid-plane lies in ``[z_min, z_max)``.
+
+    Half-open, so that two chunks stacked on a horizontal cut exactly at a mid-plane neither
+    both skip nor both print that layer: the upper one prints it.
+    """
+    first = math.ceil((z_min - _EPS) / layer_height - 0.5)
     last = math.ceil((z_max - _EPS) / layer_height - 0.5) - 1
     return range(max(first, 0), last + 1)
+
+
+def section_z(k: int, layer_height: float, z_min: float, z_max: float) -> float:
+    """Where to cut layer ``k`` of a chunk: its mid-plane, nudged inside when it lies on the
+    chunk's bottom face (a cut through a face is degenerate)."""
+    nudge = 1e-6 * max(layer_height, 1e-3)
+    return min(max(layer_mid_z(k, layer_height), z_min + nudge), z_max - nudge)
 
 
 def layer_mid_z(k: int, layer_height: float) -> float:
