@@ -43,6 +43,7 @@ def run(args: argparse.Namespace) -> int:
     for s in slices.slices:
         for warning in s.toolpath.warnings:
             print(f"  chunk {s.chunk_id}: warning: {warning}")
-    print(f"wrote G-code, UAV paths (.npz, .csv) and pictures per chunk to {out_dir}; "
+    pictures = "" if args.no_pictures else " and pictures"
+    print(f"wrote G-code, UAV paths (.npz, .csv){pictures} per chunk to {out_dir}; "
           f"summary {summary}")
     return 0

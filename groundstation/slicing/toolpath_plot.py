@@ -21,12 +21,14 @@ def plot_toolpath(toolpath: Toolpath, path: TimedPath | None, out: Path | str,
     out = Path(out)
     fig = plt.figure(figsize=(7, 6), dpi=110)
     ax = fig.add_subplot(projection="3d")
-    segs = np.stack([toolpath.start, toolpath.end], axis=1)
-    ext = toolpath.extrude
+    first = int(np.argmax(toolpath.extrude)) if toolpath.extrude.any() else 0
+    # Skip the travel from the machine origin that precedes the first bead.
+    segs = np.stack([toolpath.start, toolpath.end], axis=1)[first:]
+    ext = toolpath.extrude[first:]
     if (~ext).any():
         ax.add_collection3d(Line3DCollection(segs[~ext], colors="0.7", linewidths=0.4))
     if ext.any():
-        layers = toolpath.layer[ext].astype(float)
+        layers = toolpath.layer[first:][ext].astype(float)
         span = max(float(np.ptp(layers)), 1.0)
         colours = plt.cm.viridis((layers - layers.min()) / span)
         ax.add_collection3d(Line3DCollection(segs[ext], colors=colours, linewidths=1.4))
