@@ -7,6 +7,7 @@ so a front end never reaches into links, pilots or the allocator.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 
 @dataclass
@@ -27,6 +28,7 @@ class UavView:
     tracking_error: float = float("nan")
     solve_time_ms: float = float("nan")
     position: tuple[float, float, float] | None = None
+    reference: tuple[float, float, float] | None = None  # body reference now (console plots)
     paused: bool = False
 
 
@@ -53,6 +55,8 @@ class RunState:
     chunks: dict[int, ChunkView] = field(default_factory=dict)
     events: list[tuple[float, str, str]] = field(default_factory=list)  # (t, level, text)
     markers: int = 0
+    # marker centres so far, batches of (uav, (k, 3) array): the console's deposition view
+    deposits: list[tuple[str, Any]] = field(default_factory=list)
     error: str = ""
 
     def add_event(self, t: float, level: str, text: str) -> None:

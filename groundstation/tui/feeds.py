@@ -1,0 +1,333 @@
+"""Where the console's picture comes from: a live run, or a log played back.
+
+Both feeds hand the console the same things (a :class:`RunState`, the preflight checks, the
+plan's BSP tree and chunk meshes, reference-vs-measured history per UAV), so every view works the
+same on a live print and on a replay. Commands go to the live run's runner; a replay has
+playback controls instead. No Textual here: the app owns the screen, the feeds own the data.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import UserError
+from ..fleet.run_state import ChunkView, RunState
+from ..recording.replay import ReplayModel, preflight_from_events
+
+HISTORY_SECONDS = 30.0
+SPEEDS = (0.25, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0)
+
+
+@dataclass
+class History:
+    """Reference and measured body positions of one UAV over the recent past."""
+
+    t: np.ndarray
+    reference: np.ndarray  # (n, 3)
+    measured: np.ndarray  # (n, 3)
+
+
+class CommandRefused(UserError):
+    """An operator command cannot be carried out now (shown in the console, not raised)."""
+
+
+class Feed:
+    """What every feed offers; see the module docstring."""
+
+    is_replay = False
+    title = ""
+
+    def state(self) -> RunState:
+        raise NotImplementedError
+
+    def preflight(self) -> dict[str, list[tuple[str, bool, str]]]:
+        return preflight_from_events(self.state().events)
+
+    def plan_tree(self) -> dict | None:
+        return None
+
+    def chunk_meshes(self) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        return {}
+
+    def history(self, uav: str, seconds: float = HISTORY_SECONDS) -> History:
+        raise NotImplementedError
+
+    def tick(self, wall_dt: float) -> None:
+        """Called at every redraw with the wall time since the last one."""
+
+    def events(self) -> list[tuple[float, str, str]]:
+        """(t, level, text) of the run so far, oldest first."""
+        return self.state().events
+
+
+# -- replay --------------------------------------------------------------------------------------
+class ReplayFeed(Feed):
+    """A recorded run, played at 0.25x to 20x, paused, or seeked (by time or to chunk starts)."""
+
+    is_replay = True
+
+    def __init__(self, model: ReplayModel, start: float | None = None, speed: float = 1.0) -> None:
+        self.model = model
+        self.t = model.clamp(model.t_start if start is None else start)
+        self.playing = False
+        self.speed = self._nearest_speed(speed)
+        self.title = f"REPLAY {model.path.name}"
+        self._cache_t: float | None = None
+        self._cache: RunState | None = None
+
+    @staticmethod
+    def _nearest_speed(speed: float) -> float:
+        return min(SPEEDS, key=lambda s: abs(np.log(s) - np.log(max(speed, 1e-3))))
+
+    # playback
+    def tick(self, wall_dt: float) -> None:
+        if self.playing:
+            self.t = self.model.clamp(self.t + wall_dt * self.speed)
+            if self.t >= self.model.t_end:
+                self.playing = False
+
+    def toggle_play(self) -> bool:
+        if not self.playing and self.t >= self.model.t_end:
+            self.t = self.model.t_start
+        self.playing = not self.playing
+        return self.playing
+
+    def faster(self) -> float:
+        i = SPEEDS.index(self.speed)
+        self.speed = SPEEDS[min(i + 1, len(SPEEDS) - 1)]
+        return self.speed
+
+    def slower(self) -> float:
+        i = SPEEDS.index(self.speed)
+        self.speed = SPEEDS[max(i - 1, 0)]
+        return self.speed
+
+    def seek(self, t: float) -> float:
+        self.t = self.model.clamp(t)
+        return self.t
+
+    def seek_by(self, dt: float) -> float:
+        return self.seek(self.t + dt)
+
+    def next_chunk(self) -> float | None:
+        t = self.model.next_chunk_start(self.t)
+        return None if t is None else self.seek(t)
+
+    def previous_chunk(self) -> float | None:
+        t = self.model.previous_chunk_start(self.t)
+        return None if t is None else self.seek(t)
+
+    # data
+    def state(self) -> RunState:
+        if self._cache_t != self.t or self._cache is None:
+            self._cache = self.model.state_at(self.t)
+            self._cache_t = self.t
+        return self._cache
+
+    def preflight(self) -> dict[str, list[tuple[str, bool, str]]]:
+        return self.model.preflight_at(self.t)
+
+    def plan_tree(self) -> dict | None:
+        return self.model.plan_tree
+
+    def chunk_meshes(self) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        return self.model.chunk_meshes
+
+    def history(self, uav: str, seconds: float = HISTORY_SECONDS) -> History:
+        w = self.model.window(uav, self.t - seconds, self.t)
+        return History(w.t, w.reference, w.measured)
+
+
+# -- live ----------------------------------------------------------------------------------------
+class LiveFeed(Feed):
+    """A run of the mission through a session (``groundstation.session.RunSession``).
+
+    ``session_factory(on_phase)`` builds the session; ``plan_factory()`` (optional) plans and
+    slices ahead of the start so the operator can inspect the plan first. Commands are refused
+    with a reason (never raised to the screen) when there is no runner yet.
+    """
+
+    def __init__(self, title: str, session_factory: Callable[[Callable[[str], None]], object],
+                 plan_factory: Callable[[], object] | None = None) -> None:
+        self.title = f"LIVE {title}"
+        self._session_factory = session_factory
+        self._plan_factory = plan_factory
+        self.session: object | None = None
+        self._idle = RunState(phase="idle")
+        self._plan: object | None = None
+        self._meshes: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._history: dict[str, deque] = {}
+        self.summary: dict | None = None
+        self.running = False
+
+    # the run
+    def _phase(self, message: str) -> None:
+        self._idle.phase = message.split(":")[0].split(" (")[0]
+        self._idle.add_event(self._idle.vehicle_time, "info", message)
+
+    async def plan(self) -> None:
+        """Plan and slice (cached plans are reused) so the plan view fills before the start."""
+        if self._plan_factory is None:
+            raise CommandRefused("this console cannot plan ahead; start the run")
+        self._idle.phase = "planning"
+        loop = asyncio.get_running_loop()
+        prepared = await loop.run_in_executor(None, self._plan_factory)
+        self._set_plan(getattr(prepared, "plan", prepared))
+        self._idle.phase = "planned"
+
+    async def run(self) -> dict | None:
+        """Run the whole session (plan, slice, emulator, flight); returns its summary."""
+        if self.running:
+            raise CommandRefused("the run is already going")
+        self.running = True
+        self.session = self._session_factory(self._phase)
+        try:
+            self.summary = await self.session.run()
+        except UserError as exc:
+            self._idle.error = exc.message
+            self._idle.add_event(self.state().vehicle_time, "error", exc.message)
+            st = self._runner_state()
+            if st is not None:
+                st.error = exc.message
+                st.add_event(st.vehicle_time, "error", exc.message)
+        finally:
+            self.running = False
+        return self.summary
+
+    def _set_plan(self, plan: object) -> None:
+        if plan is None or plan is self._plan:
+            return
+        self._plan = plan
+        self._meshes = load_chunk_meshes(plan)
+        for c in plan.chunks:
+            self._idle.chunks.setdefault(c.id, ChunkView(c.id, c.order, c.volume_m3, c.seed,
+                                                         tuple(c.depends_on)))
+
+    def _runner(self) -> object | None:
+        return getattr(self.session, "runner", None) if self.session is not None else None
+
+    def _runner_state(self) -> RunState | None:
+        runner = self._runner()
+        return getattr(runner, "state", None) if runner is not None else None
+
+    # data
+    def state(self) -> RunState:
+        prepared = getattr(self.session, "prepared", None) if self.session is not None else None
+        if prepared is not None:
+            self._set_plan(prepared.plan)
+        st = self._runner_state()
+        return self._idle if st is None else st
+
+    def events(self) -> list[tuple[float, str, str]]:
+        st = self._runner_state()
+        return self._idle.events + (st.events if st is not None else [])
+
+    def plan_tree(self) -> dict | None:
+        return getattr(self._plan, "tree", None)
+
+    def chunk_meshes(self) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        return self._meshes
+
+    def tick(self, wall_dt: float) -> None:
+        st = self._runner_state()
+        if st is None:
+            return
+        for name, u in st.uavs.items():
+            if u.position is None:
+                continue
+            buf = self._history.setdefault(name, deque(maxlen=4000))
+            if buf and buf[-1][0] >= st.vehicle_time:
+                continue
+            ref = u.reference if u.reference is not None else (np.nan,) * 3
+            buf.append((st.vehicle_time, u.position, ref))
+
+    def history(self, uav: str, seconds: float = HISTORY_SECONDS) -> History:
+        since = self.state().vehicle_time - seconds
+        rows = [r for r in self._history.get(uav, ()) if r[0] >= since]
+        if not rows:
+            return History(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
+        t = np.array([r[0] for r in rows])
+        return History(t, np.array([r[2] for r in rows], float),
+                       np.array([r[1] for r in rows], float))
+
+    # commands
+    def _need_runner(self) -> object:
+        runner = self._runner()
+        if runner is None or not getattr(runner, "uavs", None):
+            raise CommandRefused("no vehicles connected yet")
+        return runner
+
+    def _need_uav(self, name: str) -> object:
+        runner = self._need_runner()
+        if name not in runner.uavs:
+            raise CommandRefused(f"no UAV named {name}")
+        return runner
+
+    def pause(self, name: str) -> str:
+        self._need_uav(name).pause(name)
+        return f"{name}: paused (finishes its chunk, takes no new one)"
+
+    def resume(self, name: str) -> str:
+        self._need_uav(name).resume(name)
+        return f"{name}: resumed"
+
+    def pause_all(self) -> str:
+        runner = self._need_runner()
+        for name in runner.uavs:
+            runner.pause(name)
+        return "all UAVs paused"
+
+    def resume_all(self) -> str:
+        runner = self._need_runner()
+        for name in runner.uavs:
+            runner.resume(name)
+        return "all UAVs resumed"
+
+    def return_to_base(self, name: str) -> str:
+        self._need_uav(name).return_to_base(name)
+        return f"{name}: returning to base at the end of its layer"
+
+    def return_all(self) -> str:
+        runner = self._need_runner()
+        for name in runner.uavs:
+            runner.return_to_base(name)
+        return "all UAVs return to base"
+
+    def land(self) -> str:
+        if self.session is None:
+            raise CommandRefused("nothing is flying")
+        self.session.request_stop("operator: land")
+        return "stopping the print: extruders off, every UAV home and landed"
+
+    def emergency_stop(self) -> str:
+        runner = self._need_runner()
+        stop = getattr(runner, "emergency_stop", None)
+        if stop is None:
+            raise CommandRefused("this runner has no emergency stop; use land")
+        stop()
+        return "EMERGENCY STOP: extruders off, every vehicle lands where it is"
+
+    def vehicles(self) -> list[str]:
+        return list(self.state().uavs)
+
+
+def load_chunk_meshes(plan: object) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """Vertices and faces of every chunk of a plan, read from its STL files (missing: skipped)."""
+    import trimesh
+
+    out = {}
+    for c in getattr(plan, "chunks", ()):
+        path = Path(c.mesh_path)
+        if not path.is_file():
+            continue
+        with contextlib.suppress(ValueError, OSError):
+            mesh = trimesh.load(path, force="mesh")
+            out[c.id] = (np.asarray(mesh.vertices, float), np.asarray(mesh.faces, int))
+    return out
