@@ -95,7 +95,7 @@ class FleetConfig:
     seed: int = _opt(0, ge=0, doc="random seed of noise, wind and dropouts")
     base_port: int = _opt(14540, ge=1024, le=65535, doc="UDP port of vehicle 0")
     host: str = _opt("127.0.0.1", doc="address the ground station listens on")
-    physics_rate: float = _opt(500.0, ge=250, le=5000, doc="plant integration rate (Hz)")
+    physics_rate: float = _opt(250.0, ge=250, le=5000, doc="plant integration rate (Hz)")
     mocap: MocapConfig = _opt(default_factory=MocapConfig, doc="[mocap] table")
     disturbances: DisturbanceConfig = _opt(default_factory=DisturbanceConfig,
                                            doc="[disturbances] table")
@@ -108,8 +108,12 @@ class FleetConfig:
         return start
 
     def check(self) -> None:
-        """Validate a programmatically built config the same way a file is validated."""
-        config_from_dict(config_to_dict(self))
+        """Validate a programmatically built config the same way a file is validated.
+
+        ``speed = math.inf`` (free running, for benchmarks) is allowed here but not in files.
+        """
+        plain = self if math.isfinite(self.speed) else dataclasses.replace(self, speed=1.0)
+        config_from_dict(config_to_dict(plain))
 
     def replace(self, **changes: Any) -> FleetConfig:
         return dataclasses.replace(self, **changes)

@@ -27,6 +27,7 @@ ATTITUDE_IGNORE = 128  # SET_ATTITUDE_TARGET type_mask bits
 THRUST_IGNORE = 64
 RATES_IGNORE = 7
 MAX_DATAGRAMS_PER_POLL = 256
+FTP_NAK, FTP_ERROR_UNKNOWN_COMMAND = 129, 7
 
 M = mavlink  # shorthand
 
@@ -334,6 +335,23 @@ class VehicleEndpoint:
             self.send(M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(),
                                                       0, getattr(msg, "mission_type", 0)))
 
+    def _on_ftp(self, msg: Any) -> None:
+        """No file system here: answer every MAVLink-FTP request with a NAK at once, so that
+        clients (MAVProxy's parameter download) fall back to the plain protocols quickly."""
+        if not self._for_me(msg, exact=True):
+            return
+        request = bytes(msg.payload)
+        seq = (request[0] | request[1] << 8) + 1
+        reply = bytearray(251)
+        reply[0], reply[1] = seq & 0xFF, (seq >> 8) & 0xFF
+        reply[2] = request[2]  # session
+        reply[3] = FTP_NAK
+        reply[4] = 1  # one byte of data: the error code
+        reply[5] = request[3]  # the opcode being refused
+        reply[12] = FTP_ERROR_UNKNOWN_COMMAND
+        self.send(M.MAVLink_file_transfer_protocol_message(
+            0, msg.get_srcSystem(), msg.get_srcComponent(), list(reply)))
+
     def _on_timesync(self, msg: Any) -> None:
         if msg.tc1 == 0:
             self.send(M.MAVLink_timesync_message(int(self.vehicle.time * 1e9), msg.ts1))
@@ -367,6 +385,7 @@ _HANDLERS = {
     "PARAM_SET": VehicleEndpoint._on_param_set,
     "MISSION_REQUEST_LIST": VehicleEndpoint._on_mission_request_list,
     "TIMESYNC": VehicleEndpoint._on_timesync,
+    "FILE_TRANSFER_PROTOCOL": VehicleEndpoint._on_ftp,
     "PING": VehicleEndpoint._on_ping,
 }
 

@@ -27,6 +27,24 @@ class MocapSample:
     rates: Vec  # body FLU
 
 
+Pose = tuple[Vec, Quat, Vec, Vec]  # position, attitude, velocity, rates
+
+
+def _lerp(a: Vec, b: Vec, s: float) -> Vec:
+    return (a[0] + (b[0] - a[0]) * s, a[1] + (b[1] - a[1]) * s, a[2] + (b[2] - a[2]) * s)
+
+
+def _interpolate(before: Pose, after: Pose, s: float) -> Pose:
+    if s >= 1.0:
+        return after
+    q0, q1 = before[1], after[1]
+    if q0[0] * q1[0] + q0[1] * q1[1] + q0[2] * q1[2] + q0[3] * q1[3] < 0.0:
+        q1 = (-q1[0], -q1[1], -q1[2], -q1[3])
+    q = normalize(tuple(q0[i] + (q1[i] - q0[i]) * s for i in range(4)))
+    return (_lerp(before[0], after[0], s), q, _lerp(before[2], after[2], s),
+            _lerp(before[3], after[3], s))
+
+
 class Mocap:
     """Produces samples at ``config.rate``; :meth:`due` hands out the ones whose latency passed."""
 
@@ -45,14 +63,22 @@ class Mocap:
         self.captured = 0
         self.dropped = 0
 
-    def observe(self, now: float, position: Vec, attitude: Quat, velocity: Vec,
-                rates: Vec) -> None:
-        """Capture a sample if one is due at simulation time ``now``."""
-        if now + 1e-9 < self.next_capture:
-            return
-        # captures sit on an exact grid of the period (no drift from adding floats)
-        self.tick = max(self.tick + 1, int(now / self.period + 1e-6) + 1)
-        self.next_capture = self.tick * self.period
+    def observe(self, t0: float, before: Pose, t1: float, after: Pose) -> None:
+        """Capture every sample due in (t0, t1], the truth interpolated to its exact time.
+
+        ``before`` and ``after`` are (position, attitude, velocity, rates) at t0 and t1, so the
+        capture grid is exact whatever the physics rate is.
+        """
+        while self.next_capture <= t1 + 1e-9:
+            tc = self.next_capture
+            self.tick += 1
+            self.next_capture = self.tick * self.period
+            a = (tc - t0) / (t1 - t0) if t1 > t0 else 1.0
+            a = min(1.0, max(0.0, a))
+            self._capture(tc, *_interpolate(before, after, a))
+
+    def _capture(self, now: float, position: Vec, attitude: Quat, velocity: Vec,
+                 rates: Vec) -> None:
         self.captured += 1
         rng = self.rng
         if self.in_dropout:

@@ -69,12 +69,14 @@ class EmulatedVehicle:
         ap.update(now, dt)
         wind = self.wind.step(dt)
         plant = self.plant
+        before = (plant.position, plant.attitude, plant.velocity, plant.rates)
         plant.step(dt, ap.thrust_sp, ap.attitude_sp, ap.rate_sp, ap.armed, wind,
                    self.battery.thrust_factor, self.extruder.material_mass)
         self.battery.step(plant.motor_power, dt)
         if self.extruder.step(dt):
             ap.say(Severity.WARNING, "Extruder: material exhausted, switched off")
-        self.mocap.observe(now, plant.position, plant.attitude, plant.velocity, plant.rates)
+        self.mocap.observe(now - dt, before, now,
+                           (plant.position, plant.attitude, plant.velocity, plant.rates))
 
     def set_extruder(self, on: bool) -> bool:
         ok = self.extruder.switch(on)
