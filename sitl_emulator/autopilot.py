@@ -193,6 +193,9 @@ class Autopilot:
         return Result.ACCEPTED
 
     def return_home(self) -> Result:
+        if self.landed:
+            self.say(Severity.CRITICAL, "Return denied: landed")
+            return Result.DENIED
         self._set_mode(FlightMode.RETURN)
         self.failsafe_since = None
         return Result.ACCEPTED

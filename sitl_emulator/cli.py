@@ -7,7 +7,7 @@ import signal
 import sys
 from collections.abc import Sequence
 
-from .config import FleetConfig, VehicleConfig, load_config
+from .config import FleetConfig, config_from_dict, config_to_dict, load_config
 from .errors import SitlConfigError, SitlError
 from .fleet import EmulatedFleet
 
@@ -29,34 +29,33 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def resolve_config(args: argparse.Namespace) -> FleetConfig:
-    """The config file (or the defaults) with the command-line overrides applied, validated."""
+    """The config file (or the defaults) with the command-line overrides applied, validated.
+
+    Every problem, from the file or the command line, is reported at once.
+    """
     config = load_config(args.config) if args.config else FleetConfig()
+    data = config_to_dict(config)
     problems = []
-    vehicles = list(config.vehicles)
     if args.vehicles is not None:
+        listed = data["vehicles"]
         if args.vehicles < 1:
             problems.append(f"--vehicles: must be >= 1, got {args.vehicles}")
-        elif args.config and len(vehicles) > 1 and args.vehicles != len(vehicles):
-            problems.append(f"--vehicles {args.vehicles} disagrees with the {len(vehicles)} "
+        elif args.config and len(listed) > 1 and args.vehicles != len(listed):
+            problems.append(f"--vehicles {args.vehicles} disagrees with the {len(listed)} "
                             f"vehicles listed in {args.config}")
-        elif len(vehicles) != args.vehicles:
-            template = vehicles[0] if vehicles else VehicleConfig()
-            vehicles = [template.__class__(**{**template.__dict__, "start": None})
-                        for _ in range(args.vehicles)]
-    changes: dict = {"vehicles": vehicles}
-    if args.base_port is not None:
-        changes["base_port"] = args.base_port
-    if args.speed is not None:
-        changes["speed"] = args.speed
-    if args.seed is not None:
-        changes["seed"] = args.seed
+        elif len(listed) != args.vehicles:
+            template = {k: v for k, v in listed[0].items() if k != "start"}
+            data["vehicles"] = [dict(template) for _ in range(args.vehicles)]
+    for option, key in (("base_port", "base_port"), ("speed", "speed"), ("seed", "seed")):
+        value = getattr(args, option)
+        if value is not None:
+            data[key] = value
+    try:
+        config = config_from_dict(data, "command line")
+    except SitlConfigError as exc:
+        problems.extend(p.replace("base_port", "--base-port") for p in exc.problems)
     if problems:
         raise SitlConfigError(problems, "command line")
-    config = config.replace(**changes)
-    try:
-        config.check()
-    except SitlConfigError as exc:
-        raise SitlConfigError(exc.problems, "command line") from None
     return config
 
 

@@ -289,3 +289,38 @@ def test_pacing_follows_speed_times_the_wall_clock():
     fleet.run(duration=3.0)
     assert fleet.time == pytest.approx(3.0)
     assert (wall[0] - start) * 7.0 == pytest.approx(3.0, rel=0.02)
+
+
+def _run_seeded(seed: int) -> tuple:
+    config = fleet_of(2, seed=seed, disturbances=DisturbanceConfig(wind_gust_std=1.0),
+                      mocap=MocapConfig(dropout_rate=0.2, position_noise=0.01))
+    fleet = EmulatedFleet(config, network=False)
+    for v in fleet.vehicles:
+        v.autopilot.arm()
+        v.autopilot.takeoff(2.0)
+    fleet.step(1500)
+    samples = [tuple(s.position for s in v.mocap.due(fleet.time + 1.0)) for v in fleet.vehicles]
+    return tuple(fleet.truth(i).position for i in range(2)), tuple(samples)
+
+
+def test_a_seed_reproduces_wind_noise_and_dropouts_exactly():
+    assert _run_seeded(5) == _run_seeded(5)
+    assert _run_seeded(5) != _run_seeded(6)
+    truth, samples = _run_seeded(5)
+    assert truth[0] != truth[1]  # each vehicle has its own random streams
+    assert 0 < len(samples[0]) < 600  # 6 s at 100 Hz with 20 % of it lost
+
+
+def test_return_flies_home_and_lands_but_not_from_the_ground():
+    v = vehicle()
+    ap = v.autopilot
+    assert ap.return_home() is Result.DENIED
+    ap.arm()
+    ap.takeoff(1.0)
+    s = Stepper(v)
+    s.run(3.0)
+    v.plant.place((4.0, 3.0, 1.5))
+    assert ap.return_home() is Result.ACCEPTED
+    s.run(15.0)
+    assert math.hypot(*v.plant.position[:2]) < 0.4
+    assert v.plant.on_ground and not ap.armed
