@@ -338,7 +338,9 @@ def _build(contents: LogContents, plan_doc: dict | None) -> ReplayModel:
     times = [vt(m.log_time_ns) for m in (contents.messages[0], contents.messages[-1])]
     m_t, m_xyz, m_uav, m_chunk = _markers(batches, names, lifecycle)
     return ReplayModel(
-        path=contents.path, complete=contents.complete, loss_note=contents.loss_note(),
+        path=contents.path, complete=contents.complete,
+        loss_note=contents.loss_note() + ("" if contents.complete else
+                                          f"; the log stops at vehicle time {times[1]:.1f} s"),
         epoch_ns=epoch, t_start=min(0.0, times[0]), t_end=max(times[1], 0.0), uavs=uavs,
         lifecycle=lifecycle, events=sorted(events, key=lambda e: e[0]), marker_t=m_t,
         marker_xyz=m_xyz, marker_uav=m_uav, marker_chunk=m_chunk, uav_names=names,

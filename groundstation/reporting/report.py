@@ -1,0 +1,118 @@
+"""``groundstation report``: every figure of a logged run and a ``report.md`` tying them up."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import UserError
+from ..recording.replay import ReplayModel
+from . import figures
+from .metrics import Tracking, busiest_uav, chunk_records, default_window, solve_times, tracking
+
+
+class ReportError(UserError):
+    """The report cannot be written (output folder unusable, window outside the log...)."""
+
+    exit_code = 9
+
+
+@dataclass
+class ReportResult:
+    out_dir: Path
+    markdown: Path
+    figures: dict[str, Path] = field(default_factory=dict)
+
+
+def write_run_report(model: ReplayModel, out_dir: Path, window: tuple[float, float] | None = None,
+                     uav: str | None = None, group_size: int = 3) -> ReportResult:
+    """Draw every figure of ``model`` into ``out_dir`` and write ``report.md`` beside them."""
+    out_dir = Path(out_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ReportError(f"cannot create {out_dir}: {exc}") from None
+    if window is None:
+        window = default_window(model)
+    t0, t1 = window
+    if not t1 > t0:
+        raise ReportError(f"the time window {t0:g} to {t1:g} s is empty")
+    if t1 < model.t_start or t0 > model.t_end:
+        raise ReportError(f"the time window {t0:g} to {t1:g} s is outside the log "
+                          f"({model.t_start:.1f} to {model.t_end:.1f} s)")
+    if uav is not None and uav not in model.uavs:
+        raise ReportError(f"no UAV named {uav!r} in the log (has {', '.join(model.uavs)})")
+    uav = uav or busiest_uav(model, t0, t1)
+    result = ReportResult(out_dir, out_dir / "report.md")
+    f = result.figures
+    f["fig4"] = figures.fig4_paths(model, out_dir, group_size)
+    if uav is not None:
+        f["fig5"] = figures.fig5_axes(model, out_dir, uav, (t0, t1))
+    f["fig6"] = figures.fig6_sequence(model, out_dir)
+    f["tracking"] = figures.tracking_histograms(model, out_dir)
+    f["battery"] = figures.battery_plot(model, out_dir)
+    f["solve_time"] = figures.solve_time_plot(model, out_dir)
+    result.markdown.write_text(render_markdown(model, result, uav, (t0, t1)))
+    return result
+
+
+def _cm(x: float) -> str:
+    return "n/a" if not np.isfinite(x) else f"{100 * x:.1f} cm"
+
+
+def _s(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:.1f}"
+
+
+def render_markdown(model: ReplayModel, result: ReportResult, uav: str | None,
+                    window: tuple[float, float]) -> str:
+    """The report text: what the log holds, how well the fleet tracked, and the figures."""
+    name = model.metadata.get("run", {}).get("mission", model.path.stem)
+    records = chunk_records(model)
+    done = sum(1 for r in records if r.status == "done")
+    lines = [f"# Run report: {name}", "",
+             f"Log `{model.path.name}`: {model.loss_note}.", "",
+             f"- {done} of {len(records)} chunks printed, {len(model.marker_t)} deposition "
+             f"markers, {len(model.uavs)} UAV(s)",
+             f"- vehicle time {model.t_start:.1f} to {model.t_end:.1f} s"]
+    st = solve_times(model)
+    allst = np.concatenate(list(st.values())) if st else np.zeros(0)
+    if len(allst):
+        lines.append(f"- NMPC solve time median {1e3 * np.median(allst):.2f} ms, p95 "
+                     f"{1e3 * np.percentile(allst, 95):.2f} ms, max {1e3 * allst.max():.2f} ms "
+                     f"over {len(allst)} solves")
+    warnings = [e for e in model.events if e[1] in ("warning", "error", "fatal")]
+    tr = tracking(model)
+    lines += ["", "## Tracking while extruding", "",
+              "Absolute error between reference and measurement per axis (the paper reports "
+              "5 to 6 cm for the extruder).", "",
+              "| what | axis | mean | p95 | max |", "| --- | --- | --- | --- | --- |"]
+    for what, err in (("UAV body", tr.body), ("extruder tip", tr.tip)):
+        for axis, s in Tracking.summary_of(err).items():
+            lines.append(f"| {what} | {axis} | {_cm(s['mean'])} | {_cm(s['p95'])} | "
+                         f"{_cm(s['max'])} |")
+    lines += ["", "![tracking error histograms](tracking_error_histograms.png)", "",
+              "## Paths per chunk group (Fig. 4)", "",
+              "Reference UAV (blue), measured UAV (green), extruder reference (red) and measured "
+              "extruder (orange) while printing, chunks grouped in print order.", "",
+              "![3D paths](fig4_paths_3d.png)", ""]
+    if "fig5" in result.figures:
+        lines += ["## Per-axis tracking over a window (Fig. 5)", "",
+                  f"{uav}, vehicle time {window[0]:.0f} to {window[1]:.0f} s.", "",
+                  "![per axis](fig5_axes.png)", ""]
+    lines += ["## Deposition sequence (Fig. 6)", "",
+              "Markers laid from the measured extruder tip, after each chunk (newest in colour).",
+              "", "![deposition sequence](fig6_deposition_sequence.png)", "",
+              "## Chunks", "",
+              "| order | chunk | status | UAV(s) | start (s) | end (s) | markers |",
+              "| --- | --- | --- | --- | --- | --- | --- |"]
+    for r in records:
+        lines.append(f"| {r.order} | C{r.chunk} | {r.status} | {', '.join(r.uavs) or '-'} | "
+                     f"{_s(r.start)} | {_s(r.end)} | {r.markers} |")
+    lines += ["", "## Battery and NMPC", "", "![battery](battery.png)", "",
+              "![NMPC solve time](nmpc_solve_time.png)", ""]
+    lines += ["## Warnings and errors", ""]
+    lines += [f"- {t:.1f} s, {level}: {text}" for t, level, text in warnings] or ["- none"]
+    return "\n".join(lines) + "\n"
