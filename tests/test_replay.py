@@ -75,7 +75,7 @@ def test_uav_rows_at_a_time(model: ReplayModel) -> None:
     assert np.isfinite(u1.tracking_error) and u1.tracking_error < 0.1
     assert 0.2 < u1.solve_time_ms < 0.6
     assert u1.reference is not None and u1.position is not None
-    assert u2.armed and u2.chunk is None  # took off at 27.5 s, flying to chunk 1
+    assert u2.armed and u2.chunk == 1  # assigned at 27.5 s, flying to chunk 1
     early = model.state_at(0.05)
     assert early.uavs["uav2"].armed is False
 
