@@ -166,6 +166,9 @@ async def test_takeoff_hold_land_and_parameters():
     async with emulator_and_mavsdk([VehicleConfig(hover_thrust=0.42)]) as (fleet, (c,)):
         assert await c.param.get_param_float("MPC_THR_HOVER") == pytest.approx(0.42)
         await c.param.set_param_float("MIS_TAKEOFF_ALT", 1.2)
+        assert await c.param.get_param_int("COM_OBL_RC_ACT") == 4  # int32, bytewise as PX4
+        await c.param.set_param_int("COM_OBL_RC_ACT", 5)
+        assert fleet.vehicles[0].params["COM_OBL_RC_ACT"] == 5
         await c.action.arm()
         await c.action.takeoff()
         await first(c.telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD,
