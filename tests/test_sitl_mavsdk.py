@@ -96,7 +96,10 @@ async def fly_climb_hover_land(fleet: EmulatedFleet, index: int, c: Client) -> d
         if t - start > 6.0:
             break
     await c.action.land()
-    await first(c.telemetry.subscribe_armed(), lambda armed: not armed, timeout=30.0)
+    await first(c.telemetry.subscribe_landed_state(), lambda s: s.name == "ON_GROUND",
+                timeout=30.0)
+    await c.action.disarm()  # on the ground: accepted (PX4 would also disarm by itself)
+    await first(c.telemetry.subscribe_armed(), lambda armed: not armed, timeout=10.0)
     return {"hover_heights": heights, "final": fleet.truth(index), "pad": pad}
 
 
