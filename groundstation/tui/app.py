@@ -18,7 +18,7 @@ from textual.widgets import DataTable, Footer, Static, TabbedContent, TabPane
 
 from ..errors import UserError
 from .feeds import Feed, LiveFeed, ReplayFeed
-from .panes import EventPane, FleetPane, LivePane, PlanPane, event_line
+from .panes import EventPane, FleetPane, LivePane, PlanPane, event_line, show
 from .screens import ConfirmStopScreen, SeekScreen
 
 REDRAW_HZ = 8.0
@@ -108,10 +108,10 @@ class ConsoleApp(App[None]):
         names = list(state.uavs)
         if names and self.selected_uav not in names:
             self.selected_uav = names[0]
-        self.status_line.update(self._status_text())
+        show(self.status_line, self._status_text())
         events = self.feed.events()
-        self.last_event.update(event_line(events[-1]) if events else Text("no events yet",
-                                                                          style="dim"))
+        show(self.last_event, event_line(events[-1]) if events else Text("no events yet",
+                                                                         style="dim"))
         active = self.tabs.active or self.initial_tab
         pane = self.panes.get(active)
         if pane is not None:

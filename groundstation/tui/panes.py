@@ -45,6 +45,24 @@ def _cell(text: str, style: str = "") -> Text:
     return Text(text, style=style, end="")
 
 
+def update_row(table: DataTable, row: str, cells: dict[str, object]) -> None:
+    """Update only the cells that changed (each update repaints the table)."""
+    for key, value in cells.items():
+        old = table.get_cell(row, key)
+        same = (str(old) == str(value) and getattr(old, "style", None)
+                == getattr(value, "style", None))
+        if not same:
+            table.update_cell(row, key, value)
+
+
+def show(widget: Static, text: Text) -> None:
+    """Update a Static only when its picture changed (an update repaints it)."""
+    key = (text.plain, tuple(text.spans))
+    if getattr(widget, "_shown_key", None) != key:
+        widget._shown_key = key
+        widget.update(text)
+
+
 def _size(widget: Static) -> tuple[int, int]:
     size = widget.content_size
     return size.width, size.height
@@ -135,7 +153,9 @@ class PlanPane(Vertical):
             self._tree_source = tree_doc
             self._build_tree(tree_doc, state)
         for cid, node in self._leaves.items():
-            node.set_label(self._chunk_label(cid, state))
+            label = self._chunk_label(cid, state)
+            if label.plain != node.label.plain or label.style != node.label.style:
+                node.set_label(label)
         for c in sorted(state.chunks.values(), key=lambda c: c.order):
             layers = (f"{max(c.layer, 0)}/{c.layers}" if c.status == "printing"
                       else f"{c.layers}" if c.layers else "-")
@@ -148,8 +168,7 @@ class PlanPane(Vertical):
                 self.table.add_row(*cells.values(), key=str(c.id))
                 self._rows.add(c.id)
             else:
-                for key, value in cells.items():
-                    self.table.update_cell(str(c.id), key, value)
+                update_row(self.table, str(c.id), cells)
         meshes = feed.chunk_meshes()
         if meshes is not self._meshes:
             self._meshes = meshes
@@ -162,8 +181,8 @@ class PlanPane(Vertical):
         for widget, projection in ((self.top, "top"), (self.side, "side")):
             w, h = _size(widget)
             if w > 2 and h > 1 and self._picture is not None:
-                widget.update(self._picture.draw(w, h, projection, state.chunks, places,
-                                                 selected))
+                show(widget, self._picture.draw(w, h, projection, state.chunks, places,
+                                                selected))
 
 
 class FleetPane(Vertical):
@@ -214,9 +233,8 @@ class FleetPane(Vertical):
                 self.table.add_row(*cells.values(), key=name)
                 self._rows.append(name)
             else:
-                for key, value in cells.items():
-                    self.table.update_cell(name, key, value)
-        self.checklist.update(preflight_text(feed.preflight(), list(state.uavs)))
+                update_row(self.table, name, cells)
+        show(self.checklist, preflight_text(feed.preflight(), list(state.uavs)))
 
     def selected(self) -> str | None:
         if not self._rows or self.table.cursor_row < 0:
@@ -275,15 +293,15 @@ class LivePane(Horizontal):
             title.append(" ━ reference", style=REFERENCE_COLOUR)
             title.append(" ━ measured", style=MEASURED_COLOUR)
             title.append("  30 s  [ ] UAV", style="dim")
-        self.title_line.update(title)
+        show(self.title_line, title)
         if selected_uav is not None:
             hist = feed.history(selected_uav)
             window = (state.vehicle_time - 30.0, state.vehicle_time)
             for k, (axis, widget) in enumerate(zip("xyz", self.axes)):
                 w, h = _size(widget)
                 if w > 8 and h > 0:
-                    widget.update(axis_plot(w, h, f"{axis} m", hist.t, hist.reference[:, k],
-                                            hist.measured[:, k], window))
+                    show(widget, axis_plot(w, h, f"{axis} m", hist.t, hist.reference[:, k],
+                                           hist.measured[:, k], window))
         w, h = _size(self.deposition)
         if w > 2 and h > 1:
             meshes = feed.chunk_meshes()
@@ -291,9 +309,9 @@ class LivePane(Horizontal):
             if meshes:
                 allv = np.vstack([v for v, _ in meshes.values()])
                 bounds = (allv.min(axis=0), allv.max(axis=0))
-            self.deposition.update(deposition_view(w, h, state.deposits, list(state.uavs),
-                                                   bounds))
-        self.deposition_title.update(f"deposition from above: {state.markers} markers")
+            show(self.deposition, deposition_view(w, h, state.deposits, list(state.uavs),
+                                                  bounds))
+        show(self.deposition_title, Text(f"deposition from above: {state.markers} markers"))
 
 
 class EventPane(Vertical):
