@@ -61,10 +61,12 @@ class ChunkPicture:
     def draw(self, width: int, height: int, projection: str, chunks: Mapping[int, ChunkView],
              uavs: Mapping[str, tuple[float, float, float] | None] | None = None,
              selected: int | None = None) -> Text:
-        """Chunks coloured by status (upper chunks over lower ones), UAVs as small crosses."""
+        """Chunks coloured by status (upper chunks over lower ones), UAVs as small crosses.
+
+        The view frames the structure; a UAV outside it is drawn on the nearest border.
+        """
         canvas = BrailleCanvas(width, height)
-        places = [p for p in (uavs or {}).values() if p is not None]
-        view, masks = self._masks(canvas, projection, self.extent(projection, places))
+        view, masks = self._masks(canvas, projection, self.extent(projection))
         depth = 2 if projection == "top" else 1  # draw far things first
         order = sorted(masks, key=lambda c: float(self.meshes[c][0][:, depth].mean())
                        * (1 if projection == "top" else -1))
@@ -79,7 +81,9 @@ class ChunkPicture:
             if p is None:
                 continue
             du, dv = view.to_dots(np.array([p[iu]]), np.array([p[iv]]))
-            cx, cy = np.round(du[0]), np.round(dv[0])
+            # a UAV outside the structure's box sits on the border, on its side
+            cx = np.clip(np.round(du[0]), 1, view.columns - 2)
+            cy = np.clip(np.round(dv[0]), 1, view.rows - 2)
             canvas.points(np.array([cx - 1, cx, cx + 1, cx, cx]),
                           np.array([cy, cy, cy, cy - 1, cy + 1]), UAV_COLOURS[k % 8])
         return canvas.to_text()

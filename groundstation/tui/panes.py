@@ -157,7 +157,7 @@ class PlanPane(Vertical):
             if label.plain != node.label.plain or label.style != node.label.style:
                 node.set_label(label)
         for c in sorted(state.chunks.values(), key=lambda c: c.order):
-            layers = (f"{max(c.layer, 0)}/{c.layers}" if c.status == "printing"
+            layers = (f"L{c.layer}" if c.status == "printing" and c.layer >= 0
                       else f"{c.layers}" if c.layers else "-")
             cells = {"order": str(c.order), "chunk": f"C{c.id}",
                      "volume": _fmt(c.volume_m3, ".2f", scale=1e3),
