@@ -74,6 +74,9 @@ class VehicleConfig:
     mass_kg: float = _opt(1.5, gt=0.05, le=100, doc="nominal mass without material (kg)")
     hover_thrust: float = _opt(0.5, gt=0.05, lt=0.95,
                                doc="normalised thrust that hovers the nominal vehicle")
+    hover_mass_kg: float = _opt(0.0, ge=0, le=200,
+                                doc="mass (kg) that hover_thrust hovers, e.g. dry mass plus a "
+                                    "full material load; 0: mass_kg")
     inertia: Vec3 = _opt((0.029, 0.029, 0.055), doc="nominal principal inertia, FLU (kg m^2)")
     battery_wh: float = _opt(100.0, gt=0, le=10000, doc="battery capacity (Wh)")
     battery_cells: int = _opt(4, ge=1, le=14, doc="LiPo cells in series")

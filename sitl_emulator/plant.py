@@ -45,6 +45,7 @@ class PlantParameters:
     drag_factor: float = 1.0
     motor_factor: float = 1.0
     hover_power: float = 250.0
+    hover_mass: float = 0.0  # mass that hover_thrust hovers; 0: nominal_mass
 
     @property
     def dry_mass(self) -> float:
@@ -52,7 +53,8 @@ class PlantParameters:
 
     @property
     def nominal_weight(self) -> float:
-        return self.nominal_mass * GRAVITY
+        """Thrust at hover_thrust with a full pack (N): the throttle's calibration."""
+        return (self.hover_mass or self.nominal_mass) * GRAVITY
 
 
 class QuadrotorPlant:

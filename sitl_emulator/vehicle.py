@@ -52,7 +52,8 @@ class EmulatedVehicle:
             nominal_mass=vc.mass_kg, hover_thrust=vc.hover_thrust, inertia_nominal=vc.inertia,
             mass_factor=dist.mass_factor, inertia_factor=dist.inertia_factor,
             drag_factor=dist.drag_factor, motor_factor=dist.motor_factor,
-            hover_power=vc.hover_power_w), config.start_of(index), vc.yaw)
+            hover_power=vc.hover_power_w, hover_mass=vc.hover_mass_kg),
+            config.start_of(index), vc.yaw)
         self.battery = Battery(vc.battery_wh, vc.battery_cells, vc.battery_start, vc.hover_power_w)
         self.extruder = Extruder(vc.material_m3, vc.extruder_flow, vc.material_density)
         self.wind = Wind(dist.wind_mean, dist.wind_gust_std, dist.wind_gust_time,

@@ -52,3 +52,21 @@ def test_thrust_mapping() -> None:
     assert fr.thrust_to_normalised(9.81, 9.81, 0.5) == pytest.approx(0.5)
     assert fr.thrust_to_normalised(100.0, 9.81, 0.5) == 1.0
     assert fr.thrust_to_normalised(-1.0, 9.81, 0.5) == 0.0
+
+
+def test_fast_odometry_conversion_matches_the_reference_functions() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q_ned = rng.normal(size=4)
+        q_ned /= np.linalg.norm(q_ned)
+        pos, vel = rng.normal(size=3), rng.normal(size=3)
+        for in_body in (True, False):
+            p, v, q, roll, pitch, yaw = fr.odometry_sample_to_enu(tuple(pos), tuple(q_ned),
+                                                                  tuple(vel), in_body)
+            assert np.allclose(p, fr.ned_to_enu(pos))
+            v_ref = fr.frd_to_world_enu(vel, q_ned) if in_body else fr.ned_to_enu(vel)
+            assert np.allclose(v, v_ref)
+            q_ref = fr.ned_frd_to_enu_flu(q_ned)
+            assert np.allclose(q, q_ref) or np.allclose(q, -q_ref)
+            assert (roll, pitch) == pytest.approx(fr.model_roll_pitch(q_ref))
+            assert yaw == pytest.approx(fr.yaw_enu(q_ref))

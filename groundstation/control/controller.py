@@ -83,8 +83,12 @@ class NmpcController:
         u[1:] = np.clip(0.0, self._u_last[1:] - step, self._u_last[1:] + step)
         return np.clip(u, p.u_min, p.u_max)
 
-    def step(self, t: float, x: np.ndarray, reference: ReferenceTrajectory) -> ControlOutput:
-        """Solve at time ``t`` (s, vehicle clock) from state ``x`` (8,) towards ``reference``."""
+    def step(self, t: float, x: np.ndarray, reference: ReferenceTrajectory,
+             disturbance: np.ndarray | None = None) -> ControlOutput:
+        """Solve at time ``t`` (s, vehicle clock) from state ``x`` (8,) towards ``reference``.
+
+        ``disturbance``: estimated additive acceleration (ENU, m/s^2, see ``disturbance.py``)
+        for offset-free tracking; the hover input reference is corrected for its z part."""
         x = np.asarray(x, dtype=float).reshape(-1)
         if x.shape != (8,):
             raise ControlError(f"NmpcController.step: state must have 8 entries "
@@ -93,8 +97,19 @@ class NmpcController:
         if not np.all(np.isfinite(x)) or not np.isfinite(t):
             return self._fallback(ExitStatus.INVALID_INPUT)
         x_ref = horizon_reference(reference, float(t), p.model.dt, p.horizon)
+        u_ref = p.hover_input
+        if disturbance is not None:
+            d = np.asarray(disturbance, dtype=float).reshape(3)
+            if not np.all(np.isfinite(d)):
+                raise ControlError("NmpcController.step: the disturbance must be finite")
+            setter = getattr(self.solver, "set_disturbance", None)
+            if setter is None:
+                raise ControlError("this NMPC backend has no disturbance input")
+            setter(d)
+            u_ref = u_ref.copy()
+            u_ref[0] = float(np.clip(p.model.gravity - d[2], p.u_min[0], p.u_max[0]))
         try:
-            solution = self.solver.solve(x, self._u_last, x_ref, p.hover_input,
+            solution = self.solver.solve(x, self._u_last, x_ref, u_ref,
                                          u_init=self._u_warm, y_init=self._y_warm,
                                          penalty_init=self._penalty)
         except ControlError:

@@ -56,6 +56,10 @@ class EmbeddedPanocSolver:
         self._xs = np.zeros((self.problem.horizon + 1, 8))
         self._stats = np.zeros(panoc.N_STATS)
 
+    def set_disturbance(self, d: np.ndarray) -> None:
+        """Additive acceleration disturbance (m/s^2, ENU) used by the prediction model."""
+        self._model[9:12] = np.asarray(d, dtype=float)
+
     def warm_up(self) -> float:
         """Compile (or load from numba's cache) every kernel; returns the seconds it took."""
         start = time.perf_counter()

@@ -9,6 +9,7 @@ wall-time budget without returning to Python between iterations.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import tempfile
 from pathlib import Path
@@ -35,7 +36,29 @@ def _choose_cache_dir() -> None:
     os.environ["NUMBA_CACHE_DIR"] = str(target)
 
 
+def _drop_stale_cache() -> None:
+    """Numba re-checks a cached function against its own file only: ``panoc.py`` keeps old
+    copies of the kernels it inlined after ``kernels.py`` changes. So the whole package's
+    cache is dropped whenever any of its compiled sources changes."""
+    package_dir = Path(__file__).resolve().parent
+    sources = sorted(package_dir.glob("*.py"))
+    digest = hashlib.sha256(b"".join(p.read_bytes() for p in sources)).hexdigest()[:16]
+    cache = Path(os.environ.get("NUMBA_CACHE_DIR") or package_dir / "__pycache__")
+    stamp = cache / "aerial_print_control.stamp"
+    try:
+        if stamp.is_file() and stamp.read_text() == digest:
+            return
+        for stale in list(cache.rglob("*.nbi")) + list(cache.rglob("*.nbc")):
+            if stale.name.split(".")[0] in {p.stem for p in sources}:
+                stale.unlink(missing_ok=True)
+        cache.mkdir(parents=True, exist_ok=True)
+        stamp.write_text(digest)
+    except OSError:
+        pass  # an unwritable cache only costs compile time
+
+
 _choose_cache_dir()
+_drop_stale_cache()
 
 import numba  # noqa: E402  (must come after the cache directory is chosen)
 import numpy as np  # noqa: E402

@@ -7,7 +7,9 @@ differentiation of the opengen problem in the tests.
 
 Layout: ``u`` is flat, ``u[3k:3k+3] = [T, roll_ref, pitch_ref]`` at step ``k``. ``xref[k]`` is the
 reference for the state *after* step ``k`` (time ``t + (k+1) dt``). ``weights`` packs the
-diagonals ``[Q_x (8), Q_u (3), Q_du (3)]``. ``model`` is ``ModelParameters.as_array()``.
+diagonals ``[Q_x (8), Q_u (3), Q_du (3)]``. ``model`` is ``ModelParameters.as_array()``; its
+last three entries are an additive acceleration disturbance (zero in the paper's model), which
+leaves every Jacobian, hence the adjoint gradient, unchanged.
 The rate limits are ``F1(u) = [roll_ref, pitch_ref]_k - [roll_ref, pitch_ref]_{k-1}`` (with
 step ``-1`` the last applied input) in the box ``[-rate, rate]``, handled by the augmented
 Lagrangian term ``(c/2) dist^2(F1 + y/c, C)`` exactly as opengen builds it (for ``c >= 1``).
@@ -30,6 +32,7 @@ def rollout(u, x0, model, xs):
     n = xs.shape[0] - 1
     dt, ax, ay, az = model[0], model[1], model[2], model[3]
     tau_r, tau_p, k_r, k_p, g = model[4], model[5], model[6], model[7], model[8]
+    dx, dy, dz = model[9], model[10], model[11]  # estimated acceleration disturbance
     for i in range(8):
         xs[0, i] = x0[i]
     for k in range(n):
@@ -41,9 +44,9 @@ def rollout(u, x0, model, xs):
         xs[k + 1, 0] = xs[k, 0] + dt * vx
         xs[k + 1, 1] = xs[k, 1] + dt * vy
         xs[k + 1, 2] = xs[k, 2] + dt * vz
-        xs[k + 1, 3] = vx + dt * (thrust * sp * cr - ax * vx)
-        xs[k + 1, 4] = vy + dt * (-thrust * sr - ay * vy)
-        xs[k + 1, 5] = vz + dt * (thrust * cp * cr - g - az * vz)
+        xs[k + 1, 3] = vx + dt * (thrust * sp * cr - ax * vx + dx)
+        xs[k + 1, 4] = vy + dt * (-thrust * sr - ay * vy + dy)
+        xs[k + 1, 5] = vz + dt * (thrust * cp * cr - g - az * vz + dz)
         xs[k + 1, 6] = roll + dt * (k_r * u[3 * k + 1] - roll) / tau_r
         xs[k + 1, 7] = pitch + dt * (k_p * u[3 * k + 2] - pitch) / tau_p
 

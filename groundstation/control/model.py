@@ -53,9 +53,10 @@ class ModelParameters:
         )
 
     def as_array(self) -> np.ndarray:
-        """Packed for the compiled kernels: [dt, Ax, Ay, Az, tau_r, tau_p, K_r, K_p, g]."""
+        """Packed for the compiled kernels: [dt, Ax, Ay, Az, tau_r, tau_p, K_r, K_p, g, d (3)]
+        with ``d`` the additive acceleration disturbance, zero here (see ``disturbance.py``)."""
         return np.array([self.dt, *self.drag, self.tau_roll, self.tau_pitch, self.k_roll,
-                         self.k_pitch, self.gravity], dtype=np.float64)
+                         self.k_pitch, self.gravity, 0.0, 0.0, 0.0], dtype=np.float64)
 
     @property
     def hover_input(self) -> np.ndarray:

@@ -26,13 +26,16 @@ def emulator_config(mission: Mission) -> dict:
     s = mission.sitl
     sl = mission.slicer
     flow = sl.bead_width * sl.layer_height * sl.print_speed  # m^3/s while extruding
+    density = mission.fleet.material_density
     vehicles = [{
         "start": list(u.base),
-        "mass_kg": u.mass_kg,
+        # the emulator adds the material's mass to the dry mass it is given
+        "mass_kg": u.mass_kg - u.material_m3 * density,
+        "hover_mass_kg": u.mass_kg,  # MPC_THR_HOVER is calibrated with a full load
         "hover_thrust": u.hover_thrust,
         "battery_wh": u.battery_wh,
         "material_m3": u.material_m3,
-        "material_density": mission.fleet.material_density,
+        "material_density": density,
         "extruder_flow": flow,
     } for u in mission.fleet.uavs]
     return {

@@ -132,3 +132,42 @@ def euler_ned_to_quat(roll: float, pitch: float, yaw: float) -> np.ndarray:
 def thrust_to_normalised(thrust: float, gravity: float, hover_thrust: float) -> float:
     """Mass-normalised thrust T (m/s^2) to MAVLink's 0..1 via the hover-thrust parameter."""
     return float(min(1.0, max(0.0, thrust / gravity * hover_thrust)))
+
+
+def odometry_sample_to_enu(pos_ned: tuple[float, float, float],
+                           q_ned_frd: tuple[float, float, float, float],
+                           vel: tuple[float, float, float], vel_in_body: bool
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float, float]:
+    """One odometry sample to (p ENU, v ENU, q ENU/FLU, roll, pitch, yaw ENU), scalar math.
+
+    The same conventions as the functions above, written out for the 1 kHz (sped-up) odometry
+    path where numpy's per-call overhead on 3-vectors would dominate.
+    """
+    w, x, y, z = q_ned_frd
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    # rotation NED<-FRD
+    r00 = 1 - 2 * (y * y + z * z)
+    r01 = 2 * (x * y - w * z)
+    r02 = 2 * (x * z + w * y)
+    r10 = 2 * (x * y + w * z)
+    r11 = 1 - 2 * (x * x + z * z)
+    r12 = 2 * (y * z - w * x)
+    r20 = 2 * (x * z - w * y)
+    r21 = 2 * (y * z + w * x)
+    r22 = 1 - 2 * (x * x + y * y)
+    vx, vy, vz = vel
+    if vel_in_body:
+        vx, vy, vz = (r00 * vx + r01 * vy + r02 * vz, r10 * vx + r11 * vy + r12 * vz,
+                      r20 * vx + r21 * vy + r22 * vz)
+    p = np.array([pos_ned[1], pos_ned[0], -pos_ned[2]])
+    v = np.array([vy, vx, -vz])
+    # ENU<-FLU = SWAP @ R @ FLIP: rows swapped (x<->y, z negated), columns y and z negated
+    m = np.array([[r10, -r11, -r12], [r00, -r01, -r02], [-r20, r21, r22]])
+    q = matrix_to_quat(m)
+    ax, ay, az = m[0, 2], m[1, 2], m[2, 2]  # thrust axis in ENU
+    norm = math.sqrt(ax * ax + ay * ay + az * az)
+    roll = -math.asin(max(-1.0, min(1.0, ay / norm)))
+    pitch = math.atan2(ax, az)
+    yaw = math.atan2(m[1, 0], m[0, 0])
+    return p, v, q, roll, pitch, yaw

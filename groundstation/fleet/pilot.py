@@ -20,6 +20,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..control.disturbance import DisturbanceObserver
+from ..control.model import ModelParameters
+from ..errors import FleetError
 from ..mission import Mission
 from .deposition import MarkerEmitter, extruder_tip, rotation_matrix
 from .legs import Leg, PolylinePath
@@ -64,13 +67,18 @@ class Pilot:
         self.l_ex = mission.extruder.length
         self.gravity = mission.nmpc.gravity
         self.emitter = MarkerEmitter(mission.extruder.marker_radius, mission.extruder.spray_offset)
+        self.observer = DisturbanceObserver(ModelParameters.from_settings(mission.nmpc),
+                                            mission.nmpc.disturbance_gain,
+                                            mission.nmpc.disturbance_limit)
         self.leg: Leg | None = None
         self.layer = -1
         self.extruder_commanded = False
         self.extruder_confirmed: bool | None = False
         self.yaw = float("nan")  # heading held during the flight (ENU), set on the first sample
         self.stale_after = 0.2  # s of wall time without a fresh setpoint
+        self.mode_grace = 1.0  # s of wall time the mode may lag behind our offboard request
         self.offboard_active = False
+        self.streaming = False
         self._next_control_t: float | None = None
         self._leg_done: asyncio.Future | None = None
         self._last_setpoint_wall = 0.0
@@ -108,20 +116,35 @@ class Pilot:
         self.leg = Leg("hover", PolylinePath(p[None, :], 1.0, 1.0))
         self.leg.t0 = None
 
-    async def start_offboard(self) -> None:
-        """Stream setpoints first (PX4 refuses offboard otherwise), then switch mode."""
+    async def start_streaming(self) -> None:
+        """Hold the current position and stream setpoints at the control rate (PX4 refuses
+        offboard unless setpoints are already arriving)."""
         self.hold_here()
         self._send_hover_setpoint()
-        await asyncio.sleep(0.1)
+        self.streaming = True
+        await self._wait_vehicle_time(3 * self.dt)
+
+    async def start_offboard(self) -> None:
+        """Switch to offboard (streaming must have started)."""
+        if not self.streaming:
+            await self.start_streaming()
         await self.link.start_offboard()
         self.offboard_active = True
         if self._watchdog is None:
             self._watchdog = asyncio.create_task(self._watch(), name=f"watchdog-{self.name}")
 
+    async def _wait_vehicle_time(self, seconds: float, timeout: float = 5.0) -> None:
+        """Sleep until the vehicle clock has advanced by ``seconds`` (or ``timeout`` wall)."""
+        start = self._now()
+        deadline = time.monotonic() + timeout
+        while self._now() - start < seconds and time.monotonic() < deadline:
+            await asyncio.sleep(0.002)
+
     async def stop(self) -> None:
-        """Extruder off and offboard off; the caller lands or holds the vehicle."""
+        """Extruder off, setpoints and offboard off; the caller lands or holds the vehicle."""
         await self.set_extruder(False)
         self.offboard_active = False
+        self.streaming = False
         if self._watchdog is not None:
             self._watchdog.cancel()
             with contextlib.suppress(asyncio.CancelledError):
@@ -167,20 +190,23 @@ class Pilot:
 
     def _control(self, od: Odometry, tip: np.ndarray) -> None:
         leg = self.leg
-        if leg is None or not self.offboard_active:
+        if leg is None or not self.streaming:
             return
         if leg.t0 is None:
             leg.t0 = od.t
         t_rel = od.t - leg.t0
-        out = self.controller.step(t_rel, od.model_state(), leg.path)
+        x = od.model_state()
+        d = self.observer.estimate(od.t, x)
+        out = self.controller.step(t_rel, x, leg.path, disturbance=d)
         u = np.asarray(out.u, dtype=float)
+        self.observer.applied(od.t, x, u)
         self.link.send_attitude(u[0], u[1], u[2], self.yaw, self.gravity)
         self._last_setpoint_wall = time.monotonic()
         st = self.stats
         st.control_steps += 1
         stats = out.stats
         st.solve_times.append(float(stats.solve_time))
-        if not getattr(stats, "usable", True):
+        if out.fallback:
             st.solver_failures += 1
         p_ref, v_ref = leg.path.sample(np.array([t_rel]))
         p_ref, v_ref = p_ref[0], v_ref[0]
@@ -190,9 +216,8 @@ class Pilot:
         thrust_norm = min(1.0, max(0.0, u[0] / self.gravity * self.link._hover_thrust))
         self.log.setpoint(self.name, od.t, float(u[0]), float(u[1]), float(u[2]), thrust_norm)
         st.setpoints_logged += 1
-        self.log.nmpc(self.name, od.t, stats.iterations, str(stats.status),
-                      float(stats.solve_time), float(getattr(stats, "residual", float("nan"))),
-                      float(getattr(stats, "cost", float("nan"))))
+        self.log.nmpc(self.name, od.t, stats.iterations, stats.exit_status,
+                      float(stats.solve_time), float(stats.fpr), float(stats.cost))
         self.log.reference(self.name, od.t, p_ref, v_ref, tip_ref, extrude, layer, leg.chunk_id,
                            leg.kind)
         self.log.transform(self.name, od.t, od.position, od.q_enu_flu)
@@ -286,20 +311,44 @@ class Pilot:
     def _now(self) -> float:
         return self.link.latest.t if self.link.latest is not None else 0.0
 
+    def abort_leg(self, reason: str) -> None:
+        """End the current leg with an error (the sortie that awaits it decides what next)."""
+        if self._leg_done is not None and not self._leg_done.done():
+            self._leg_done.set_exception(FleetError(f"{self.name}: {reason}"))
+
     async def _watch(self) -> None:
+        """Stale setpoints: stop offboard (the vehicle holds). Offboard lost: end the leg."""
         period = min(0.05, self.stale_after / 4)
+        left_offboard_wall: float | None = None
         while True:
             await asyncio.sleep(period)
             if not self.offboard_active:
+                left_offboard_wall = None
                 continue
-            if time.monotonic() - self._last_setpoint_wall > self.stale_after:
+            now = time.monotonic()
+            if now - self._last_setpoint_wall > self.stale_after:
                 self.stats.watchdog_trips += 1
                 self.offboard_active = False
+                self.streaming = False
                 self.log.event(self._now(), "error", self.name,
                                "setpoints stale: offboard stopped, vehicle holds")
+                self.abort_leg("setpoints went stale (controller stalled)")
                 with contextlib.suppress(Exception):
                     await self.link.stop_offboard()
                     await self.link.hold()
+                continue
+            # the vehicle left offboard by itself (failsafe, operator, disarm)
+            if self.link.status.flight_mode != "OFFBOARD" or not self.link.status.armed:
+                left_offboard_wall = left_offboard_wall or now
+                if now - left_offboard_wall > self.mode_grace:
+                    self.offboard_active = False
+                    self.streaming = False
+                    why = (f"vehicle left offboard (mode {self.link.status.flight_mode}, "
+                           f"{'armed' if self.link.status.armed else 'disarmed'})")
+                    self.log.event(self._now(), "error", self.name, why)
+                    self.abort_leg(why)
+            else:
+                left_offboard_wall = None
 
 
 def _finite(x: float) -> float | None:

@@ -123,7 +123,8 @@ class MissionRunner:
     def return_to_base(self, name: str) -> None:
         u = self.uavs[name]
         u.recall = True
-        u.pilot.leg and setattr(u.pilot.leg, "stop_at_layer_end", True)
+        if u.pilot.leg is not None:
+            u.pilot.leg.stop_at_layer_end = True
         self._event("info", f"{name}: return to base requested")
 
     # -- main ------------------------------------------------------------------------------------
@@ -221,7 +222,7 @@ class MissionRunner:
                     exc = u.task.exception()
                     u.task = None
                     if exc is not None:
-                        raise exc
+                        await self._sortie_failed(u, exc)
             if not busy and not self.allocator.finished and self._stuck():
                 raise FleetError("no UAV can take the next chunk (battery or material too "
                                  "low and no service possible)")
@@ -260,7 +261,8 @@ class MissionRunner:
         t = self._t(u)
         self.log.chunk_event(t, a.chunk_id, u.name, "assigned", a.start_layer)
         view.status, view.uav = "printing", u.name
-        path = chunk.path if a.start_layer == 0 else chunk.path.from_layer(a.start_layer)
+        resume = a.start_layer > 0  # world layer index where a hand-over resumes
+        path = chunk.path.from_layer(a.start_layer) if resume else chunk.path
         await self._ensure_airborne(u)
         start = np.asarray(path.sample(np.array([0.0]))[0][0])
         await u.pilot.fly(Leg("transit", self._transit(u, start)))
@@ -293,7 +295,9 @@ class MissionRunner:
             next_layer = leg.interrupted_at_layer
             sortie["end_layer"] = next_layer
             rest = chunk.path.from_layer(next_layer)
-            left = chunk.material_m3 * (1 - next_layer / max(1, chunk.layers))
+            all_layers = chunk.path.layers()
+            remaining = sum(1 for k in all_layers if k >= next_layer)
+            left = chunk.material_m3 * remaining / max(1, len(all_layers))
             self.allocator.interrupt(a.chunk_id, next_layer, left, rest.duration)
             view.status, view.uav = "interrupted", None
             self.log.chunk_event(t, a.chunk_id, u.name, "interrupted", next_layer)
@@ -305,6 +309,35 @@ class MissionRunner:
         u.record.state = UavState.RETURNING
         u.record.current_chunk = None
         await self._after_sortie(u)
+        self._changed.set()
+
+    async def _sortie_failed(self, u: UavRuntime, exc: BaseException) -> None:
+        """A sortie broke (vehicle left offboard, command refused...): take the UAV out, give
+        its chunk back from the layer it was on, and try to bring the vehicle down safely."""
+        message = exc.message if isinstance(exc, FleetError) else f"{type(exc).__name__}: {exc}"
+        self.errors.append(message)
+        self._event("error", f"{u.name} out of the print: {message}")
+        chunk_id = u.record.current_chunk
+        if chunk_id is not None:
+            job = self.allocator.jobs[chunk_id]
+            if not job.done:
+                layer = u.pilot.layer
+                if layer >= 0 and layer != job.next_layer:
+                    chunk = self.chunks[chunk_id]
+                    rest = chunk.path.from_layer(layer)
+                    left = sum(1 for k in chunk.path.layers() if k >= layer)
+                    self.allocator.interrupt(chunk_id, layer, chunk.material_m3 * left / max(
+                        1, len(chunk.path.layers())), rest.duration)
+                else:
+                    job.assigned_to = None
+                self.state.chunks[chunk_id].status = "interrupted"
+                self.log.chunk_event(self._t(u), chunk_id, u.name, "interrupted", layer)
+        u.record.state = UavState.INACTIVE
+        u.record.current_chunk = None
+        with contextlib.suppress(Exception):
+            await u.pilot.stop()
+            if u.link.status.armed:
+                await u.link.land()
         self._changed.set()
 
     async def _after_sortie(self, u: UavRuntime) -> None:
@@ -360,6 +393,7 @@ class MissionRunner:
         if u.airborne:
             return
         pilot = u.pilot
+        await pilot.start_streaming()
         await u.link.arm()
         await pilot.start_offboard()
         u.airborne = True
@@ -475,7 +509,7 @@ class MissionRunner:
         sim = self._now()
         return {
             "mission": self.mission.name,
-            "completed": self.allocator.finished and not self.errors,
+            "completed": self.allocator.finished,
             "chunks_done": self.state.chunks_done, "chunks_total": len(self.state.chunks),
             "errors": list(self.errors),
             "makespan_s": (max(ends) - min(starts)) if ends and starts else None,

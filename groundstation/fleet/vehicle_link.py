@@ -12,12 +12,14 @@ is never used; MAVSDK repeats the last setpoint forever, so the pilot's watchdog
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
+import ctypes
 import math
+import threading
 import time
 from collections.abc import Callable
 
-import numpy as np
 from mavsdk import ComponentType, Configuration
 from mavsdk.asyncio import Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
@@ -30,6 +32,8 @@ from . import frames
 from .vehicle_state import Odometry, VehicleStatus
 
 EXTRUDER_ACTUATOR_INDEX = 1  # MAV_CMD_DO_SET_ACTUATOR param1: the extruder (see docs/sitl.md)
+# ACTUATOR_OUTPUT_STATUS slots the emulator fills (docs/sitl.md)
+EXTRUDER_ON_SLOT, MATERIAL_LEFT_SLOT, MATERIAL_FRACTION_SLOT = 0, 1, 2
 BODY_NED_FRAME = 8  # velocity already in NED world axes (MAVSDK's Odometry.MavFrame.BODY_NED)
 
 OdometryCallback = Callable[[Odometry], None]
@@ -52,6 +56,8 @@ class VehicleLink:
         self._subscriptions: list[tuple[object, str, object]] = []
         self._loop: asyncio.AbstractEventLoop | None = None
         self._hover_thrust = 0.5
+        self._closed = False
+        self.odometry_errors = 0
 
     # -- connection ------------------------------------------------------------------------------
     async def connect(self, timeout: float = 20.0) -> None:
@@ -68,14 +74,14 @@ class VehicleLink:
             raise FleetError(f"{self.name}: no autopilot heard on {self.address} within "
                              f"{timeout:.0f} s (is the vehicle or the emulator running?)")
         self._system = system
-        from mavsdk.plugins.action import Action
-        from mavsdk.plugins.offboard import Offboard
         from mavsdk.plugins.telemetry import Telemetry
 
-        raw = system._system
+        # one plugin instance per capability: MAVSDK keeps state (e.g. the last offboard
+        # setpoint) per instance, so the sync calls go through the async wrapper's own plugin
+        action, offboard = ActionAsync(system), OffboardAsync(system)
         self._plugins = {
-            "telemetry": Telemetry(raw), "action": Action(raw), "offboard": Offboard(raw),
-            "action_async": ActionAsync(system), "offboard_async": OffboardAsync(system),
+            "telemetry": Telemetry(system._system), "action_async": action,
+            "offboard_async": offboard, "offboard": offboard._plugin,
             "param_async": ParamAsync(system),
         }
         self._subscribe()
@@ -83,12 +89,13 @@ class VehicleLink:
 
     async def close(self) -> None:
         """Unsubscribe and release MAVSDK; safe to call more than once."""
-        telemetry = self._plugins.get("telemetry")
+        self._closed = True
+        self.on_odometry = None
+        self.on_status_text = None
         for plugin, name, handle in self._subscriptions:
             with contextlib.suppress(Exception):
                 getattr(plugin, f"unsubscribe_{name}")(handle)
         self._subscriptions.clear()
-        del telemetry
         self._plugins.clear()
         if self._mavsdk is not None:
             with contextlib.suppress(Exception):
@@ -99,8 +106,8 @@ class VehicleLink:
     # -- telemetry -------------------------------------------------------------------------------
     def _subscribe(self) -> None:
         tel = self._plugins["telemetry"]
+        self._subscribe_odometry_fast(tel)
         subs = {
-            "odometry": self._on_odometry,
             "battery": self._on_battery,
             "flight_mode": self._on_flight_mode,
             "armed": self._on_armed,
@@ -116,28 +123,64 @@ class VehicleLink:
     def _threadsafe(self, fn: Callable) -> Callable:
         loop = self._loop
 
+        def deliver(data: object) -> None:
+            if not self._closed:  # a sample queued just before close() is dropped
+                fn(data)
+
         def callback(data: object, _user: object) -> None:
             with contextlib.suppress(RuntimeError):  # loop closed during shutdown
-                loop.call_soon_threadsafe(fn, data)
+                loop.call_soon_threadsafe(deliver, data)
 
         return callback
 
-    def _on_odometry(self, od: object) -> None:
-        q_ned = np.array([od.q.w, od.q.x, od.q.y, od.q.z], dtype=float)
-        if not np.all(np.isfinite(q_ned)) or np.linalg.norm(q_ned) < 0.5:
+    def _subscribe_odometry_fast(self, tel: object) -> None:
+        """Odometry arrives at up to 100 Hz times the simulation speed per vehicle. MAVSDK's
+        Python wrapper builds a dozen objects per sample (covariance lists included) on its
+        callback thread, which then falls behind and drops samples; here the C struct is read
+        directly, the sample queued, and the event loop woken once per batch."""
+        from mavsdk.plugins.telemetry import telemetry as tm
+
+        queue: collections.deque = collections.deque()
+        self._odometry_queue = queue
+        loop = self._loop
+        scheduled = threading.Event()
+        lib = tel._lib
+        destroy = lib.mavsdk_telemetry_odometry_destroy
+
+        def drain() -> None:
+            scheduled.clear()
+            while queue:
+                raw = queue.popleft()
+                if not self._closed:
+                    self._on_odometry(raw)
+
+        def c_callback(c, _ud: object) -> None:
+            try:
+                pb, q, vb = c.position_body, c.q, c.velocity_body
+                queue.append((c.time_usec, (pb.x_m, pb.y_m, pb.z_m), (q.w, q.x, q.y, q.z),
+                              (vb.x_m_s, vb.y_m_s, vb.z_m_s), c.child_frame_id))
+                destroy(ctypes.byref(c))
+                if not scheduled.is_set():
+                    scheduled.set()
+                    loop.call_soon_threadsafe(drain)
+            except Exception:  # noqa: BLE001 - never raise into MAVSDK's thread
+                self.odometry_errors += 1
+
+        callback = tm.OdometryCallback(c_callback)
+        handle = lib.mavsdk_telemetry_subscribe_odometry(tel._require_handle(), callback, None)
+        tel._subscriptions[handle] = (callback, lib.mavsdk_telemetry_unsubscribe_odometry)
+        self._subscriptions.append((tel, "odometry", handle))
+
+    def _on_odometry(self, raw: tuple) -> None:
+        time_usec, pos, q_ned, vel, child_frame = raw
+        if not all(map(math.isfinite, q_ned)) or sum(c * c for c in q_ned) < 0.25:
             return  # a sample without attitude is useless to the controller
-        p = frames.ned_to_enu([od.position_body.x_m, od.position_body.y_m,
-                               od.position_body.z_m])
-        v_raw = np.array([od.velocity_body.x_m_s, od.velocity_body.y_m_s,
-                          od.velocity_body.z_m_s])
-        if int(od.child_frame_id) == BODY_NED_FRAME:
-            v = frames.ned_to_enu(v_raw)
-        else:
-            v = frames.frd_to_world_enu(v_raw, q_ned)
-        q = frames.ned_frd_to_enu_flu(q_ned)
-        roll, pitch = frames.model_roll_pitch(q)
-        sample = Odometry(t=od.time_usec * 1e-6, position=p, velocity=v, q_enu_flu=q,
-                          roll=roll, pitch=pitch, yaw=frames.yaw_enu(q))
+        if not all(map(math.isfinite, pos + vel)):
+            return
+        p, v, q, roll, pitch, yaw = frames.odometry_sample_to_enu(
+            pos, q_ned, vel, vel_in_body=int(child_frame) != BODY_NED_FRAME)
+        sample = Odometry(t=time_usec * 1e-6, position=p, velocity=v, q_enu_flu=q,
+                          roll=roll, pitch=pitch, yaw=yaw)
         self.latest = sample
         self.status.last_odometry_wall = time.monotonic()
         self.status.odometry_count += 1
@@ -148,8 +191,6 @@ class VehicleLink:
         if getattr(b, "id", 0) == 0:
             self.status.battery_fraction = float(b.remaining_percent) / 100.0
             self.status.battery_voltage = float(b.voltage_v)
-        else:  # the emulator reports the material load as a second battery (docs/sitl.md)
-            self.status.material_fraction = float(b.remaining_percent) / 100.0
 
     def _on_flight_mode(self, mode: object) -> None:
         self.status.flight_mode = getattr(mode, "name", str(mode))
@@ -171,9 +212,12 @@ class VehicleLink:
             self.on_status_text(severity, st.text)
 
     def _on_actuators(self, aos: object) -> None:
+        """ACTUATOR_OUTPUT_STATUS slots: extruder on, material left (m^3), its fraction."""
         values = list(getattr(aos, "actuator", []))
-        if len(values) > EXTRUDER_ACTUATOR_INDEX - 1 >= 0:
-            self.status.extruder_on = bool(values[EXTRUDER_ACTUATOR_INDEX - 1] > 0.5)
+        if len(values) > MATERIAL_FRACTION_SLOT:
+            self.status.extruder_on = bool(values[EXTRUDER_ON_SLOT] > 0.5)
+            self.status.material_m3 = float(values[MATERIAL_LEFT_SLOT])
+            self.status.material_fraction = float(values[MATERIAL_FRACTION_SLOT])
 
     # -- commands --------------------------------------------------------------------------------
     async def read_hover_thrust(self) -> float:

@@ -37,6 +37,7 @@ class VehicleStatus:
     battery_voltage: float = float("nan")
     extruder_on: bool | None = None  # None: unknown (no report yet, or link lost)
     material_fraction: float = float("nan")
+    material_m3: float = float("nan")
     last_odometry_wall: float = 0.0  # wall clock (monotonic) of the last odometry sample
     odometry_count: int = 0
     status_texts: list[tuple[str, str]] = field(default_factory=list)  # (severity, text)

@@ -54,7 +54,8 @@ class UavSettings:
     material_m3: float = setting(gt=0, doc="material load carried per sortie (m^3)")
     base: Vec3 = setting(length=3, doc="home pad position, ENU (m)")
     battery_wh: float = setting(100.0, gt=0, doc="usable battery energy per sortie (Wh)")
-    mass_kg: float = setting(1.5, gt=0, doc="nominal take-off mass without material (kg)")
+    mass_kg: float = setting(3.0, gt=0, doc="take-off mass with a full material load (kg): "
+                             "what the hover thrust is calibrated for")
     hover_thrust: float = setting(0.5, gt=0, lt=1, doc="normalised throttle that hovers")
     address: str = setting("", doc="MAVLink address of a real vehicle, e.g. udpin://0.0.0.0:14540; "
                                     "empty: the bundled emulator provides it")
@@ -71,6 +72,11 @@ class FleetSettings:
         problems = []
         if not self.uavs:
             problems.append(f"{path}.uavs: the fleet needs at least one UAV")
+        for i, u in enumerate(self.uavs):
+            load = u.material_m3 * self.material_density
+            if load >= 0.8 * u.mass_kg:
+                problems.append(f"{path}.uavs[{i}].mass_kg: {u.mass_kg} kg cannot carry "
+                                f"{load:.2f} kg of material (material_m3 x material_density)")
         names = [u.name for u in self.uavs]
         for i, name in enumerate(names):
             if names.index(name) != i:
@@ -158,6 +164,9 @@ class NmpcSettings:
     max_iterations: int = setting(500, ge=1, doc="inner PANOC iterations per solve")
     tolerance: float = setting(1e-5, gt=0, doc="PANOC fixed-point residual tolerance")
     time_budget: float = setting(0.02, gt=0, doc="wall-time budget per solve (s)")
+    disturbance_gain: float = setting(0.05, ge=0, le=1, doc="offset-free tracking: observer "
+                                      "gain per control step, 0 = the paper's plain NMPC")
+    disturbance_limit: float = setting(6.0, ge=0, doc="largest estimated disturbance (m/s^2)")
     max_outer_iterations: int = setting(10, ge=1, le=100, doc="ALM outer iterations per solve")
     initial_tolerance: float = setting(1e-4, gt=0,
                                        doc="PANOC tolerance of the first ALM inner problem")

@@ -83,9 +83,10 @@ def point_cloud(t_ns: int, points: np.ndarray) -> PointCloud:
 
 
 def line_strip(t_ns: int, entity_id: str, points: np.ndarray, rgba: Color,
-               thickness: float = 0.01) -> SceneUpdate:
-    """A tool path or reference path as a polyline."""
-    line = LinePrimitive(type=LinePrimitive.LINE_STRIP, pose=pose((0, 0, 0)),
+               thickness: float = 0.01, segments: bool = False) -> SceneUpdate:
+    """A path as a polyline, or (``segments``) as separate segments from point pairs."""
+    kind = LinePrimitive.LINE_LIST if segments else LinePrimitive.LINE_STRIP
+    line = LinePrimitive(type=kind, pose=pose((0, 0, 0)),
                          thickness=thickness, scale_invariant=False,
                          points=[Point3(x=float(p[0]), y=float(p[1]), z=float(p[2]))
                                  for p in np.asarray(points)],

@@ -130,10 +130,11 @@ class RunLog:
                                fx.color(colour_index, alpha))
         self.recorder.write_proto("/plan/chunks", msg, ns)
 
-    def toolpath(self, t: float, chunk_id: int, points: np.ndarray, colour_index: int) -> None:
+    def toolpath(self, t: float, chunk_id: int, segments: np.ndarray, colour_index: int) -> None:
+        """Extruding moves of a chunk as point pairs (2k, 3)."""
         ns = self.ns(t)
-        msg = fx.line_strip(ns, f"toolpath/{chunk_id}", points, fx.color(colour_index, 0.8),
-                            thickness=0.004)
+        msg = fx.line_strip(ns, f"toolpath/{chunk_id}", segments, fx.color(colour_index, 0.8),
+                            thickness=0.004, segments=True)
         self.recorder.write_proto("/plan/toolpaths", msg, ns)
 
     def chunk_event(self, t: float, chunk: int, uav: str, event: str, layer: int = -1) -> None:

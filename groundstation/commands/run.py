@@ -1,0 +1,83 @@
+"""``groundstation run MISSION``: the main job, a full (emulated) print of a mission, headless."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import signal
+import sys
+from pathlib import Path
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from ..mission import load_mission
+from ..session import RunSession
+
+NAME = "run"
+HELP = "plan, slice and print a mission with the emulated (or real) fleet, logging to runs/"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("mission", help="mission TOML file")
+    parser.add_argument("--out", type=Path, help="folder for runs and plan cache "
+                                                 "(default: the mission's run.out_dir)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def run(args: argparse.Namespace) -> int:
+    mission = load_mission(args.mission)
+    console = Console(stderr=True)
+    session = RunSession(mission, out_root=args.out,
+                         on_phase=lambda msg: console.print(f"[bold]>[/] {msg}"))
+    summary = asyncio.run(_fly(session, console, args.quiet))
+    console.print(f"run folder: {session.run_dir}")
+    done, total = summary["chunks_done"], summary["chunks_total"]
+    tip = summary["tracking"]["extruder_tip"]
+    if tip:
+        p95 = ", ".join(f"{a} {100 * tip[a]['p95']:.1f}" for a in "xyz")
+        console.print(f"extruder-tip p95 error (cm): {p95}")
+    rt = summary.get("realtime_factor")
+    console.print(f"{done}/{total} chunks printed, {summary['markers']} markers, "
+                  f"real-time factor {rt:.1f}x" if rt else f"{done}/{total} chunks printed")
+    for err in summary["errors"]:
+        console.print(f"[red]error:[/] {err}")
+    return 0 if summary["completed"] else 1
+
+
+async def _fly(session: RunSession, console: Console, quiet: bool) -> dict:
+    # MAVSDK delivers telemetry on its own thread, which needs the GIL for every sample: a short
+    # switch interval keeps it from queueing behind a control step (CPython's default is 5 ms)
+    sys.setswitchinterval(0.0001)
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, session.request_stop, f"signal {sig.name}")
+    task = asyncio.create_task(session.run())
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console,
+                  disable=quiet, transient=False) as bar:
+        chunks_bar = None
+        uav_bars: dict[str, int] = {}
+        while not task.done():
+            await asyncio.wait({task}, timeout=0.5)
+            runner = session.runner
+            if runner is None:
+                continue
+            state = runner.state
+            if chunks_bar is None and state.chunks:
+                chunks_bar = bar.add_task("chunks", total=len(state.chunks), info="")
+            if chunks_bar is not None:
+                bar.update(chunks_bar, completed=state.chunks_done,
+                           info=f"t={state.vehicle_time:.0f} s, {state.markers} markers")
+            for name, u in state.uavs.items():
+                if name not in uav_bars:
+                    uav_bars[name] = bar.add_task(f"  {name}", total=1, info="")
+                view = state.chunks.get(u.chunk) if u.chunk is not None else None
+                info = f"{u.state:<9} batt {u.battery:.0%}" if u.battery == u.battery else u.state
+                if view is not None:
+                    info += f"  chunk {view.id} layer {u.layer}"
+                bar.update(uav_bars[name], completed=1 if u.state == "inactive" else 0,
+                           info=info)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.remove_signal_handler(sig)
+    return task.result()

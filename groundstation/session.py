@@ -1,0 +1,155 @@
+"""A whole print, from mission file to run folder: plan (cached), slice, fly, record, report.
+
+This is what ``groundstation run`` and the console both drive. It owns the run folder, the log,
+the emulator process and the runner; the runner owns the flying.
+
+Run folder ``<run.out_dir>/<YYYYmmdd-HHMMSS>-<mission>/``: ``run.mcap``, ``summary.json``,
+``report.md``, ``plan/`` (the plan used), ``slices/`` (G-code and UAV paths), ``sitl.log``.
+Plans are cached under ``<run.out_dir>/plans/<settings hash>/`` and reused when the mesh and
+every planning setting are unchanged.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import FleetError
+from .mission import Mission
+from .planning import load_cached_plan, plan_mission, plan_settings_hash, write_plan_outputs
+from .planning.plan_file import Plan
+from .recording.run_log import RunLog
+from .recording.summary_report import write_report
+from .slicing.plan_slicing import PlanSlices, slice_plan, write_slices
+
+Phase = Callable[[str], None]
+
+
+@dataclass
+class Prepared:
+    plan: Plan
+    slices: PlanSlices
+    plan_dir: Path
+    cached: bool
+
+
+def prepare(mission: Mission, out_root: Path, on_phase: Phase | None = None) -> Prepared:
+    """Plan (or reuse the cached plan) and slice every chunk."""
+    say = on_phase or (lambda _msg: None)
+    digest = plan_settings_hash(mission)
+    plan_dir = out_root / "plans" / digest[:16]
+    plan = load_cached_plan(plan_dir, digest)
+    cached = plan is not None
+    if plan is None:
+        say("planning: beam search for the cuts")
+        plan = write_plan_outputs(plan_mission(mission), plan_dir)
+    else:
+        say(f"planning: reusing the cached plan {plan_dir}")
+    say(f"slicing {len(plan.chunks)} chunks")
+    slices = slice_plan(plan, mission)
+    return Prepared(plan, slices, plan_dir, cached)
+
+
+class RunSession:
+    """One run of a mission; ``await run()`` once. ``request_stop()`` from a signal handler."""
+
+    def __init__(self, mission: Mission, out_root: Path | None = None,
+                 on_phase: Phase | None = None) -> None:
+        self.mission = mission
+        self.out_root = Path(out_root or mission.run.out_dir)
+        self.on_phase = on_phase or (lambda _msg: None)
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        self.run_dir = self.out_root / f"{stamp}-{mission.name}"
+        self.runner = None
+        self.prepared: Prepared | None = None
+        self.summary: dict | None = None
+        self._stop_requested = False
+
+    def request_stop(self, reason: str = "stop requested") -> None:
+        self._stop_requested = True
+        if self.runner is not None:
+            self.runner.request_stop(reason)
+
+    async def run(self) -> dict:
+        """Plan, slice, fly and record; returns the summary (also in summary.json)."""
+        from .control import NmpcController
+        from .fleet.emulator_process import EmulatorProcess
+        from .fleet.runner import MissionRunner, PreparedChunk, write_summary
+
+        mission = self.mission
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        loop = asyncio.get_running_loop()
+        self.prepared = await loop.run_in_executor(
+            None, prepare, mission, self.out_root, self.on_phase)
+        shutil.copytree(self.prepared.plan_dir, self.run_dir / "plan", dirs_exist_ok=True)
+        await loop.run_in_executor(None, write_slices, self.prepared.slices,
+                                   self.run_dir / "slices", False)
+        chunks = [self._prepared_chunk(PreparedChunk, s) for s in self.prepared.slices.slices]
+        top = max(c.top_z for c in chunks)
+        self.on_phase("warming up the NMPC")
+        warm = NmpcController(mission.nmpc)
+        await loop.run_in_executor(None, warm.warm_up)
+        run_log = RunLog(self.run_dir / "run.mcap", flush_interval=mission.logging.flush_interval,
+                         chunk_size=mission.logging.chunk_size,
+                         compression=mission.logging.compression)
+        self._record_static(run_log, chunks)
+        emulator = None
+        try:
+            addresses = [u.address for u in mission.fleet.uavs]
+            if mission.sitl.enabled:
+                self.on_phase(f"starting the emulator ({len(mission.fleet.uavs)} vehicles, "
+                              f"x{mission.sitl.speed:g})")
+                emulator = EmulatorProcess(mission, self.run_dir)
+                emulator.start()
+                addresses = emulator.addresses()
+            elif not all(addresses):
+                raise FleetError("sitl.enabled is false but not every UAV has an address")
+            self.runner = MissionRunner(mission, chunks, self.run_dir, run_log, addresses,
+                                        lambda: NmpcController(mission.nmpc), top)
+            if self._stop_requested:
+                self.runner.request_stop("stop requested before take-off")
+            self.on_phase("flying")
+            summary = await self.runner.run()
+        finally:
+            run_log.close()
+            if emulator is not None:
+                emulator.stop()
+        summary["run_dir"] = str(self.run_dir)
+        summary["plan_cached"] = self.prepared.cached
+        write_summary(summary, self.run_dir)
+        write_report(summary, self.run_dir)
+        self.summary = summary
+        return summary
+
+    def _prepared_chunk(self, cls: type, s: object) -> object:
+        chunk = self.prepared.plan.chunk(s.chunk_id)
+        import trimesh
+
+        mesh = trimesh.load(chunk.mesh_path, force="mesh")
+        tip = s.tip_path
+        moves = np.flatnonzero(np.asarray(tip.extrude, bool))
+        segments = np.stack([tip.points[moves - 1], tip.points[moves]], axis=1).reshape(-1, 3)
+        return cls(chunk_id=chunk.id, order=chunk.order, depends_on=chunk.depends_on,
+                   path=s.path, layers=len(s.path.layers()), material_m3=s.material_volume,
+                   top_z=float(chunk.bounds[1][2]), tip_points=segments,
+                   mesh_vertices=np.asarray(mesh.vertices), mesh_faces=np.asarray(mesh.faces))
+
+    def _record_static(self, run_log: RunLog, chunks: list) -> None:
+        rec = run_log.recorder
+        if self.mission.source is not None:
+            with contextlib.suppress(OSError):
+                rec.attach(self.mission.source.name, "application/toml",
+                           self.mission.source.read_bytes())
+        rec.metadata("run", {"mission": self.mission.name, "run_dir": str(self.run_dir),
+                             "speed": str(self.mission.sitl.speed)})
+        for c in chunks:
+            run_log.chunk_mesh(0.0, c.chunk_id, c.mesh_vertices, c.mesh_faces, c.order)
+            if len(c.tip_points):
+                run_log.toolpath(0.0, c.chunk_id, c.tip_points, c.order)
