@@ -13,12 +13,22 @@ acts on the returned assignments.
 A UAV is eligible only with enough material for the chunk's remaining layers and enough battery
 for its estimated duration above the reserve. A chunk no UAV could ever carry is reported at
 once, not retried forever.
+
+Two optional extensions (both off by default):
+
+* ``conflicts``: a predicate ``(candidate, busy) -> bool`` where ``candidate`` is a sortie
+  ``(chunk_id, start_layer, uav)`` and ``busy`` lists the sorties being flown in the same form.
+  In parallel mode a UAV is not given a chunk whose working volume (print path and transit
+  corridors) conflicts with a busy sortie's (see ``deconfliction.py``).
+* ``partial``: a chunk larger than a full load (material or battery) is handed out in pieces:
+  the sortie ends after the last layer the UAV can carry (``Assignment.end_layer``), and the
+  rest is resumed from that layer by whoever comes next. Needs ``Job.layer_costs``.
 """
 
 from __future__ import annotations
 
 import enum
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from functools import cache
 
@@ -44,6 +54,12 @@ class Job:
     next_layer: int = 0
     done: bool = False
     assigned_to: str | None = None
+    # (layer, material m^3, duration s) of every layer, increasing; optional (partial sorties)
+    layer_costs: tuple[tuple[int, float, float], ...] = ()
+
+    def remaining_costs(self) -> list[tuple[int, float, float]]:
+        """Layer costs from ``next_layer`` on."""
+        return [c for c in self.layer_costs if c[0] >= self.next_layer]
 
 
 @dataclass
@@ -64,6 +80,11 @@ class Assignment:
     uav: str
     chunk_id: int
     start_layer: int
+    end_layer: int | None = None  # planned stop before this layer (partial sortie); None: all
+
+
+Sortie = tuple[int, int, str]  # chunk_id, start_layer, uav name
+ConflictPredicate = Callable[[Sortie, Sequence[Sortie]], bool]
 
 
 @dataclass
@@ -74,6 +95,8 @@ class Allocator:
     policy: str = "sequential"
     battery_reserve: float = 0.25
     history: list[Assignment] = field(default_factory=list)
+    conflicts: ConflictPredicate | None = None
+    partial: bool = False
 
     def __post_init__(self) -> None:
         if self.policy not in ("sequential", "parallel"):
@@ -101,10 +124,53 @@ class Allocator:
         return uav.material_m3 >= job.material_m3 and battery_after >= self.battery_reserve
 
     def impossible(self, fleet: Iterable[UavRecord]) -> list[Job]:
-        """Jobs that even a freshly serviced UAV of this fleet could not print in one sortie."""
+        """Jobs that even a freshly serviced UAV of this fleet could not print in one sortie
+        (with ``partial``: jobs with a single layer no such UAV could print)."""
         fleet = list(fleet)
         capacity = max((u.material_capacity_m3 for u in fleet), default=0.0)
+        if self.partial:
+            return [j for j in self.jobs.values() if not j.done and j.layer_costs
+                    and max(c[1] for c in j.remaining_costs()) > capacity]
         return [j for j in self.jobs.values() if not j.done and j.material_m3 > capacity]
+
+    def carry_until(self, uav: UavRecord, job: Job) -> int | None:
+        """First layer of ``job`` the UAV cannot carry with its material and battery; None if
+        it cannot print even the first remaining layer, ``job`` end if it carries them all."""
+        material, battery = uav.material_m3, uav.battery_fraction
+        costs = job.remaining_costs()
+        for i, (layer, m, d) in enumerate(costs):
+            material -= m
+            battery -= uav.battery_drain_per_s * d
+            if material < 0 or battery < self.battery_reserve:
+                return None if i == 0 else layer
+        return costs[-1][0] + 1 if costs else None
+
+    def _fresh_could_carry(self, fleet: Sequence[UavRecord], job: Job) -> bool:
+        """Whether a fully loaded and charged UAV of the fleet could print all of ``job``."""
+        for u in fleet:
+            if u.state is UavState.INACTIVE:
+                continue
+            fresh = UavRecord(u.name, material_m3=u.material_capacity_m3,
+                              material_capacity_m3=u.material_capacity_m3,
+                              battery_drain_per_s=u.battery_drain_per_s)
+            if self.can_carry(fresh, job):
+                return True
+        return False
+
+    def busy(self) -> list[Sortie]:
+        """``(chunk_id, start_layer, uav)`` of the sorties being printed."""
+        return [(j.chunk_id, j.next_layer, j.assigned_to) for j in self.jobs.values()
+                if j.assigned_to is not None and not j.done]
+
+    def interrupt_at(self, chunk_id: int, next_layer: int) -> None:
+        """:meth:`interrupt` with the rest's material and duration taken from its layer costs."""
+        job = self.jobs[chunk_id]
+        rest = [c for c in job.layer_costs if c[0] >= next_layer]
+        self.interrupt(chunk_id, next_layer, sum(c[1] for c in rest), sum(c[2] for c in rest))
+
+    def chain(self, chunk_id: int) -> float:
+        """Length (s) of the longest dependency chain starting at this chunk: its priority."""
+        return self._chain[chunk_id]
 
     # -- decisions -------------------------------------------------------------------------------
     def assign(self, fleet: Sequence[UavRecord]) -> list[Assignment]:
@@ -120,14 +186,33 @@ class Allocator:
                                              if d in self.jobs)]
         else:
             queue = sorted(self.ready(), key=lambda j: (-self._chain[j.chunk_id], j.order))
+        busy = self.busy()
         for job in queue:
-            candidates = [u for u in idle if self.can_carry(u, job)]
+            if not idle:
+                break
+            free = idle
+            if self.policy == "parallel" and self.conflicts is not None and busy:
+                free = [u for u in idle
+                        if not self.conflicts((job.chunk_id, job.next_layer, u.name), busy)]
+            candidates = [u for u in free if self.can_carry(u, job)]
+            end_layer = None
+            if not candidates and self.partial and job.layer_costs \
+                    and not self._fresh_could_carry(fleet, job):
+                # too big for any full load: the fullest UAV prints what it can carry
+                reach = {u.name: self.carry_until(u, job) for u in free}
+                candidates = [u for u in free if reach[u.name] is not None]
+                if candidates:
+                    best = max(candidates, key=lambda u: (reach[u.name], u.material_m3))
+                    end_layer = reach[best.name]
+                    candidates = [best]
             if not candidates:
                 continue
             # the fullest UAV takes it: it keeps the others' loads for the chunks that follow
             uav = max(candidates, key=lambda u: (u.material_m3, u.battery_fraction))
             idle.remove(uav)
-            out.append(self._give(uav, job))
+            start = job.next_layer
+            out.append(self._give(uav, job, end_layer))
+            busy.append((job.chunk_id, start, uav.name))
             if self.policy == "sequential":
                 break
         return out
@@ -147,11 +232,11 @@ class Allocator:
         job.duration_s = duration_s
 
     # -- internals -------------------------------------------------------------------------------
-    def _give(self, uav: UavRecord, job: Job) -> Assignment:
+    def _give(self, uav: UavRecord, job: Job, end_layer: int | None = None) -> Assignment:
         job.assigned_to = uav.name
         uav.state = UavState.PRINTING
         uav.current_chunk = job.chunk_id
-        a = Assignment(uav.name, job.chunk_id, job.next_layer)
+        a = Assignment(uav.name, job.chunk_id, job.next_layer, end_layer)
         self.history.append(a)
         return a
 

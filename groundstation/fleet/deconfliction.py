@@ -1,0 +1,275 @@
+"""Keeping UAVs apart: what a UAV occupies, the volume a sortie sweeps, and the live wait rule.
+
+A UAV flies level enough that its occupied space is a body sphere (radius ``body_radius`` around
+the body centre, propellers included) and the extruder below it: a vertical rod from the body
+centre down to the tip, ``extruder_length`` long, ``extruder_radius`` thick plus what a tilt of
+``max_tilt`` swings it sideways. Two UAVs are ``separation`` apart when the closest points of
+these shapes are, so bodies and extruders both count.
+
+Three uses, all pure numpy:
+
+* :func:`uav_distance`: clearance between UAVs at given body positions (vectorised), used by the
+  schedule simulation and the benchmark to measure the minimum separation actually flown.
+* :class:`WorkingVolume` and :func:`volumes_conflict`: the space a sortie sweeps (transit in,
+  print, transit out), sampled along its timed paths. Two sorties whose volumes keep the
+  separation can run at the same time whatever their relative timing, so the allocator checks
+  this before handing out a chunk (:func:`make_conflict_predicate`).
+* :func:`live_waits`: each control step, the next stretch of every UAV's reference is checked
+  against the others'; where two would come closer than the separation the lower-priority UAV
+  holds at its current point, so drift, slow-downs and delays cannot cause a conflict.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+Sortie = tuple[int, int, str]  # chunk_id, start_layer, uav name
+SWEEP_STEP = 0.05  # m between the samples of a swept volume (its error is at most half of it)
+
+
+@dataclass(frozen=True)
+class UavShape:
+    """The space one UAV occupies around its body centre (m, rad)."""
+
+    body_radius: float = 0.3
+    extruder_length: float = 0.5
+    extruder_radius: float = 0.02
+    max_tilt: float = 0.2  # the NMPC's attitude bound: the tip swings l_ex sin(tilt) sideways
+
+    @property
+    def rod_radius(self) -> float:
+        """Extruder radius including the sideways swing of the tip at the largest tilt."""
+        return self.extruder_radius + self.extruder_length * math.sin(self.max_tilt)
+
+    @property
+    def reach(self) -> float:
+        """Largest horizontal extent from the body axis (for broad-phase searches)."""
+        return max(self.body_radius, self.rod_radius)
+
+
+def _vertical_gap(a_lo: np.ndarray, a_hi: np.ndarray, b_lo: np.ndarray,
+                  b_hi: np.ndarray) -> np.ndarray:
+    """Vertical distance between z intervals [a_lo, a_hi] and [b_lo, b_hi] (0 if they overlap)."""
+    return np.maximum(0.0, np.maximum(a_lo - b_hi, b_lo - a_hi))
+
+
+def uav_distance(pa: np.ndarray, pb: np.ndarray, shape: UavShape = UavShape(),
+                 shape_b: UavShape | None = None) -> np.ndarray:
+    """Clearance (m) between UAVs with body centres ``pa`` and ``pb`` ((n, 3) each, or (3,)).
+
+    Each UAV is its body sphere plus its extruder rod; the clearance is the smallest of the four
+    part-to-part distances (negative when they overlap). Both parts are vertical segments with
+    a radius (the sphere is a segment of length zero), so the distance is exact.
+    """
+    sb = shape_b or shape
+    pa = np.atleast_2d(np.asarray(pa, dtype=float))
+    pb = np.atleast_2d(np.asarray(pb, dtype=float))
+    dxy = np.hypot(pa[:, 0] - pb[:, 0], pa[:, 1] - pb[:, 1])
+    za, zb = pa[:, 2], pb[:, 2]
+    parts_a = ((za, za, shape.body_radius), (za - shape.extruder_length, za, shape.rod_radius))
+    parts_b = ((zb, zb, sb.body_radius), (zb - sb.extruder_length, zb, sb.rod_radius))
+    best = np.full(len(dxy), np.inf)
+    for lo_a, hi_a, ra in parts_a:
+        for lo_b, hi_b, rb in parts_b:
+            gap = _vertical_gap(lo_a, hi_a, lo_b, hi_b)
+            best = np.minimum(best, np.hypot(dxy, gap) - ra - rb)
+    return best
+
+
+def resample_polyline(points: np.ndarray, step: float = SWEEP_STEP) -> np.ndarray:
+    """Points along a polyline no more than ``step`` apart (the corners kept)."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    if len(pts) < 2:
+        return pts.copy()
+    out = [pts[:1]]
+    for a, b in zip(pts[:-1], pts[1:]):
+        n = max(1, math.ceil(float(np.linalg.norm(b - a)) / step))
+        out.append(a + (b - a) * (np.arange(1, n + 1) / n)[:, None])
+    return np.vstack(out)
+
+
+def thin_points(points: np.ndarray, step: float = SWEEP_STEP) -> np.ndarray:
+    """Drop consecutive samples closer than ``step`` to the last one kept (dense timed paths)."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    if len(pts) == 0:
+        return pts
+    dense = resample_polyline(pts, step)
+    keep = [0]
+    last = dense[0]
+    for i in range(1, len(dense)):
+        if np.linalg.norm(dense[i] - last) >= step:
+            keep.append(i)
+            last = dense[i]
+    if keep[-1] != len(dense) - 1:
+        keep.append(len(dense) - 1)
+    return dense[keep]
+
+
+@dataclass
+class WorkingVolume:
+    """The body positions a sortie passes through, at most ``SWEEP_STEP`` apart.
+
+    With the shape, this is the volume swept by body and extruder. ``tolerance`` covers the
+    sampling (half a step), so a check on the samples is a check on the continuous sweep.
+    """
+
+    points: np.ndarray
+    shape: UavShape = field(default_factory=UavShape)
+    tolerance: float = SWEEP_STEP / 2
+    _tree: cKDTree | None = field(default=None, repr=False, compare=False)
+
+    @classmethod
+    def from_paths(cls, paths: Iterable[np.ndarray], shape: UavShape = UavShape()
+                   ) -> WorkingVolume:
+        """The volume swept along consecutive body-position polylines (transit, print, ...)."""
+        parts = [thin_points(p) for p in paths if len(p)]
+        pts = np.vstack(parts) if parts else np.zeros((0, 3))
+        return cls(pts, shape)
+
+    @property
+    def tree(self) -> cKDTree:
+        if self._tree is None:
+            self._tree = cKDTree(self.points[:, :2]) if len(self.points) else cKDTree(
+                np.zeros((0, 2)))
+        return self._tree
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Axis-aligned bounds of the body centres."""
+        return self.points.min(axis=0), self.points.max(axis=0)
+
+
+def volume_clearance(a: WorkingVolume, b: WorkingVolume, limit: float) -> float:
+    """Smallest clearance between any UAV pose of ``a`` and any of ``b``, less the tolerances.
+
+    Only pairs whose horizontal distance could give a clearance below ``limit`` are examined;
+    if there are none the result is ``limit`` (the volumes are at least that far apart).
+    """
+    if len(a.points) == 0 or len(b.points) == 0:
+        return limit
+    reach = limit + a.shape.reach + b.shape.reach + a.tolerance + b.tolerance
+    lo_a, hi_a = a.bounds()
+    lo_b, hi_b = b.bounds()
+    if np.any(lo_a[:2] - hi_b[:2] > reach) or np.any(lo_b[:2] - hi_a[:2] > reach):
+        return limit
+    if len(a.points) * len(b.points) <= 4096:
+        ia, ib = (g.ravel() for g in np.meshgrid(np.arange(len(a.points)),
+                                                  np.arange(len(b.points)), indexing="ij"))
+    else:
+        pairs = a.tree.sparse_distance_matrix(b.tree, reach, output_type="ndarray")
+        if len(pairs) == 0:
+            return limit
+        ia, ib = pairs["i"], pairs["j"]
+    d = uav_distance(a.points[ia], b.points[ib], a.shape, b.shape) - a.tolerance - b.tolerance
+    return float(min(limit, d.min()))
+
+
+def volumes_conflict(a: WorkingVolume, b: WorkingVolume, separation: float) -> bool:
+    """True if two UAVs sweeping ``a`` and ``b`` could ever come closer than ``separation``."""
+    return volume_clearance(a, b, separation + 1e-9) < separation
+
+
+def make_conflict_predicate(volume_of: Callable[[int, int, str], WorkingVolume],
+                            separation: float) -> Callable[[Sortie, Sequence[Sortie]], bool]:
+    """The allocator's conflict predicate over working volumes (volumes and verdicts cached).
+
+    ``volume_of(chunk_id, start_layer, uav)`` gives the volume of that UAV's sortie printing the
+    chunk from that layer (transit corridors included); the predicate answers whether a
+    candidate sortie conflicts with any busy one.
+    """
+    cache: dict[Sortie, WorkingVolume] = {}
+    verdicts: dict[tuple[Sortie, Sortie], bool] = {}
+
+    def vol(key: Sortie) -> WorkingVolume:
+        if key not in cache:
+            cache[key] = volume_of(*key)
+        return cache[key]
+
+    def conflicts(candidate: Sortie, busy: Sequence[Sortie]) -> bool:
+        for other in busy:
+            if other[2] == candidate[2]:
+                continue
+            k = (candidate, other)
+            if k not in verdicts:
+                verdicts[k] = volumes_conflict(vol(candidate), vol(other), separation)
+            if verdicts[k]:
+                return True
+        return False
+
+    return conflicts
+
+
+# -- the live rule -------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class LiveUav:
+    """One UAV as the live check sees it each control step.
+
+    ``position``: where it is now (body centre). ``ahead``: the body positions its reference
+    goes through over the look-ahead (from its current progress; empty when it holds still).
+    ``priority``: higher goes first (the runner uses the chunk's critical-chain length).
+    """
+
+    name: str
+    position: np.ndarray
+    ahead: np.ndarray
+    priority: float
+
+
+def live_waits(uavs: Sequence[LiveUav], separation: float, shape: UavShape = UavShape(),
+               margin: float = 0.05) -> set[str]:
+    """Names of the UAVs that must hold at their current point this step.
+
+    UAVs are taken in priority order. A UAV may move along ``ahead`` only if that stretch keeps
+    ``separation + margin`` from where every UAV already decided goes (its stretch if it moves,
+    its current point if it holds). Otherwise it holds, which is safe because its current point
+    was cleared the step before. A higher-priority UAV that would run into a lower one standing
+    in its way also holds (the lower one then cannot block it for long: it moves on as soon as
+    its own stretch is clear).
+    """
+    need = separation + margin
+    ordered = sorted(uavs, key=lambda u: (-u.priority, u.name))
+    decided: list[WorkingVolume] = []
+    holds: set[str] = set()
+    for idx, u in enumerate(ordered):
+        here = np.asarray(u.position, dtype=float).reshape(1, 3)
+        ahead = np.asarray(u.ahead, dtype=float).reshape(-1, 3)
+        moving = WorkingVolume.from_paths([np.vstack([here, ahead])], shape)
+        clear = all(volume_clearance(moving, d, need) >= need for d in decided)
+        # do not drive into a lower-priority UAV that stands in the way
+        standing = (WorkingVolume(np.asarray(o.position, float).reshape(1, 3), shape, 0.0)
+                    for o in ordered[idx + 1:])
+        blocked = any(volume_clearance(moving, o, need) < need for o in standing)
+        if len(ahead) and clear and not blocked:
+            decided.append(moving)
+        else:
+            holds.add(u.name)
+            decided.append(WorkingVolume(here, shape, 0.0))
+    return holds
+
+
+def min_separation(tracks: Mapping[str, tuple[np.ndarray, np.ndarray]],
+                   shape: UavShape = UavShape()) -> float:
+    """Smallest clearance between any two UAVs flown at the same time.
+
+    ``tracks[name] = (t, p)``: sample times (s, increasing) and body positions. Each pair is
+    compared on the union of their time samples (positions interpolated), only where both fly.
+    """
+    names = sorted(tracks)
+    best = math.inf
+    for i, a in enumerate(names):
+        ta, pa = tracks[a]
+        for b in names[i + 1:]:
+            tb, pb = tracks[b]
+            lo, hi = max(ta[0], tb[0]), min(ta[-1], tb[-1])
+            if hi < lo:
+                continue
+            t = np.unique(np.concatenate([ta[(ta >= lo) & (ta <= hi)],
+                                          tb[(tb >= lo) & (tb <= hi)], [lo, hi]]))
+            qa = np.column_stack([np.interp(t, ta, pa[:, k]) for k in range(3)])
+            qb = np.column_stack([np.interp(t, tb, pb[:, k]) for k in range(3)])
+            best = min(best, float(uav_distance(qa, qb, shape).min()))
+    return best
