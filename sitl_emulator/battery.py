@@ -38,6 +38,7 @@ class Battery:
         self.voltage = cells * cell_ocv(soc)
         self.consumed_j = 0.0
         self.consumed_ah = 0.0
+        self.drain_factor = 1.0  # fault injection: energy drawn / modelled
         full_hover = self._terminal(cells * cell_ocv(1.0), hover_power + AVIONICS_POWER)
         self.reference_voltage = full_hover[0]
 
@@ -60,10 +61,17 @@ class Battery:
             return
         self.power = motor_power + AVIONICS_POWER
         self.voltage, self.current = self._terminal(self.cells * cell_ocv(self.soc), self.power)
-        energy = self.power * dt
+        energy = self.power * dt * self.drain_factor
         self.consumed_j += energy
         self.consumed_ah += self.current * dt / 3600.0
         self.soc = max(0.0, self.soc - energy / self.capacity_j)
+
+    def inject_fault(self, drain_factor: float, resistance_factor: float) -> None:
+        """An ageing or damaged pack: it empties ``drain_factor`` times faster than modelled and
+        its internal resistance (hence the sag under load) is ``resistance_factor`` times higher.
+        The thrust reference stays the healthy pack's, so the sag shows as lost thrust."""
+        self.drain_factor = drain_factor
+        self.resistance = CELL_RESISTANCE * self.cells * resistance_factor
 
     @property
     def thrust_factor(self) -> float:

@@ -25,11 +25,13 @@ VEHICLE_SPACING = 2.0  # m, east spacing of vehicles whose start is not given
 
 def _opt(default: Any = dataclasses.MISSING, *, doc: str, angle: bool = False,
          gt: float | None = None, ge: float | None = None, lt: float | None = None,
-         le: float | None = None, default_factory: Any = dataclasses.MISSING) -> Any:
-    meta = {"doc": doc, "angle": angle, "gt": gt, "ge": ge, "lt": lt, "le": le}
+         le: float | None = None, default_factory: Any = dataclasses.MISSING,
+         secret: bool = False) -> Any:
+    meta = {"doc": doc, "angle": angle, "gt": gt, "ge": ge, "lt": lt, "le": le,
+            "secret": secret}
     if default_factory is not dataclasses.MISSING:
         return field(default_factory=default_factory, metadata=meta)
-    return field(default=default, metadata=meta)
+    return field(default=default, metadata=meta, repr=not secret)
 
 
 @dataclass(frozen=True)
@@ -64,6 +66,26 @@ class DisturbanceConfig:
 
 
 @dataclass(frozen=True)
+class FaultConfig:
+    """Faults of the radio link and the air, the same for every vehicle (all off by default).
+
+    Times are simulation seconds. Loss and delay apply to whole UDP datagrams, as a radio or a
+    congested network loses and delays them; a delayed datagram may overtake another (jitter).
+    """
+
+    loss_to_vehicle_percent: float = _opt(0.0, ge=0, le=100,
+                                          doc="datagrams to the vehicles lost at random (%)")
+    loss_from_vehicle_percent: float = _opt(0.0, ge=0, le=100,
+                                            doc="datagrams from the vehicles lost at random (%)")
+    latency: float = _opt(0.0, ge=0, le=5, doc="extra one-way delay of every datagram (s)")
+    jitter: float = _opt(0.0, ge=0, le=5,
+                         doc="random extra delay per datagram, uniform in [0, jitter] (s)")
+    wind_factor: float = _opt(1.0, ge=0, le=20,
+                              doc="wind (mean and gusts) relative to [disturbances] "
+                                  "(above 1: stronger than nominal)")
+
+
+@dataclass(frozen=True)
 class VehicleConfig:
     """One emulated vehicle; vehicle i gets system id i + 1 and UDP port base_port + i."""
 
@@ -86,6 +108,24 @@ class VehicleConfig:
     material_m3: float = _opt(0.0005, ge=0, le=1, doc="material load (m^3)")
     material_density: float = _opt(30.0, gt=0, le=10000, doc="material density (kg/m^3)")
     extruder_flow: float = _opt(1e-6, gt=0, le=1, doc="material flow while on (m^3/s)")
+    # faults of this vehicle (docs/sitl.md, "Fault injection"); the defaults change nothing
+    motor_factor: float = _opt(1.0, gt=0.2, le=2,
+                               doc="this vehicle's thrust / nominal, on top of "
+                                   "disturbances.motor_factor (below 1: a weak motor set)")
+    battery_drain_factor: float = _opt(1.0, ge=1, le=100,
+                                       doc="energy drawn / modelled, from battery_fault_at "
+                                           "(above 1: the pack empties faster)")
+    battery_resistance_factor: float = _opt(1.0, ge=1, le=100,
+                                            doc="internal resistance / modelled, from "
+                                                "battery_fault_at (above 1: sags more)")
+    battery_fault_at: float = _opt(0.0, ge=0, doc="simulation time the battery fault starts (s)")
+    link_drop_at: float = _opt(0.0, ge=0, doc="simulation time the link drops (s)")
+    link_drop_duration: float = _opt(0.0, ge=0, le=86400,
+                                     doc="length of the link drop, both directions (s); "
+                                         "0: no drop")
+    reboot_at: float = _opt(0.0, ge=0, doc="simulation time the autopilot reboots (s); 0: never")
+    reboot_duration: float = _opt(2.0, gt=0, le=600,
+                                  doc="silence while rebooting (s): no MAVLink, motors off")
 
 
 @dataclass(frozen=True)
@@ -102,6 +142,11 @@ class FleetConfig:
     mocap: MocapConfig = _opt(default_factory=MocapConfig, doc="[mocap] table")
     disturbances: DisturbanceConfig = _opt(default_factory=DisturbanceConfig,
                                            doc="[disturbances] table")
+    faults: FaultConfig = _opt(default_factory=FaultConfig, doc="[faults] table")
+    signing_key: str = _opt("", secret=True,
+                            doc="MAVLink 2 signing secret, 64 hex digits (32 bytes); empty: "
+                                "no signing. With a key, unsigned or wrongly signed commands "
+                                "and setpoints are rejected and everything sent is signed")
 
     def start_of(self, index: int) -> Vec3:
         """Start position of vehicle ``index`` (ENU), filling in the default row."""
@@ -117,6 +162,11 @@ class FleetConfig:
         """
         plain = self if math.isfinite(self.speed) else dataclasses.replace(self, speed=1.0)
         config_from_dict(config_to_dict(plain))
+
+    @property
+    def signing_secret(self) -> bytes | None:
+        """The 32-byte signing key, or None when signing is off."""
+        return bytes.fromhex(self.signing_key) if self.signing_key else None
 
     def replace(self, **changes: Any) -> FleetConfig:
         return dataclasses.replace(self, **changes)
@@ -217,7 +267,7 @@ _BAD = object()
 
 def _convert(cls: type, f: dataclasses.Field, value: Any, path: str,
              problems: list[str]) -> Any:
-    sub = {"mocap": MocapConfig, "disturbances": DisturbanceConfig}
+    sub = {"mocap": MocapConfig, "disturbances": DisturbanceConfig, "faults": FaultConfig}
     if cls is FleetConfig and f.name in sub:
         built = _build(sub[f.name], value, path, problems)
         return built if built is not None else _BAD
@@ -249,6 +299,8 @@ def _convert(cls: type, f: dataclasses.Field, value: Any, path: str,
         if f.metadata.get("angle"):
             value = math.radians(value)
         return value if _bounds(f, value, path, problems) else _BAD
+    if f.name == "signing_key":
+        return _signing_key(value, path, problems)
     if isinstance(default, str):
         if not isinstance(value, str) or not value:
             problems.append(f"{path}: must be a non-empty string")
@@ -256,6 +308,25 @@ def _convert(cls: type, f: dataclasses.Field, value: Any, path: str,
         return value
     problems.append(f"{path}: unsupported value")  # pragma: no cover
     return _BAD
+
+
+def _signing_key(value: Any, path: str, problems: list[str]) -> Any:
+    """Check a hex key without ever echoing it: error messages end up in logs."""
+    if not isinstance(value, str):
+        problems.append(f"{path}: must be a string of 64 hex digits")
+        return _BAD
+    if value == "":
+        return value
+    try:
+        raw = bytes.fromhex(value)
+    except ValueError:
+        problems.append(f"{path}: must be 64 hex digits (0-9, a-f); the value is not shown")
+        return _BAD
+    if len(raw) != 32:
+        problems.append(f"{path}: must be 32 bytes (64 hex digits), got {len(raw)} bytes; "
+                        "the value is not shown")
+        return _BAD
+    return value
 
 
 def _vector(value: Any, path: str, problems: list[str], positive: bool) -> Any:
@@ -295,8 +366,10 @@ def reference_rows() -> list[tuple[str, str, str]]:
     def walk(cls: type, prefix: str) -> None:
         for f in dataclasses.fields(cls):
             key = f.name + "_deg" if f.metadata.get("angle") else f.name
-            if f.name in ("mocap", "disturbances"):
-                walk(MocapConfig if f.name == "mocap" else DisturbanceConfig, f"{f.name}.")
+            sections = {"mocap": MocapConfig, "disturbances": DisturbanceConfig,
+                        "faults": FaultConfig}
+            if f.name in sections:
+                walk(sections[f.name], f"{f.name}.")
                 continue
             if f.name == "vehicles":
                 walk(VehicleConfig, "vehicles[].")

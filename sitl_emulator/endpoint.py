@@ -9,6 +9,7 @@ dropped without disturbing the vehicle; commands and setpoints for other system 
 from __future__ import annotations
 
 import math
+import random
 import socket
 from typing import Any
 
@@ -16,9 +17,12 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from . import frames, telemetry
 from .autopilot import Result, Severity
+from .config import FaultConfig
 from .errors import SitlNetworkError
+from .link import FROM_VEHICLE, TO_VEHICLE, LinkModel
 from .modes import FlightMode, mode_from_px4, px4_mode_name
 from .params import Parameters
+from .signing import SignatureCheck, Verdict, enable_outgoing
 from .vehicle import EmulatedVehicle
 
 FORCE_MAGIC = 21196  # param2 of ARM_DISARM that forces it (PX4)
@@ -28,6 +32,7 @@ THRUST_IGNORE = 64
 RATES_IGNORE = 7
 MAX_DATAGRAMS_PER_POLL = 256
 FTP_NAK, FTP_ERROR_UNKNOWN_COMMAND = 129, 7
+REBOOT_AUTOPILOT = 1  # MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN param1
 
 M = mavlink  # shorthand
 
@@ -35,7 +40,9 @@ M = mavlink  # shorthand
 class VehicleEndpoint:
     """Owns one vehicle's socket and speaks MAVLink 2 as system ``sysid``, component 1."""
 
-    def __init__(self, vehicle: EmulatedVehicle, host: str, port: int, speed: float) -> None:
+    def __init__(self, vehicle: EmulatedVehicle, host: str, port: int, speed: float,
+                 faults: FaultConfig | None = None, signing_key: bytes | None = None,
+                 seed: int = 0) -> None:
         self.vehicle = vehicle
         self.sysid = vehicle.sysid
         self.remote = (host, port)
@@ -52,20 +59,42 @@ class VehicleEndpoint:
         self.sent = 0
         self.received = 0
         self.rejected = 0
+        vc = vehicle.config
+        self.link = LinkModel(faults or FaultConfig(),
+                              random.Random(seed * 1000003 + vehicle.index * 7919 + 3))
+        self.link.drop(vc.link_drop_at, vc.link_drop_duration)
+        # signing: the key lives in the encoder and the check only, never in a message
+        self.signature_check = SignatureCheck(signing_key) if signing_key else None
+        if signing_key:
+            enable_outgoing(self.encoder, signing_key)
+        self.signing_rejections = 0
+        self._signing_reported = False
+        self._reboots_seen = vehicle.reboots
+        self._reboot_requested = False
         # heartbeats at least once per wall-clock second even when the simulation runs slow
         self.intervals: dict[int, float] = {
             msg_id: 1.0 / rate for msg_id, rate in telemetry.DEFAULT_RATES.items()}
         if speed < 1.0:
             self.intervals[M.MAVLINK_MSG_ID_HEARTBEAT] = speed
         self.default_intervals = dict(self.intervals)
+        self._reset_streams()
+
+    def _reset_streams(self) -> None:
+        self.intervals = dict(self.default_intervals)
         self.next_send = {msg_id: 0.0 for msg_id in self.intervals}
         self.next_any = 0.0
         self.odometry_enabled = True
 
     # --- sending -----------------------------------------------------------------------------
     def send(self, msg: Any) -> None:
+        if self.vehicle.rebooting:
+            return
         buf = msg.pack(self.encoder)
         self.encoder.seq = (self.encoder.seq + 1) % 256
+        if self.link.admit(FROM_VEHICLE, buf, self.vehicle.time):
+            self._transmit(buf)
+
+    def _transmit(self, buf: bytes) -> None:
         try:
             self.sock.sendto(buf, self.remote)
             self.sent += 1
@@ -73,8 +102,19 @@ class VehicleEndpoint:
             pass
 
     def tick(self, now: float) -> None:
-        """Send whatever is due at simulation time ``now``."""
+        """Deliver what the link held back, then send whatever is due at ``now``."""
         v = self.vehicle
+        link = self.link
+        if link.delays:
+            for buf in link.due(FROM_VEHICLE, now):
+                self._transmit(buf)
+            for data in link.due(TO_VEHICLE, now):
+                self.feed(data)
+        if v.reboots != self._reboots_seen:
+            self._on_reboot()
+        if v.rebooting:
+            v.mocap.due(now)  # the samples of the silent period are never sent
+            return
         ap = v.autopilot
         while ap.outbox:
             severity, text = ap.outbox.popleft()
@@ -108,7 +148,18 @@ class VehicleEndpoint:
                 return
             except OSError:  # e.g. ICMP port unreachable reported on the socket
                 continue
-            self.feed(data)
+            if self.vehicle.rebooting:
+                continue
+            if self.link.admit(TO_VEHICLE, data, self.vehicle.time):
+                self.feed(data)
+
+    def _on_reboot(self) -> None:
+        """The autopilot went down: everything in flight is lost, streams start afresh."""
+        self._reboots_seen = self.vehicle.reboots
+        self.link.forget()
+        self.encoder.seq = 0
+        self._reset_streams()
+        self.vehicle.autopilot.outbox.clear()
 
     def feed(self, data: bytes) -> None:
         """Parse raw bytes; never raises, whatever they contain."""
@@ -133,10 +184,21 @@ class VehicleEndpoint:
         if kind == "BAD_DATA" or kind.startswith("UNKNOWN"):
             self.rejected += 1
             return
+        check = self.signature_check
+        if check is not None and check.check(msg) is not Verdict.ACCEPTED:
+            self._reject_unsigned()
+            return
         self.received += 1
         handler = _HANDLERS.get(kind)
         if handler is not None:
             handler(self, msg)
+
+    def _reject_unsigned(self) -> None:
+        self.signing_rejections += 1
+        if not self._signing_reported:
+            self._signing_reported = True
+            self.vehicle.autopilot.say(Severity.WARNING,
+                                       "Signing: rejected unsigned or badly signed MAVLink")
 
     def _for_me(self, msg: Any, exact: bool = False) -> bool:
         target = getattr(msg, "target_system", 0)
@@ -162,6 +224,9 @@ class VehicleEndpoint:
         self.send(M.MAVLink_command_ack_message(msg.command, int(result), 0, 0,
                                                 msg.get_srcSystem(), msg.get_srcComponent()))
         self.tick_heartbeat_now()
+        if self._reboot_requested:  # after the ack, as PX4 acknowledges before going down
+            self._reboot_requested = False
+            self.vehicle.reboot()
 
     def tick_heartbeat_now(self) -> None:
         ap = self.vehicle.autopilot
@@ -206,6 +271,14 @@ class VehicleEndpoint:
             return self._request(_int(p[0]))
         if command == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return self._request(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        if command == M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+            if _int(p[0]) != REBOOT_AUTOPILOT:
+                return Result.UNSUPPORTED
+            if ap.armed:
+                ap.say(Severity.CRITICAL, "Reboot denied: vehicle armed")
+                return Result.DENIED
+            self._reboot_requested = True
+            return Result.ACCEPTED
         return Result.UNSUPPORTED
 
     def _takeoff_height(self, altitude: float, frame: int | None) -> float | None:

@@ -59,8 +59,10 @@ class EmulatedFleet:
         if self.network and not self.endpoints:
             try:
                 for i, v in enumerate(self.vehicles):
-                    self.endpoints.append(VehicleEndpoint(v, self.config.host,
-                                                          self.config.base_port + i, self.speed))
+                    self.endpoints.append(VehicleEndpoint(
+                        v, self.config.host, self.config.base_port + i, self.speed,
+                        faults=self.config.faults, signing_key=self.config.signing_secret,
+                        seed=self.config.seed))
             except Exception:
                 self.close()
                 raise
@@ -188,6 +190,18 @@ class EmulatedFleet:
                 return False
             time.sleep(0.005)
         return True
+
+    # --- fault injection at run time (the config schedules the same faults in advance) ------
+    def drop_link(self, index: int, duration: float) -> None:
+        """Cut vehicle ``index``'s link both ways for ``duration`` simulation seconds, now."""
+        with self.lock:
+            if self.endpoints:
+                self.endpoints[index].link.drop(self.time, duration)
+
+    def reboot(self, index: int, duration: float | None = None) -> None:
+        """Reboot vehicle ``index``'s autopilot now (motors off; see docs/sitl.md)."""
+        with self.lock:
+            self.vehicles[index].reboot(duration)
 
     def ports(self) -> list[int]:
         return [self.config.base_port + i for i in range(len(self.vehicles))]

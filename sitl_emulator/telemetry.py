@@ -82,7 +82,8 @@ def heartbeat(v: EmulatedVehicle) -> mavlink.MAVLink_message:
 
 
 def _ms(v: EmulatedVehicle) -> int:
-    return round(v.time * 1000.0) & 0xFFFFFFFF
+    """``time_boot_ms``: from the last (re)boot, so a reboot shows as the clock going back."""
+    return round(v.uptime * 1000.0) & 0xFFFFFFFF
 
 
 def _us(t: float) -> int:
@@ -168,7 +169,7 @@ def home_position(v: EmulatedVehicle) -> mavlink.MAVLink_message:
     x, y, z = frames.enu_to_ned(home)
     return mavlink.MAVLink_home_position_message(
         int(lat * 1e7), int(lon * 1e7), int(alt * 1000), x, y, z, [1.0, 0.0, 0.0, 0.0],
-        0.0, 0.0, 0.0, _us(v.time))
+        0.0, 0.0, 0.0, _us(v.uptime))
 
 
 def actuator_output_status(v: EmulatedVehicle) -> mavlink.MAVLink_message:
@@ -178,7 +179,7 @@ def actuator_output_status(v: EmulatedVehicle) -> mavlink.MAVLink_message:
     values[MATERIAL_LEFT_SLOT] = e.remaining_m3
     values[MATERIAL_FRACTION_SLOT] = e.remaining_m3 / e.load_m3 if e.load_m3 > 0 else 0.0
     values[EXTRUDER_FLOW_SLOT] = e.flow if e.on else 0.0
-    return mavlink.MAVLink_actuator_output_status_message(_us(v.time), 0b1111, values)
+    return mavlink.MAVLink_actuator_output_status_message(_us(v.uptime), 0b1111, values)
 
 
 def autopilot_version(v: EmulatedVehicle) -> mavlink.MAVLink_message:

@@ -51,23 +51,77 @@ class EmulatedVehicle:
         self.plant = QuadrotorPlant(PlantParameters(
             nominal_mass=vc.mass_kg, hover_thrust=vc.hover_thrust, inertia_nominal=vc.inertia,
             mass_factor=dist.mass_factor, inertia_factor=dist.inertia_factor,
-            drag_factor=dist.drag_factor, motor_factor=dist.motor_factor,
+            drag_factor=dist.drag_factor, motor_factor=dist.motor_factor * vc.motor_factor,
             hover_power=vc.hover_power_w, hover_mass=vc.hover_mass_kg),
             config.start_of(index), vc.yaw)
         self.battery = Battery(vc.battery_wh, vc.battery_cells, vc.battery_start, vc.hover_power_w)
         self.extruder = Extruder(vc.material_m3, vc.extruder_flow, vc.material_density)
-        self.wind = Wind(dist.wind_mean, dist.wind_gust_std, dist.wind_gust_time,
-                         random.Random(seed + 1))
+        wf = config.faults.wind_factor
+        self.wind = Wind(tuple(wf * c for c in dist.wind_mean), dist.wind_gust_std * wf,
+                         dist.wind_gust_time, random.Random(seed + 1))
         self.mocap = Mocap(config.mocap, random.Random(seed + 2))
         self.params = Parameters(vc.hover_thrust, self.sysid)
         self.autopilot = Autopilot(self.plant, self.battery, self.params)
         self.time = 0.0
+        self.boot_time = 0.0  # simulation time the autopilot last booted
+        self.rebooting_until: float | None = None
+        self.reboots = 0
+        self._battery_fault_pending = (vc.battery_drain_factor != 1.0
+                                       or vc.battery_resistance_factor != 1.0)
+        self._reboot_at = vc.reboot_at if vc.reboot_at > 0 else None
+        self._maybe_inject(0.0)
+
+    @property
+    def uptime(self) -> float:
+        """Seconds since the autopilot booted (``time_boot_ms`` on the wire)."""
+        return self.time - self.boot_time
+
+    @property
+    def rebooting(self) -> bool:
+        return self.rebooting_until is not None
+
+    def reboot(self, duration: float | None = None) -> None:
+        """Reboot the autopilot now: motors off at once, silent for ``duration`` seconds, then
+        back in Hold, disarmed, with its parameters kept and ``time_boot_ms`` from zero."""
+        if self.rebooting:
+            return
+        self.autopilot.armed = False
+        self.extruder.switch(False)
+        self.rebooting_until = self.time + (self.config.reboot_duration if duration is None
+                                            else duration)
+        self.reboots += 1
+
+    def _finish_reboot(self, now: float) -> None:
+        old = self.autopilot
+        self.autopilot = Autopilot(self.plant, self.battery, self.params)
+        self.autopilot.now = now
+        self.autopilot.log = old.log  # keep the history for tests and post-mortems
+        self.autopilot.heartbeat_due = True
+        self.boot_time = now
+        self.rebooting_until = None
+
+    def _maybe_inject(self, now: float) -> None:
+        vc = self.config
+        if self._battery_fault_pending and now >= vc.battery_fault_at:
+            self._battery_fault_pending = False
+            self.battery.inject_fault(vc.battery_drain_factor, vc.battery_resistance_factor)
+        if self._reboot_at is not None and now >= self._reboot_at:
+            self._reboot_at = None
+            self.reboot()
 
     def step(self, now: float, dt: float) -> None:
         """Advance from ``now - dt`` to ``now`` (simulation seconds)."""
         self.time = now
+        self._maybe_inject(now)
+        if self.rebooting_until is not None and now >= self.rebooting_until:
+            self._finish_reboot(now)
         ap = self.autopilot
-        ap.update(now, dt)
+        if self.rebooting:
+            ap.now = now
+            ap.armed = False
+            ap.thrust_sp, ap.attitude_sp, ap.rate_sp = 0.0, ap.attitude_sp, None
+        else:
+            ap.update(now, dt)
         wind = self.wind.step(dt)
         plant = self.plant
         before = (plant.position, plant.attitude, plant.velocity, plant.rates)
