@@ -8,6 +8,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from ..fleet.schedule_output import forecast_schedule, schedule_text
 from ..mission import load_mission
 from ..planning import SearchProgress, plan_mission, write_plan_outputs
 
@@ -23,6 +24,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, help="output folder (default: out/<mission name>)")
     parser.add_argument("--seed", type=_seed, help="random seed of the normal sampling")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--no-schedule", action="store_true",
+                        help="skip the expected schedule (schedule.csv, schedule.png)")
 
 
 def _seed(text: str) -> int:
@@ -51,8 +54,11 @@ def run(args: argparse.Namespace) -> int:
 
         result = plan_mission(mission, mesh_path=args.mesh, seed=args.seed,
                               progress=on_progress, units=args.units)
-    write_plan_outputs(result, out_dir)
+    plan = write_plan_outputs(result, out_dir)
     print(result.summary())
     print(f"  wrote {out_dir / 'plan.json'}, {len(result.plan.chunks)} chunk STLs, "
           f"chunks.png, bsp_tree.png")
+    if not args.no_schedule:
+        print(schedule_text(forecast_schedule(plan, mission, out_dir)))
+        print(f"  wrote {out_dir / 'schedule.csv'}, schedule.png")
     return 0

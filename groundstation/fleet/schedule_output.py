@@ -1,0 +1,94 @@
+"""The expected schedule for people: a table (console and ``schedule.csv``) and a Gantt chart.
+
+``groundstation plan`` calls :func:`forecast_schedule` after writing the plan, so the operator
+sees who is expected to print what, and when, before anything flies.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+from ..errors import FleetError
+from .schedule import (
+    Schedule,
+    chunks_from_slices,
+    fleet_from_mission,
+    settings_from_mission,
+    simulate,
+)
+
+SCHEDULE_CSV = "schedule.csv"
+SCHEDULE_PNG = "schedule.png"
+
+
+def schedule_text(schedule: Schedule) -> str:
+    """Aligned table: chunk, UAV, start, end, layers; then the figures."""
+    lines = [f"{'chunk':>5}  {'uav':>8}  {'start s':>8}  {'end s':>8}  layers"]
+    for r in schedule.table():
+        lines.append(f"{r['chunk']:>5}  {r['uav']:>8}  {r['start_s']:>8.1f}  {r['end_s']:>8.1f}"
+                     f"  {r['start_layer']}-{r['end_layer'] - 1} ({r['layers']})")
+    f = schedule.figures()
+    lines.append(f"expected makespan {f['makespan_s']:.0f} s ({schedule.policy}), "
+                 f"{f['sorties']} sorties, {f['services']} services, utilisation "
+                 f"{f['utilisation']:.0%}, deconfliction waits {f['wait_s']:.0f} s")
+    return "\n".join(lines)
+
+
+def write_schedule_csv(schedule: Schedule, path: Path) -> Path:
+    rows = schedule.table()
+    with path.open("w", newline="", encoding="utf-8") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    return path
+
+
+def plot_gantt(schedule: Schedule, path: Path) -> Path:
+    """One row per UAV: print sorties (labelled with the chunk), services, transits."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = schedule.uavs
+    fig, ax = plt.subplots(figsize=(11, 0.7 * len(names) + 1.6))
+    cmap = plt.get_cmap("tab20")
+    for s in schedule.sorties:
+        y = names.index(s.uav)
+        ax.barh(y, s.start - s.takeoff, left=s.takeoff, color="0.85", height=0.5)
+        if s.home > s.end:
+            ax.barh(y, s.home - s.end, left=s.end, color="0.85", height=0.5)
+        ax.barh(y, s.end - s.start, left=s.start, color=cmap(s.chunk_id % 20), height=0.7,
+                edgecolor="black", linewidth=0.5)
+        ax.text((s.start + s.end) / 2, y, str(s.chunk_id), ha="center", va="center", fontsize=8)
+    for name, a, b in schedule.services:
+        ax.barh(names.index(name), b - a, left=a, color="white", edgecolor="tab:red",
+                hatch="//", height=0.5)
+    ax.set_yticks(range(len(names)), names)
+    ax.invert_yaxis()
+    ax.set_xlabel("time (s)")
+    ax.set_title(f"expected schedule ({schedule.policy}): makespan {schedule.makespan:.0f} s; "
+                 "grey transit, hatched service")
+    ax.grid(axis="x", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def forecast_schedule(plan: object, mission: object, out_dir: Path | str) -> Schedule:
+    """Slice the plan, simulate the print, write ``schedule.csv`` and ``schedule.png``."""
+    from ..slicing import slice_plan
+
+    out = Path(out_dir)
+    slices = slice_plan(plan, mission)
+    schedule = simulate(chunks_from_slices(plan, slices), fleet_from_mission(mission),
+                        settings_from_mission(mission))
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        write_schedule_csv(schedule, out / SCHEDULE_CSV)
+        plot_gantt(schedule, out / SCHEDULE_PNG)
+    except OSError as exc:
+        raise FleetError(f"cannot write the schedule into {out}: {exc}") from exc
+    return schedule
