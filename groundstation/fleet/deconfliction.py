@@ -217,23 +217,32 @@ class LiveUav:
     position: np.ndarray
     ahead: np.ndarray
     priority: float
+    behind: np.ndarray | None = None  # the way back to a safe point (reverse of the last stretch)
 
 
 def live_waits(uavs: Sequence[LiveUav], separation: float, shape: UavShape = UavShape(),
                margin: float = 0.05) -> set[str]:
-    """Names of the UAVs that must hold at their current point this step.
+    """Names of the UAVs that must hold at their current point this step."""
+    return {n for n, act in live_actions(uavs, separation, shape, margin).items() if act != "go"}
+
+
+def live_actions(uavs: Sequence[LiveUav], separation: float, shape: UavShape = UavShape(),
+                 margin: float = 0.05) -> dict[str, str]:
+    """What each UAV does this step: ``"go"`` on along its stretch, ``"hold"``, or ``"back"``.
 
     UAVs are taken in priority order. A UAV may move along ``ahead`` only if that stretch keeps
     ``separation + margin`` from where every UAV already decided goes (its stretch if it moves,
     its current point if it holds). Otherwise it holds, which is safe because its current point
     was cleared the step before. A higher-priority UAV that would run into a lower one standing
     in its way also holds (the lower one then cannot block it for long: it moves on as soon as
-    its own stretch is clear).
+    its own stretch is clear). A held UAV given a ``behind`` stretch (the runner gives it one
+    after it has held for a while, on a transit leg) backs off along it when that is clear: two
+    UAVs held in each other's way would otherwise wait for ever.
     """
     need = separation + margin
     ordered = sorted(uavs, key=lambda u: (-u.priority, u.name))
     decided: list[WorkingVolume] = []
-    holds: set[str] = set()
+    acts: dict[str, str] = {}
     for idx, u in enumerate(ordered):
         here = np.asarray(u.position, dtype=float).reshape(1, 3)
         ahead = np.asarray(u.ahead, dtype=float).reshape(-1, 3)
@@ -244,11 +253,18 @@ def live_waits(uavs: Sequence[LiveUav], separation: float, shape: UavShape = Uav
                     for o in ordered[idx + 1:])
         blocked = any(volume_clearance(moving, o, need) < need for o in standing)
         if len(ahead) and clear and not blocked:
+            acts[u.name] = "go"
             decided.append(moving)
-        else:
-            holds.add(u.name)
-            decided.append(WorkingVolume(here, shape, 0.0))
-    return holds
+            continue
+        if u.behind is not None and len(u.behind):
+            back = WorkingVolume.from_paths([np.vstack([here, u.behind])], shape)
+            if all(volume_clearance(back, d, need) >= need for d in decided):
+                acts[u.name] = "back"
+                decided.append(back)
+                continue
+        acts[u.name] = "hold"
+        decided.append(WorkingVolume(here, shape, 0.0))
+    return acts
 
 
 def min_separation(tracks: Mapping[str, tuple[np.ndarray, np.ndarray]],

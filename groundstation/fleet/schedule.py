@@ -36,12 +36,13 @@ from .deconfliction import (
     LiveUav,
     UavShape,
     WorkingVolume,
-    live_waits,
+    live_actions,
     make_conflict_predicate,
     min_separation,
 )
 from .legs import PolylinePath
 
+BACK_OFF_AFTER = 5.0  # s held on a transit leg before backing off towards its safe altitude
 HOVER_POWER_W = 250.0  # the emulator's default hover power: battery endurance = energy / power
 
 
@@ -80,6 +81,7 @@ class ScheduleSettings:
     lookahead: float = 2.0  # stretch of reference checked by the live rule each step (s)
     shape: UavShape = field(default_factory=UavShape)
     deconflict: bool = True  # live wait rule and working-volume check in parallel mode
+    volume_check: bool = True  # the allocator's working-volume check (with deconflict)
     max_time: float = 48 * 3600.0  # give up (a deadlock or a fleet that cannot finish)
 
 
@@ -198,6 +200,8 @@ class _Leg:
     priority: float = 0.0
     s: float = 0.0  # progress along the path (s)
     t0: float = 0.0
+    held: float = 0.0  # s held in a row by the live rule
+    retreat: bool = False  # backing off to the transit altitude to clear another UAV's way
 
 
 @dataclass
@@ -252,7 +256,7 @@ class ScheduleSimulation:
                                        battery_drain_per_s=1.0 / u.endurance_s), i)
                      for i, u in enumerate(fleet)]
         conflicts = None
-        if settings.deconflict and settings.policy == "parallel":
+        if settings.deconflict and settings.volume_check and settings.policy == "parallel":
             conflicts = make_conflict_predicate(self._sortie_volume, settings.separation)
         self.allocator = Allocator(jobs, policy=settings.policy,
                                    battery_reserve=settings.battery_reserve,
@@ -312,15 +316,22 @@ class ScheduleSimulation:
     def _step(self) -> None:
         st = self.settings
         flying = [u for u in self.uavs if u.legs]
-        holds: set[str] = set()
+        acts: dict[str, str] = {}
         if st.deconflict and len(flying) > 1:
             live = []
             for u in flying:
                 leg = u.legs[0]
                 ahead_t = np.linspace(leg.s, min(leg.end, leg.s + st.lookahead), 6)
-                live.append(LiveUav(u.spec.name, u.position(), leg.path.sample(ahead_t)[0],
-                                    leg.priority))
-            holds = live_waits(live, st.separation, st.shape)
+                behind = None
+                here = u.position()
+                if leg.retreat and (leg.s <= 0 or here[2] >= leg.path.points[1][2] - 1e-3):
+                    leg.retreat = False  # safe at its own transit altitude: wait there
+                if leg.kind != "print" and (leg.retreat or leg.held >= BACK_OFF_AFTER) \
+                        and leg.s > 0 and here[2] < leg.path.points[1][2] - 1e-3:
+                    behind = leg.path.sample(np.linspace(leg.s, max(0.0, leg.s - st.step), 3))[0]
+                ahead = np.zeros((0, 3)) if leg.retreat else leg.path.sample(ahead_t)[0]
+                live.append(LiveUav(u.spec.name, here, ahead, leg.priority, behind))
+            acts = live_actions(live, st.separation, st.shape)
         self.t += st.step
         for u in self.uavs:
             if u.service_until is not None and self.t >= u.service_until:
@@ -328,10 +339,16 @@ class ScheduleSimulation:
             if not u.legs:
                 continue
             leg = u.legs[0]
-            if u.spec.name in holds:
-                self.waits[u.spec.name] += st.step
-            else:
+            act = acts.get(u.spec.name, "go")
+            if act == "go":
+                leg.held = 0.0
                 leg.s = min(leg.end, leg.s + st.step * self._rate(u.spec.name))
+            else:
+                self.waits[u.spec.name] += st.step
+                leg.held += st.step
+                if act == "back":
+                    leg.s = max(0.0, leg.s - st.step)
+                    leg.retreat = True
             u.record.battery_fraction -= u.record.battery_drain_per_s * st.step
             u.t_log.append(self.t)
             u.p_log.append(u.position())

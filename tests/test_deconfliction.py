@@ -1,0 +1,105 @@
+"""Deconfliction geometry: clearance between UAV shapes, working volumes, the live rule."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from groundstation.fleet.allocation import Allocator, Job, UavRecord
+from groundstation.fleet.deconfliction import (
+    LiveUav,
+    UavShape,
+    WorkingVolume,
+    live_actions,
+    live_waits,
+    min_separation,
+    uav_distance,
+    volumes_conflict,
+)
+
+SHAPE = UavShape(body_radius=0.3, extruder_length=0.5, extruder_radius=0.02, max_tilt=0.0)
+
+
+def test_clearance_side_by_side_and_stacked() -> None:
+    # same height, 2 m apart: body to body
+    assert uav_distance([0, 0, 1], [2, 0, 1], SHAPE)[0] == pytest.approx(1.4)
+    # straight above by 1 m: the upper extruder tip (0.5 below its body) to the lower body
+    assert uav_distance([0, 0, 2], [0, 0, 1], SHAPE)[0] == pytest.approx(0.5 - 0.3 - 0.02)
+    # the tilt margin widens the extruder rod
+    tilted = UavShape(max_tilt=0.2)
+    assert tilted.rod_radius == pytest.approx(0.02 + 0.5 * math.sin(0.2))
+    # vectorised and symmetric
+    a = np.random.default_rng(1).uniform(-2, 2, (50, 3))
+    b = np.random.default_rng(2).uniform(-2, 2, (50, 3))
+    assert np.allclose(uav_distance(a, b, SHAPE), uav_distance(b, a, SHAPE))
+
+
+def test_working_volumes_conflict_within_the_separation() -> None:
+    line = np.array([[0.0, 0, 1], [1.0, 0, 1]])
+    near = WorkingVolume.from_paths([line + [0, 1.5, 0]], SHAPE)  # 1.5 - 0.6 = 0.9 m apart
+    far = WorkingVolume.from_paths([line + [0, 1.7, 0]], SHAPE)  # 1.1 m apart
+    base = WorkingVolume.from_paths([line], SHAPE)
+    assert volumes_conflict(base, near, 1.0)
+    assert not volumes_conflict(base, far, 1.0)
+    # the sampling tolerance is on the safe side: 1.02 m clearance with 0.05 m tolerance
+    close_call = WorkingVolume.from_paths([line + [0, 1.62, 0]], SHAPE)
+    assert volumes_conflict(base, close_call, 1.0)
+
+
+def test_live_rule_lower_priority_waits() -> None:
+    # head-on along x, 2.2 m apart (1.6 m clear), each about to move 0.5 m towards the other
+    a = LiveUav("a", np.array([0.0, 0, 1]), np.array([[0.5, 0, 1]]), priority=10)
+    b = LiveUav("b", np.array([2.2, 0, 1]), np.array([[1.7, 0, 1]]), priority=1)
+    assert live_waits([a, b], 1.0, SHAPE) == {"b"}
+    assert live_waits([a, b], 0.3, SHAPE) == set()  # a smaller separation lets both go
+    # a lower-priority UAV standing in the way holds the higher one too
+    c = LiveUav("c", np.array([0.5, 1.2, 1]), np.zeros((0, 3)), priority=0)
+    d = LiveUav("d", np.array([0.5, 0, 1]), np.array([[0.5, 0.3, 1]]), priority=5)
+    assert live_waits([c, d], 1.0, SHAPE) == {"c", "d"}
+    # given a way back that is clear, the held one backs off instead
+    b2 = LiveUav("b", b.position, b.ahead, 1, behind=np.array([[2.5, 0, 1]]))
+    assert live_actions([a, b2], 1.0, SHAPE) == {"a": "go", "b": "back"}
+
+
+def test_min_separation_on_tracks() -> None:
+    t = np.linspace(0, 10, 11)
+    pa = np.column_stack([t * 0.1, np.zeros(11), np.ones(11)])
+    pb = np.column_stack([t * 0.1, np.full(11, 2.0), np.ones(11)])
+    assert min_separation({"a": (t, pa), "b": (t, pb)}, SHAPE) == pytest.approx(1.4)
+    late = (t + 100, pb - [0, 2.0, 0])  # same place but never at the same time
+    assert min_separation({"a": (t, pa), "b": late}, SHAPE) == math.inf
+
+
+def test_allocator_skips_conflicting_chunks() -> None:
+    jobs = {i: Job(i, order=i, depends_on=(), material_m3=0.01, duration_s=100.0, layers=5)
+            for i in range(3)}
+    # chunk 1 conflicts with chunk 0 whoever flies them; 2 conflicts with nothing
+    seen = []
+
+    def conflicts(candidate, busy):
+        seen.append((candidate, tuple(busy)))
+        return candidate[0] == 1 and any(b[0] == 0 for b in busy)
+
+    alloc = Allocator(jobs, policy="parallel", conflicts=conflicts)
+    uavs = [UavRecord(f"u{i}", material_m3=0.05, material_capacity_m3=0.05) for i in range(3)]
+    got = alloc.assign(uavs)
+    assert sorted(a.chunk_id for a in got) == [0, 2]
+    assert all(b[2] != c[2] for c, busy in seen for b in busy)  # UAV names are passed on
+    alloc.complete(0)
+    uavs[0].state = uavs[0].state.IDLE
+    assert [a.chunk_id for a in alloc.assign(uavs)] == [1]
+
+
+def test_partial_sorties_end_before_the_first_layer_that_does_not_fit() -> None:
+    costs = tuple((k, 0.01, 10.0) for k in range(10))
+    job = Job(0, 0, (), 0.1, 100.0, 10, layer_costs=costs)
+    alloc = Allocator({0: job}, policy="parallel", partial=True)
+    u = UavRecord("u", material_m3=0.035, material_capacity_m3=0.035)
+    (a,) = alloc.assign([u])
+    assert (a.start_layer, a.end_layer) == (0, 3)
+    alloc.interrupt_at(0, 3)
+    assert job.material_m3 == pytest.approx(0.07) and job.duration_s == pytest.approx(70.0)
+    assert Allocator({0: Job(0, 0, (), 0.1, 100.0, 10, layer_costs=costs)},
+                     partial=False).assign([u]) == []

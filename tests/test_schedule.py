@@ -1,0 +1,141 @@
+"""Schedule simulation: dependencies, separation (with a slowed-down UAV), hand-over at layers."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+import trimesh
+
+from groundstation.errors import FleetError
+from groundstation.fleet.schedule import (
+    ChunkWork,
+    FleetUav,
+    ScheduleSettings,
+    Slowdown,
+    check_dependencies,
+    simulate,
+)
+from groundstation.fleet.schedule_output import forecast_schedule, schedule_text
+from groundstation.mission import load_mission
+from groundstation.slicing import slice_chunk
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def mission():
+    m = load_mission(ROOT / "missions" / "quick_demo.toml")
+    return dataclasses.replace(m, slicer=dataclasses.replace(m.slicer, layer_height=0.05,
+                                                             layer_hover=0.0))
+
+
+def box_chunk(mission, cid: int, centre: tuple[float, float], z0: float, z1: float,
+              deps: tuple[int, ...] = (), size: float = 0.3) -> ChunkWork:
+    mesh = trimesh.creation.box(extents=(size, size, z1 - z0))
+    mesh.apply_translation((centre[0], centre[1], (z0 + z1) / 2))
+    s = slice_chunk(mesh, mission, cid)
+    return ChunkWork(cid, cid, deps, s.path, s.material_volume)
+
+
+def uavs(n: int, load: float = 0.05, xs=(-4.0, 4.0, 0.0)) -> list[FleetUav]:
+    return [FleetUav(f"u{i}", (xs[i], -3.0, 0.0), load, 1500.0) for i in range(n)]
+
+
+FAST = ScheduleSettings(step=0.5, service_time=30.0, max_time=4000.0)
+
+
+@pytest.fixture(scope="module")
+def diamond(mission) -> list[ChunkWork]:
+    # 0 and 1 far apart on the floor; 2 rests on 0; 3 rests on 1 and 2 (on top of 1)
+    return [box_chunk(mission, 0, (-2.0, 0.0), 0.0, 0.15),
+            box_chunk(mission, 1, (2.0, 0.0), 0.0, 0.15),
+            box_chunk(mission, 2, (-2.0, 0.0), 0.15, 0.3, (0,)),
+            box_chunk(mission, 3, (2.0, 0.0), 0.15, 0.3, (1, 2))]
+
+
+def test_parallel_respects_dependencies_and_overlaps_independent_chunks(diamond) -> None:
+    par = simulate(diamond, uavs(2), FAST)
+    seq = simulate(diamond, uavs(2), dataclasses.replace(FAST, policy="sequential"))
+    for s in (par, seq):
+        assert check_dependencies(s, diamond) == []
+        assert sorted(x.chunk_id for x in s.sorties) == [0, 1, 2, 3]
+        assert s.min_separation() >= 1.0
+    first = {x.chunk_id: x for x in par.sorties}
+    assert first[1].start < first[0].end and first[0].start < first[1].end  # printed together
+    assert first[3].start >= max(first[1].end, first[2].end)
+    assert par.makespan < seq.makespan
+    assert "expected makespan" in schedule_text(par)
+
+
+def test_dependency_check_catches_a_violation(diamond) -> None:
+    s = simulate(diamond, uavs(2), FAST)
+    bad = [dataclasses.replace(c, depends_on=(3,)) if c.chunk_id == 0 else c for c in diamond]
+    assert check_dependencies(s, bad)  # chunk 0 was printed before 3: reported
+
+
+@pytest.fixture(scope="module")
+def neighbours(mission) -> list[ChunkWork]:
+    # two floor chunks 0.9 m apart: their paths come far closer than the separation
+    return [box_chunk(mission, 0, (-0.45, 0.0), 0.0, 0.1),
+            box_chunk(mission, 1, (0.45, 0.0), 0.0, 0.1)]
+
+
+def test_without_deconfliction_neighbours_collide(neighbours) -> None:
+    s = simulate(neighbours, uavs(2), dataclasses.replace(FAST, deconflict=False))
+    assert s.min_separation() < 1.0  # the check below is not vacuous
+
+
+@pytest.mark.parametrize("slow", [None, Slowdown("u0", 40.0, 400.0, 0.3),
+                                  Slowdown("u1", 20.0, 300.0, 0.5)])
+def test_live_wait_rule_keeps_separation_even_when_slowed(neighbours, slow) -> None:
+    # the working-volume check is off so both sorties fly at once: only the live rule protects
+    settings = dataclasses.replace(FAST, volume_check=False)
+    s = simulate(neighbours, uavs(2), settings, [slow] if slow else [])
+    assert s.min_separation() >= settings.separation
+    assert sum(s.waits.values()) > 0
+    assert sorted(x.chunk_id for x in s.sorties) == [0, 1]
+
+
+def test_volume_check_never_runs_conflicting_chunks_together(neighbours) -> None:
+    s = simulate(neighbours, uavs(2), FAST, [Slowdown("u0", 10.0, 200.0, 0.4)])
+    a, b = sorted(s.sorties, key=lambda x: x.start)
+    assert b.start >= a.end  # not printed at the same time
+    assert s.min_separation() >= 1.0
+
+
+def test_hand_over_resumes_at_the_right_layer(mission) -> None:
+    big = box_chunk(mission, 0, (0.0, 0.0), 0.0, 0.4, size=0.4)
+    layers = big.path.layers()
+    load = big.material_m3 * 0.4  # each load holds less than half the chunk
+    for n in (1, 2):
+        s = simulate([big], uavs(n, load=load), FAST)
+        sorties = sorted(s.sorties, key=lambda x: x.start)
+        assert len(sorties) >= 3
+        printed = [k for x in sorties for k in x.layers]
+        assert printed == layers  # every layer once, in order: none twice, none skipped
+        for a, b in zip(sorties, sorties[1:]):
+            assert b.start_layer == a.end_layer and b.start >= a.end
+            assert b.layers[0] == a.end_layer
+        if n == 1:
+            assert len(s.services) >= len(sorties) - 1  # the same UAV, after a service
+
+
+def test_bad_inputs_are_user_errors(diamond) -> None:
+    with pytest.raises(FleetError):
+        simulate(diamond, [], FAST)
+    with pytest.raises(FleetError, match="can carry"):
+        simulate(diamond, uavs(1, load=1e-7), FAST)
+
+
+def test_plan_folder_gets_table_and_gantt(tmp_path: Path) -> None:
+    from groundstation.planning import plan_mission, write_plan_outputs
+
+    m = load_mission(ROOT / "missions" / "quick_demo.toml")
+    plan = write_plan_outputs(plan_mission(m), tmp_path)
+    s = forecast_schedule(plan, m, tmp_path)
+    rows = (tmp_path / "schedule.csv").read_text().splitlines()
+    assert rows[0].startswith("chunk,uav,start_s,end_s")
+    assert len(rows) == 1 + len(s.sorties) and len(s.sorties) >= len(plan.chunks)
+    assert (tmp_path / "schedule.png").stat().st_size > 5000
