@@ -8,6 +8,7 @@ dropped without disturbing the vehicle; commands and setpoints for other system 
 
 from __future__ import annotations
 
+import contextlib
 import math
 import random
 import socket
@@ -50,6 +51,8 @@ class VehicleEndpoint:
             self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             self.sock.bind((host, 0))
             self.sock.setblocking(False)
+            with contextlib.suppress(OSError):  # room for bursts (parameter lists, floods)
+                self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         except OSError as exc:
             raise SitlNetworkError(f"vehicle {self.sysid}: cannot open a UDP socket on {host}: "
                                    f"{exc.strerror or exc}") from None
@@ -57,8 +60,9 @@ class VehicleEndpoint:
         self.parser = mavlink.MAVLink(None)
         self.parser.robust_parsing = True
         self.sent = 0
-        self.received = 0
-        self.rejected = 0
+        self.received = 0  # messages handled
+        self.rejected = 0  # frames or messages dropped as malformed
+        self.datagrams = 0  # datagrams read from the socket
         vc = vehicle.config
         self.link = LinkModel(faults or FaultConfig(),
                               random.Random(seed * 1000003 + vehicle.index * 7919 + 3))
@@ -148,6 +152,7 @@ class VehicleEndpoint:
                 return
             except OSError:  # e.g. ICMP port unreachable reported on the socket
                 continue
+            self.datagrams += 1
             if self.vehicle.rebooting:
                 continue
             if self.link.admit(TO_VEHICLE, data, self.vehicle.time):
@@ -315,9 +320,9 @@ class VehicleEndpoint:
 
     def _interval_us(self, msg_id: int) -> int:
         if msg_id == M.MAVLINK_MSG_ID_ODOMETRY:
-            return int(self.vehicle.mocap.period * 1e6) if self.odometry_enabled else -1
+            return round(self.vehicle.mocap.period * 1e6) if self.odometry_enabled else -1
         interval = self.intervals[msg_id]
-        return -1 if math.isinf(interval) else int(interval * 1e6)
+        return -1 if math.isinf(interval) else round(interval * 1e6)
 
     def _set_interval(self, msg_id: int, interval_us: float) -> Result:
         if msg_id == M.MAVLINK_MSG_ID_ODOMETRY:
