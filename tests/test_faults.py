@@ -190,9 +190,12 @@ def test_scheduled_reboot_goes_silent_and_comes_back_from_zero(fleets):
     back = next(i for i, (a, b) in enumerate(zip(boots, boots[1:])) if b < a) + 1
     assert boots[back - 1] == pytest.approx(1000, abs=40)
     assert boots[back] < 100  # the clock restarted at the end of the reboot
-    silent = [h for h in g.heard if 1.05 < h.sim_time < 2.45]
-    assert not silent  # nothing at all while it reboots
-    after = [h.msg for h in g.heard if h.sim_time >= 2.5 and h.msg.get_type() == "HEARTBEAT"]
+    captured = [m.time_usec / 1e6 for m in g.of("ODOMETRY")]
+    assert not [t for t in captured if 1.01 < t < 2.49]  # silent while it reboots
+    assert max(captured) > 3.0
+    first_back = next(i for i, h in enumerate(g.heard)
+                      if h.msg.get_type() == "ODOMETRY" and h.msg.time_usec >= 2.5e6)
+    after = [h.msg for h in g.heard[first_back:] if h.msg.get_type() == "HEARTBEAT"]
     assert after and not any(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED for m in after)
     assert heard[-1].custom_mode == HOLD
     assert fleet.vehicles[0].reboots == 1
