@@ -139,6 +139,9 @@ class FleetConfig:
     base_port: int = _opt(14540, ge=1024, le=65535, doc="UDP port of vehicle 0")
     host: str = _opt("127.0.0.1", doc="address the ground station listens on")
     physics_rate: float = _opt(250.0, ge=250, le=5000, doc="plant integration rate (Hz)")
+    service_time: float = _opt(0.0, ge=0, le=3600,
+                               doc="a vehicle resting disarmed on the ground this long gets a "
+                                   "fresh battery and a full material load (s); 0: never")
     mocap: MocapConfig = _opt(default_factory=MocapConfig, doc="[mocap] table")
     disturbances: DisturbanceConfig = _opt(default_factory=DisturbanceConfig,
                                            doc="[disturbances] table")

@@ -9,6 +9,7 @@ from .autopilot import Autopilot, Severity
 from .battery import Battery
 from .config import FleetConfig
 from .extruder import Extruder
+from .service import GroundCrew
 from .mocap import Mocap
 from .params import Parameters
 from .plant import PlantParameters, QuadrotorPlant
@@ -60,6 +61,7 @@ class EmulatedVehicle:
         self.wind = Wind(tuple(wf * c for c in dist.wind_mean), dist.wind_gust_std * wf,
                          dist.wind_gust_time, random.Random(seed + 1))
         self.mocap = Mocap(config.mocap, random.Random(seed + 2))
+        self.crew = GroundCrew(config.service_time)
         self.params = Parameters(vc.hover_thrust, self.sysid)
         self.autopilot = Autopilot(self.plant, self.battery, self.params)
         self.time = 0.0
@@ -130,6 +132,12 @@ class EmulatedVehicle:
         self.battery.step(plant.motor_power, dt)
         if self.extruder.step(dt):
             ap.say(Severity.WARNING, "Extruder: material exhausted, switched off")
+        worn = self.battery.soc < 0.999 or self.extruder.remaining_m3 < self.extruder.load_m3
+        if self.crew.step(now, not ap.armed and plant.on_ground, worn):
+            self.battery.soc = 1.0
+            self.extruder.remaining_m3 = self.extruder.load_m3
+            self.extruder.ran_out = False
+            ap.say(Severity.INFO, "Serviced: battery swapped, material refilled")
         self.mocap.observe(now - dt, before, now,
                            (plant.position, plant.attitude, plant.velocity, plant.rates))
 
