@@ -61,7 +61,11 @@ def _read(path: Path) -> trimesh.Trimesh:
     try:
         loaded = trimesh.load(path, force="mesh", process=True)
     except Exception as exc:  # trimesh raises many unrelated types for corrupt files
-        raise MeshError(f"{path}: cannot read the mesh ({type(exc).__name__}: {exc})") from None
+        # an ImportError means trimesh fell back to guessing a text encoding it cannot load:
+        # the bytes are neither a binary nor a text mesh, say so instead of naming a module
+        reason = ("neither a binary nor a text mesh file" if isinstance(exc, ImportError)
+                  else f"{type(exc).__name__}: {exc}")
+        raise MeshError(f"{path}: cannot read the mesh ({reason})") from None
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise MeshError(f"{path}: the file holds no triangles")
     return loaded
@@ -95,7 +99,8 @@ def check_mesh(mesh: trimesh.Trimesh, label: str = "mesh", units: str = "m") -> 
     if not mesh.is_winding_consistent:
         raise MeshError(f"{label}: inconsistent triangle winding (some faces point inwards, "
                         "others outwards); repair the normals before planning")
-    volume = float(mesh.volume)
+    with np.errstate(invalid="ignore", divide="ignore"):  # a flat mesh divides by zero
+        volume = float(mesh.volume)
     if not np.isfinite(volume) or abs(volume) < 1e-9:
         raise MeshError(f"{label}: the mesh encloses no volume (flat or degenerate)")
     if volume < 0:
