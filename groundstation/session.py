@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import shutil
 import time
 from collections.abc import Callable
@@ -116,6 +117,10 @@ class RunSession:
             if self._stop_requested:
                 self.runner.request_stop("stop requested before take-off")
             self.on_phase("flying")
+            # a full garbage collection of everything imported and prepared so far takes
+            # 50-100 ms: long enough to starve a sped-up vehicle of setpoints. Freeze it.
+            gc.collect()
+            gc.freeze()
             summary = await self.runner.run()
         finally:
             run_log.close()

@@ -11,7 +11,10 @@ import math
 
 from .quat import Quat, Vec, conjugate, multiply
 
-ATTITUDE_GAIN = (6.5, 6.5, 2.8)  # 1/s, PX4 MC_ROLL_P, MC_PITCH_P, MC_YAW_P
+# 1/s, PX4 MC_ROLL_P, MC_PITCH_P, MC_YAW_P: roll and pitch settle with the time constants the
+# paper identified on its quadrotor (tau_roll 0.4 s, tau_pitch 0.47 s), so the paper's NMPC model
+# fits the emulated vehicle up to the inner rate loop, motor lag and limits
+ATTITUDE_GAIN = (1.0 / 0.4, 1.0 / 0.47, 2.8)
 RATE_GAIN = (20.0, 20.0, 8.0)  # 1/s, closed-loop rate bandwidth with nominal inertia
 RATE_LIMIT = (math.radians(220.0), math.radians(220.0), math.radians(200.0))
 ANGULAR_ACCEL_LIMIT = (60.0, 60.0, 10.0)  # rad/s^2 the motors can produce (nominal vehicle)

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 from .plant import GRAVITY
 from .quat import Quat, Vec, from_two_vectors_up
 
-POS_GAIN_XY, POS_GAIN_Z = 0.95, 1.0
-VEL_GAIN_XY, VEL_GAIN_Z = 1.8, 4.0
+POS_GAIN_XY, POS_GAIN_Z = 0.6, 1.0
+VEL_GAIN_XY, VEL_GAIN_Z = 0.9, 4.0  # below the attitude loop bandwidth (1/0.4 s)
 VEL_INT_XY, VEL_INT_Z = 0.4, 2.0
 THRUST_MIN, THRUST_MAX = 0.08, 0.95
 

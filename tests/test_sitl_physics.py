@@ -145,7 +145,7 @@ def test_inner_attitude_loop_tracks_with_limited_rates():
     yaw = to_euler(v.plant.attitude)[2]
     target = from_euler(math.radians(30.0), 0.0, yaw + 1.0)
     peak_roll_rate = 0.0
-    for _ in range(400):
+    for _ in range(800):  # 1.6 s: four attitude time constants (0.4 s)
         v.autopilot.offboard_setpoint(target, None, 0.55)
         s.run(DT)
         peak_roll_rate = max(peak_roll_rate, abs(v.plant.rates[0]))

@@ -12,6 +12,7 @@ import contextlib
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -21,7 +22,35 @@ from ..errors import FleetError
 from ..mission import Mission
 
 
-def emulator_config(mission: Mission) -> dict:
+def _block_free(base: int, count: int) -> bool:
+    socks = []
+    try:
+        for port in range(base, base + count):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            socks.append(s)
+            s.bind(("127.0.0.1", port))
+        return True
+    except OSError:
+        return False
+    finally:
+        for s in socks:
+            s.close()
+
+
+def free_port_block(preferred: int, count: int) -> int:
+    """``preferred`` if its ``count`` UDP ports are free on loopback, else another free block.
+
+    Another emulator (a second run, a test) on the same ports would mix its vehicles into ours.
+    """
+    if _block_free(preferred, count):
+        return preferred
+    for base in range(preferred + 100, 65000 - count, 37):
+        if _block_free(base, count):
+            return base
+    raise FleetError(f"no block of {count} free UDP ports found for the emulator")
+
+
+def emulator_config(mission: Mission, base_port: int | None = None) -> dict:
     """The emulator's config (docs/sitl.md) for this mission's fleet and disturbances."""
     s = mission.sitl
     sl = mission.slicer
@@ -42,7 +71,8 @@ def emulator_config(mission: Mission) -> dict:
         "vehicles": vehicles,
         "speed": s.speed,
         "seed": s.seed,
-        "base_port": s.base_port,
+        "base_port": s.base_port if base_port is None else base_port,
+        "service_time": mission.run.service_time,
         "mocap": {
             "rate": s.odometry_rate,
             "position_noise": s.mocap_position_noise,
@@ -68,15 +98,18 @@ class EmulatorProcess:
         self.config_path = self.run_dir / "sitl_config.json"
         self.log_path = self.run_dir / "sitl.log"
         self.proc: subprocess.Popen | None = None
+        self.base_port = mission.sitl.base_port
 
     def addresses(self) -> list[str]:
         """MAVSDK connection URLs, one per UAV (the ground station listens, udpin)."""
-        base = self.mission.sitl.base_port
+        base = self.base_port
         return [f"udpin://127.0.0.1:{base + i}" for i in range(len(self.mission.fleet.uavs))]
 
     def start(self) -> None:
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        self.config_path.write_text(json.dumps(emulator_config(self.mission), indent=2))
+        self.base_port = free_port_block(self.mission.sitl.base_port, len(self.mission.fleet.uavs))
+        self.config_path.write_text(json.dumps(emulator_config(self.mission, self.base_port),
+                                               indent=2))
         cmd = [sys.executable, "-m", "sitl_emulator.cli", "--config", str(self.config_path),
                "--vehicles", str(len(self.mission.fleet.uavs))]
         self._log = open(self.log_path, "wb")  # noqa: SIM115 - closed in stop()

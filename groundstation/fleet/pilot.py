@@ -76,6 +76,8 @@ class Pilot:
         self.extruder_confirmed: bool | None = False
         self.yaw = float("nan")  # heading held during the flight (ENU), set on the first sample
         self.stale_after = 0.2  # s of wall time without a fresh setpoint
+        speed = mission.sitl.speed if mission.sitl.enabled else 1.0
+        self.keepalive = max(0.01, 0.5 * self.dt / speed)  # s of wall time
         self.mode_grace = 1.0  # s of wall time the mode may lag behind our offboard request
         self.offboard_active = False
         self.streaming = False
@@ -165,7 +167,7 @@ class Pilot:
             self.emitter.reset()
 
     # -- the loop --------------------------------------------------------------------------------
-    def _on_odometry(self, od: Odometry) -> None:
+    def _on_odometry(self, od: Odometry, latest: bool = True) -> None:
         st = self.stats
         st.odometry_received += 1
         if self._last_odometry_t is not None:
@@ -183,7 +185,8 @@ class Pilot:
         self._deposit(od, tip, -rot[:, 2])
         if od.t - self._status_t >= 0.5:
             self._log_status(od.t)
-        if self._next_control_t is None or od.t + 1e-9 >= self._next_control_t:
+        due = self._next_control_t is None or od.t + 1e-9 >= self._next_control_t
+        if due and latest:
             self._control(od, tip)
             base = od.t if self._next_control_t is None else self._next_control_t
             self._next_control_t = max(base + self.dt, od.t + 0.5 * self.dt)
@@ -317,8 +320,17 @@ class Pilot:
             self._leg_done.set_exception(FleetError(f"{self.name}: {reason}"))
 
     async def _watch(self) -> None:
-        """Stale setpoints: stop offboard (the vehicle holds). Offboard lost: end the leg."""
-        period = min(0.05, self.stale_after / 4)
+        """Keep-alive, staleness and mode watchdog (wall clock).
+
+        * A control step is due every ``dt`` of vehicle time; when odometry is briefly late
+          (a loaded machine, a sped-up emulator) the last setpoint is re-sent every
+          ``keepalive`` so the vehicle's own offboard-loss failsafe does not fire on a gap the
+          controller will catch up with.
+        * No fresh setpoint for ``stale_after``: the controller has stalled; offboard is stopped
+          and the vehicle holds (MAVSDK would otherwise repeat the last setpoint forever).
+        * The vehicle left offboard by itself (failsafe, operator, disarm): the leg ends.
+        """
+        period = self.keepalive
         left_offboard_wall: float | None = None
         while True:
             await asyncio.sleep(period)
@@ -326,7 +338,10 @@ class Pilot:
                 left_offboard_wall = None
                 continue
             now = time.monotonic()
-            if now - self._last_setpoint_wall > self.stale_after:
+            age = now - self._last_setpoint_wall
+            if self.keepalive < age <= self.stale_after:
+                self.link.resend_attitude()
+            if age > self.stale_after:
                 self.stats.watchdog_trips += 1
                 self.offboard_active = False
                 self.streaming = False

@@ -36,6 +36,7 @@ log = logging.getLogger(__name__)
 TRANSIT_SPEED = 0.6  # m/s, take-off, transit and return legs
 TRANSIT_ACCEL = 0.4  # m/s^2
 BASE_HOVER = 1.0  # m above the pad while idle in the air
+MAX_SORTIE_FAILURES = 3  # a UAV whose sorties keep failing leaves the print
 
 
 @dataclass
@@ -70,6 +71,7 @@ class UavRuntime:
     takeoff_t: float | None = None
     paused: bool = False
     recall: bool = False  # return to base requested by the operator
+    failures: int = 0
     stops: list[str] = field(default_factory=list)
 
 
@@ -221,8 +223,10 @@ class MissionRunner:
                 if u.task is not None and u.task.done():
                     exc = u.task.exception()
                     u.task = None
-                    if exc is not None:
-                        await self._sortie_failed(u, exc)
+                    if exc is not None:  # recover in the background: others keep printing
+                        u.record.state = UavState.RETURNING
+                        u.task = asyncio.create_task(self._sortie_failed(u, exc),
+                                                     name=f"recover-{u.name}")
             if not busy and not self.allocator.finished and self._stuck():
                 raise FleetError("no UAV can take the next chunk (battery or material too "
                                  "low and no service possible)")
@@ -332,12 +336,25 @@ class MissionRunner:
                     job.assigned_to = None
                 self.state.chunks[chunk_id].status = "interrupted"
                 self.log.chunk_event(self._t(u), chunk_id, u.name, "interrupted", layer)
-        u.record.state = UavState.INACTIVE
         u.record.current_chunk = None
+        u.failures += 1
         with contextlib.suppress(Exception):
             await u.pilot.stop()
             if u.link.status.armed:
                 await u.link.land()
+        # the vehicle lands by itself (its failsafe) or on our command; once it is down and
+        # disarmed it may fly again: a glitch must not take a healthy UAV out of the print
+        deadline = time.monotonic() + 60.0
+        while u.link.status.armed and time.monotonic() < deadline:
+            await asyncio.sleep(0.1)
+        u.airborne = False
+        if u.link.status.armed or u.failures >= MAX_SORTIE_FAILURES:
+            u.record.state = UavState.INACTIVE
+            self._event("error", f"{u.name}: out of the print after {u.failures} failure(s)")
+        else:
+            u.record.state = UavState.SERVICING
+            self._changed.set()
+            await self._service(u)
         self._changed.set()
 
     async def _after_sortie(self, u: UavRuntime) -> None:
@@ -358,8 +375,9 @@ class MissionRunner:
 
     async def _service(self, u: UavRuntime) -> None:
         """Wait on the pad until battery and material are renewed (the emulator's crew)."""
-        self._event("info", f"{u.name}: landed for battery and material service")
-        deadline = time.monotonic() + 120.0
+        self._event("info", f"{u.name}: on the pad for battery and material service")
+        speed = self.mission.sitl.speed if self.mission.sitl.enabled else 1.0
+        deadline = time.monotonic() + 30.0 + 3.0 * self.mission.run.service_time / speed
         while time.monotonic() < deadline and not self._stop.is_set():
             st = u.link.status
             if st.battery_fraction > 0.95 and (not np.isfinite(st.material_fraction)

@@ -36,7 +36,7 @@ EXTRUDER_ACTUATOR_INDEX = 1  # MAV_CMD_DO_SET_ACTUATOR param1: the extruder (see
 EXTRUDER_ON_SLOT, MATERIAL_LEFT_SLOT, MATERIAL_FRACTION_SLOT = 0, 1, 2
 BODY_NED_FRAME = 8  # velocity already in NED world axes (MAVSDK's Odometry.MavFrame.BODY_NED)
 
-OdometryCallback = Callable[[Odometry], None]
+OdometryCallback = Callable[[Odometry, bool], None]  # (sample, newest of its batch)
 
 
 class VehicleLink:
@@ -58,6 +58,8 @@ class VehicleLink:
         self._hover_thrust = 0.5
         self._closed = False
         self.odometry_errors = 0
+        self.setpoints_resent = 0
+        self._last_attitude: Attitude | None = None
 
     # -- connection ------------------------------------------------------------------------------
     async def connect(self, timeout: float = 20.0) -> None:
@@ -149,10 +151,16 @@ class VehicleLink:
 
         def drain() -> None:
             scheduled.clear()
-            while queue:
+            # a backlog (a loaded machine) is logged sample by sample, but only its newest
+            # sample is worth a control step; samples arriving meanwhile wait for the next drain
+            count = len(queue)
+            for i in range(count):
                 raw = queue.popleft()
                 if not self._closed:
-                    self._on_odometry(raw)
+                    self._on_odometry(raw, latest=i == count - 1)
+            if queue and not scheduled.is_set():
+                scheduled.set()
+                loop.call_soon(drain)
 
         def c_callback(c, _ud: object) -> None:
             try:
@@ -171,7 +179,7 @@ class VehicleLink:
         tel._subscriptions[handle] = (callback, lib.mavsdk_telemetry_unsubscribe_odometry)
         self._subscriptions.append((tel, "odometry", handle))
 
-    def _on_odometry(self, raw: tuple) -> None:
+    def _on_odometry(self, raw: tuple, latest: bool = True) -> None:
         time_usec, pos, q_ned, vel, child_frame = raw
         if not all(map(math.isfinite, q_ned)) or sum(c * c for c in q_ned) < 0.25:
             return  # a sample without attitude is useless to the controller
@@ -185,7 +193,7 @@ class VehicleLink:
         self.status.last_odometry_wall = time.monotonic()
         self.status.odometry_count += 1
         if self.on_odometry is not None:
-            self.on_odometry(sample)
+            self.on_odometry(sample, latest)
 
     def _on_battery(self, b: object) -> None:
         if getattr(b, "id", 0) == 0:
@@ -236,9 +244,15 @@ class VehicleLink:
         """Send one NMPC output: T (m/s^2) and the paper's roll/pitch (rad), ENU heading yaw."""
         r, p, y = frames.attitude_setpoint_ned(roll, pitch, yaw)
         t = frames.thrust_to_normalised(thrust, gravity, self._hover_thrust)
-        self._plugins["offboard"].set_attitude(
-            Attitude(math.degrees(r), math.degrees(p), math.degrees(y), t))
+        self._last_attitude = Attitude(math.degrees(r), math.degrees(p), math.degrees(y), t)
+        self._plugins["offboard"].set_attitude(self._last_attitude)
         self.setpoints_sent += 1
+
+    def resend_attitude(self) -> None:
+        """Send the last setpoint again (keep-alive across a short odometry gap)."""
+        if self._last_attitude is not None:
+            self._plugins["offboard"].set_attitude(self._last_attitude)
+            self.setpoints_resent += 1
 
     async def _action(self, what: str, *args: object) -> None:
         plugin = self._plugins.get("action_async")

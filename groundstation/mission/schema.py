@@ -221,6 +221,8 @@ class RunSettings:
     control_rate: float = setting(20.0, gt=0, le=200, doc="NMPC rate (Hz)")
     takeoff_height: float = setting(1.0, gt=0, doc="take-off height above the base (m)")
     battery_reserve: float = setting(0.25, ge=0, lt=1, doc="go home below this battery fraction")
+    service_time: float = setting(30.0, ge=0, doc="battery swap and material refill on the pad "
+                                                  "(s); the emulator's ground crew takes this long")
     link_timeout: float = setting(1.0, gt=0, doc="no telemetry for this long: link lost (s)")
     out_dir: Path = setting(Path("runs"), doc="where run folders go (relative to the cwd "
                                               "when left at the default)")
