@@ -9,11 +9,11 @@ from .autopilot import Autopilot, Severity
 from .battery import Battery
 from .config import FleetConfig
 from .extruder import Extruder
-from .service import GroundCrew
 from .mocap import Mocap
 from .params import Parameters
 from .plant import PlantParameters, QuadrotorPlant
 from .quat import Quat, Vec
+from .service import GroundCrew
 from .wind import Wind
 
 
@@ -135,6 +135,7 @@ class EmulatedVehicle:
         worn = self.battery.soc < 0.999 or self.extruder.remaining_m3 < self.extruder.load_m3
         if self.crew.step(now, not ap.armed and plant.on_ground, worn):
             self.battery.soc = 1.0
+            self.battery.inject_fault(1.0, 1.0)  # a fresh pack: an injected sag goes with the old
             self.extruder.remaining_m3 = self.extruder.load_m3
             self.extruder.ran_out = False
             ap.say(Severity.INFO, "Serviced: battery swapped, material refilled")
