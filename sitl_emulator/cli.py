@@ -6,6 +6,7 @@ import argparse
 import signal
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from .config import FleetConfig, config_from_dict, config_to_dict, load_config
 from .errors import SitlConfigError, SitlError
@@ -24,6 +25,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speed", type=float, metavar="K", help="run K times faster than real time")
     p.add_argument("--seed", type=int, metavar="S", help="random seed")
     p.add_argument("--config", metavar="FILE", help="TOML or JSON configuration (docs/sitl.md)")
+    p.add_argument("--signing-key-file", metavar="FILE",
+                   help="MAVLink 2 signing: a file holding the 64-hex-digit key (overrides "
+                        "signing_key; keeps the key out of config files and the process list)")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     return p
 
@@ -50,10 +54,17 @@ def resolve_config(args: argparse.Namespace) -> FleetConfig:
         value = getattr(args, option)
         if value is not None:
             data[key] = value
+    if args.signing_key_file:
+        try:
+            data["signing_key"] = Path(args.signing_key_file).read_text(encoding="ascii").strip()
+        except (OSError, UnicodeDecodeError) as exc:
+            reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else "not text"
+            problems.append(f"--signing-key-file: cannot read {args.signing_key_file}: {reason}")
     try:
         config = config_from_dict(data, "command line")
     except SitlConfigError as exc:
-        problems.extend(p.replace("base_port", "--base-port") for p in exc.problems)
+        problems.extend(p.replace("base_port", "--base-port").replace(
+            "signing_key:", "signing_key (or --signing-key-file):") for p in exc.problems)
     if problems:
         raise SitlConfigError(problems, "command line")
     return config

@@ -138,3 +138,27 @@ def test_the_key_never_appears_in_the_emulator_output(tmp_path):
     for blob in (out, err, *texts):
         assert KEY.hex() not in blob.lower() and KEY.hex().upper() not in blob
     assert KEY not in b"".join(bytes(h.msg.get_msgbuf()) for h in g.heard)
+
+
+def test_the_key_can_come_from_a_file_given_on_the_command_line(tmp_path):
+    base = free_udp_port_block(1)
+    key_file = tmp_path / "mission.key"
+    key_file.write_text(KEY.hex() + "\n")
+    g = Gcs(base, check_key=KEY)
+    proc = subprocess.Popen([str(VENV_BIN / "sitl-emulator"), "--base-port", str(base),
+                             "--signing-key-file", str(key_file), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        heartbeat = g.wait("HEARTBEAT", timeout=10)  # the parser holds the key: verified
+        assert heartbeat is not None and heartbeat._signed
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=10)
+        g.close()
+    assert proc.returncode == 0 and KEY.hex() not in out + err
+    key_file.write_text("12" * 20)
+    for path in (key_file, tmp_path / "missing.key"):
+        bad = subprocess.run([str(VENV_BIN / "sitl-emulator"), "--signing-key-file", str(path)],
+                             capture_output=True, text=True, timeout=20)
+        assert bad.returncode == 2 and "Traceback" not in bad.stderr
+        assert "signing" in bad.stderr and "12" * 20 not in bad.stderr
