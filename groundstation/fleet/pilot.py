@@ -302,6 +302,10 @@ class Pilot:
         self._marker_batch_t = t
 
     # -- status and watchdog ---------------------------------------------------------------------
+    def log_status(self) -> None:
+        """Record the vehicle's status now (mode, armed, battery, extruder)."""
+        self._log_status(self._now())
+
     def _log_status(self, t: float) -> None:
         s = self.link.status
         ext = "unknown" if s.extruder_on is None else ("on" if s.extruder_on else "off")

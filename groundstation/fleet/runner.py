@@ -434,6 +434,7 @@ class MissionRunner:
             await asyncio.sleep(0.05)
         u.airborne = False
         self.log.event(self._t(u), "info", u.name, "landed")
+        u.pilot.log_status()  # the log ends with the vehicle's state on the ground
 
     async def _all_home(self) -> None:
         """Extruders off; every airborne UAV flies home and lands. Never raises."""

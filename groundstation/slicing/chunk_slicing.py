@@ -6,6 +6,7 @@ a slicer phrases its output, and our own G-code is checked by the same code that
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import trimesh
@@ -67,6 +68,8 @@ def slice_chunk(mesh: trimesh.Trimesh, mission: Mission, chunk_id: int = 0,
                                filament_diameter_mm=s.filament_diameter * 1000.0,
                                chord_tolerance=s.chord_tolerance)
     tip = tip_path_from_toolpath(toolpath, s.layer_height)
+    # the spray lands ``spray_offset`` below the tip, so the tip flies that far above the bead
+    tip = dataclasses.replace(tip, points=tip.points + [0.0, 0.0, mission.extruder.spray_offset])
     path = build_timed_path(tip, PathParams.from_mission(mission),
                             meta={"chunk": chunk_id, "backend": backend or s.backend})
     return ChunkSlice(chunk_id, gcode, toolpath, tip, path, float(abs(mesh.volume)),

@@ -1,0 +1,141 @@
+"""End to end: the quick-demo mission printed by two emulated UAVs over real MAVLink/MAVSDK.
+
+One real run (planner, slicer, the emulator as a separate process, MAVSDK links, NMPC, MCAP)
+is shared by the assertions below; a second run is interrupted with SIGINT. These are the slow
+tests of the suite (about a minute of wall time each).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from groundstation.mission import load_mission
+from groundstation.planning import read_plan
+from groundstation.recording import read_log
+from groundstation.recording.replay import open_replay
+from groundstation.session import RunSession
+
+ROOT = Path(__file__).resolve().parents[1]
+DEMO = ROOT / "missions" / "quick_demo.toml"
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory: pytest.TempPathFactory) -> RunSession:
+    out = tmp_path_factory.mktemp("runs")
+    session = RunSession(load_mission(DEMO), out_root=out)
+    asyncio.run(session.run())
+    return session
+
+
+def test_every_chunk_is_printed_in_print_order(demo_run: RunSession) -> None:
+    s = demo_run.summary
+    assert s["completed"], s["errors"]
+    assert s["chunks_done"] == s["chunks_total"] == len(demo_run.prepared.plan.chunks)
+    plan = demo_run.prepared.plan
+    started = sorted((c for c in s["chunks"]), key=lambda c: c["start"])
+    assert [c["chunk"] for c in started] == list(plan.order)  # sequential: exactly P_ord
+    for c in s["chunks"]:
+        assert c["start"] is not None and c["end"] > c["start"]
+
+
+def test_summary_has_the_metrics(demo_run: RunSession) -> None:
+    run_dir = Path(demo_run.summary["run_dir"])
+    s = json.loads((run_dir / "summary.json").read_text())
+    assert (run_dir / "report.md").read_text().startswith("# Run report")
+    for what in ("uav", "extruder_tip"):
+        for axis in "xyz":
+            e = s["tracking"][what][axis]
+            assert 0 <= e["mean"] <= e["p95"] <= e["max"]
+            assert e["p95"] < 0.15  # a sane print; the benchmark measures the real target
+    nm = s["nmpc_solve_time_s"]
+    assert nm["count"] > 1000 and 0 < nm["median"] <= nm["p95"] <= nm["max"]
+    assert s["markers"] > 1000
+    for u in s["uavs"].values():
+        assert u["odometry_received"] > 1000
+        assert u["setpoints_logged"] == u["control_steps"]
+
+
+def test_log_reads_back_with_the_expected_topics(demo_run: RunSession) -> None:
+    log = read_log(Path(demo_run.summary["run_dir"]) / "run.mcap")
+    assert log.complete
+    topics = log.topics()
+    expected = {
+        "/uav/uav1/pose": "foxglove.PoseInFrame", "/uav/uav1/state": "aerial_print.UavState",
+        "/uav/uav1/reference": "aerial_print.Reference",
+        "/uav/uav1/setpoint": "aerial_print.Setpoint", "/uav/uav1/nmpc": "aerial_print.NmpcStats",
+        "/uav/uav1/status": "aerial_print.UavStatus", "/tf": "foxglove.FrameTransform",
+        "/deposition/markers": "foxglove.SceneUpdate", "/deposition/cloud": "foxglove.PointCloud",
+        "/plan/chunks": "foxglove.SceneUpdate", "/plan/toolpaths": "foxglove.SceneUpdate",
+        "/chunks/lifecycle": "aerial_print.ChunkEvent", "/events": "foxglove.Log",
+    }
+    for topic, schema in expected.items():
+        assert topics.get(topic) == schema, topic
+    assert "quick_demo.toml" in log.attachments
+    # every odometry sample the ground station received is in the log
+    summary = demo_run.summary
+    for name, u in summary["uavs"].items():
+        assert len(log.on(f"/uav/{name}/state")) == u["odometry_received"]
+
+
+def test_markers_only_while_extruding_and_inside_their_chunk(demo_run: RunSession) -> None:
+    run_dir = Path(demo_run.summary["run_dir"])
+    model = open_replay(run_dir / "run.mcap")
+    plan = read_plan(run_dir / "plan")
+    assert len(model.marker_xyz) == demo_run.summary["markers"]
+    assert np.all(model.marker_chunk >= 0), "a marker was laid while no chunk was printing"
+    tolerance = 0.05  # m: a few cm, as the paper's 5-6 cm tracking bound
+    for chunk in plan.chunks:
+        pts = model.marker_xyz[model.marker_chunk == chunk.id]
+        assert len(pts) > 100, chunk.id
+        mesh = trimesh.load(chunk.mesh_path, force="mesh")
+        lo, hi = mesh.bounds
+        inside = np.all((pts >= lo - tolerance) & (pts <= hi + tolerance), axis=1)
+        assert inside.mean() > 0.99, (chunk.id, inside.mean())
+
+
+def test_ctrl_c_lands_everything_and_closes_the_log(tmp_path: Path) -> None:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "groundstation", "run", str(DEMO), "--out", str(tmp_path),
+         "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env)
+    try:
+        deadline = time.monotonic() + 120
+        run_dir = None
+        while time.monotonic() < deadline:
+            runs = [p for p in tmp_path.glob("*-quick_demo") if (p / "run.mcap").exists()]
+            if runs and (runs[0] / "run.mcap").stat().st_size > 300_000:
+                run_dir = runs[0]
+                break
+            time.sleep(0.5)
+        assert run_dir is not None, "the run did not start flying"
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    text = out.decode(errors="replace")
+    assert "Traceback" not in text
+    assert proc.returncode == 1  # interrupted: not every chunk printed
+    log = read_log(run_dir / "run.mcap")
+    assert log.complete, log.loss_note()
+    messages = [m.payload.message for m in log.on("/events")]
+    assert any("signal SIGINT" in m for m in messages)
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert not summary["completed"]
+    # everyone who flew is back on the ground and disarmed
+    for name in summary["uavs"]:
+        status = log.on(f"/uav/{name}/status")
+        assert status and status[-1].payload["armed"] is False, name
