@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 BIN := $(VENV)/bin
 
-.PHONY: setup demo plan test lint bench clean
+.PHONY: setup demo paper plan test lint bench clean
 
 setup: $(VENV)/.installed
 
@@ -16,6 +16,12 @@ $(VENV)/.installed: pyproject.toml scripts/install-system-deps.sh
 	touch $@
 
 demo: setup
+	$(BIN)/groundstation run missions/quick_demo.toml
+
+paper: setup
+	$(BIN)/groundstation run missions/paper_rectangle.toml
+
+plan: setup
 	$(BIN)/groundstation plan missions/paper_rectangle.toml --out out/paper_rectangle
 
 test: setup lint
