@@ -139,3 +139,29 @@ def test_ctrl_c_lands_everything_and_closes_the_log(tmp_path: Path) -> None:
     for name in summary["uavs"]:
         status = log.on(f"/uav/{name}/status")
         assert status and status[-1].payload["armed"] is False, name
+
+
+def test_low_battery_sends_the_uav_home_and_the_other_finishes_its_chunk(tmp_path: Path) -> None:
+    mesh = DEMO.parent / "meshes" / "small_ring.stl"
+    text = DEMO.read_text().replace("meshes/small_ring.stl", str(mesh))
+    # uav1 carries a pack that runs down to the reserve in the middle of its first chunk
+    text = text.replace('name = "uav1"\n', 'name = "uav1"\nbattery_wh = 4.0\n', 1)
+    mission_path = tmp_path / "low_battery.toml"
+    mission_path.write_text(text)
+    session = RunSession(load_mission(mission_path), out_root=tmp_path / "runs")
+    s = asyncio.run(session.run())
+    assert s["completed"], s["errors"]
+    handed_over = [c for c in s["chunks"] if len({so["uav"] for so in c["sorties"]}) > 1]
+    assert handed_over, "no chunk was handed over"
+    slices = {sl.chunk_id: sl for sl in session.prepared.slices.slices}
+    for c in handed_over:
+        sorties = c["sorties"]
+        assert sorties[0]["uav"] == "uav1"
+        layers = slices[c["chunk"]].path.layers()
+        assert sorties[0]["start_layer"] == layers[0]
+        for a, b in zip(sorties, sorties[1:]):
+            assert b["start_layer"] == a["end_layer"]  # no layer twice, none skipped
+        assert sorties[-1]["end_layer"] == layers[-1] + 1
+    log = read_log(Path(s["run_dir"]) / "run.mcap")
+    messages = [m.payload.message for m in log.on("/events")]
+    assert any("uav1: battery low" in m for m in messages)

@@ -275,7 +275,8 @@ class MissionRunner:
             view.start = t
         self.log.chunk_event(t, a.chunk_id, u.name, "started", a.start_layer)
         rec = self.chunk_records.setdefault(a.chunk_id, {"chunk": a.chunk_id, "sorties": []})
-        sortie = {"uav": u.name, "start": t, "start_layer": a.start_layer}
+        # layers are world-grid indices: [start_layer, end_layer) is what this sortie printed
+        sortie = {"uav": u.name, "start": t, "start_layer": path.layers()[0]}
         rec["sorties"].append(sortie)
         u.pilot.layer = -1
         leg = Leg("print", path, chunk_id=a.chunk_id, settle_timeout=2.0)
@@ -306,7 +307,7 @@ class MissionRunner:
             view.status, view.uav = "interrupted", None
             self.log.chunk_event(t, a.chunk_id, u.name, "interrupted", next_layer)
         else:
-            sortie["end_layer"] = chunk.layers
+            sortie["end_layer"] = chunk.path.layers()[-1] + 1
             self.allocator.complete(a.chunk_id)
             view.status, view.end = "done", t
             self.log.chunk_event(t, a.chunk_id, u.name, "done")
