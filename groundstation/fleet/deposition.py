@@ -10,15 +10,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from .frames import quat_to_matrix
+
 
 def rotation_matrix(q_wxyz: np.ndarray) -> np.ndarray:
     """Body-to-world rotation of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = np.asarray(q_wxyz, dtype=float) / np.linalg.norm(q_wxyz)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    return quat_to_matrix(q_wxyz)
 
 
 def extruder_tip(position: np.ndarray, q_wxyz: np.ndarray, length: float) -> np.ndarray:
