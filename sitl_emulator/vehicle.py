@@ -132,7 +132,8 @@ class EmulatedVehicle:
         self.battery.step(plant.motor_power, dt)
         if self.extruder.step(dt):
             ap.say(Severity.WARNING, "Extruder: material exhausted, switched off")
-        worn = self.battery.soc < 0.999 or self.extruder.remaining_m3 < self.extruder.load_m3
+        worn = (self.battery.soc < 0.95  # the crew does not swap a pack that only idled
+                or self.extruder.remaining_m3 < 0.95 * self.extruder.load_m3)
         if self.crew.step(now, not ap.armed and plant.on_ground, worn):
             self.battery.soc = 1.0
             self.battery.inject_fault(1.0, 1.0)  # a fresh pack: an injected sag goes with the old

@@ -21,7 +21,7 @@ def test_vehicle_is_serviced_on_the_ground_and_says_so() -> None:
     config = FleetConfig(vehicles=[VehicleConfig(battery_start=0.4, material_m3=0.001)],
                          service_time=5.0)
     v = EmulatedVehicle(config, 0)
-    v.extruder.remaining_m3 = 0.0002
+    v.extruder.remaining_m3 = 0.0002  # well below the 95 % the crew tops up from
     dt = 1.0 / config.physics_rate
     t = 0.0
     for _ in range(int(4.0 / dt)):

@@ -97,6 +97,7 @@ class MissionRunner:
                              c.path.duration, c.layers) for c in chunks},
             policy=mission.run.allocation, battery_reserve=mission.run.battery_reserve)
         self._stop = asyncio.Event()
+        self._estop = False
         self._changed = asyncio.Event()
         self._cloud_t = -1e9
         self._wall_start = time.monotonic()
@@ -112,6 +113,16 @@ class MissionRunner:
             self._event("warning", f"{reason}: extruders off, all UAVs return to base")
         self._stop.set()
         self._changed.set()
+
+    def emergency_stop(self) -> list[str]:
+        """Extruders off and every vehicle lands where it is, now; returns the vehicles."""
+        names = list(self.uavs)
+        self._estop = True
+        self._event("error", "EMERGENCY STOP: extruders off, landing in place: "
+                    + ", ".join(names))
+        self._stop.set()
+        self._changed.set()
+        return names
 
     def pause(self, name: str) -> None:
         self.uavs[name].paused = True
@@ -286,6 +297,9 @@ class MissionRunner:
             if leg.t0 is not None:
                 layer = path.layer_at(u.pilot.link.latest.t - leg.t0)
                 view.layer = layer
+            if self._estop:
+                u.pilot.abort_leg("emergency stop")
+                break
             if self._stop.is_set() or u.recall or self._battery_low(u):
                 if not leg.stop_at_layer_end:
                     why = ("stop" if self._stop.is_set() else
@@ -446,6 +460,9 @@ class MissionRunner:
                     with contextlib.suppress(BaseException):
                         await u.task
                 await u.pilot.set_extruder(False)
+                if self._estop and u.airborne:  # land where it is, no flight home
+                    await self._land(u)
+                    return
                 if u.airborne and u.pilot.offboard_active:
                     await asyncio.wait_for(u.pilot.fly(Leg("transit", self._transit(
                         u, u.base + [0, 0, BASE_HOVER]))), timeout=120.0)
