@@ -114,3 +114,16 @@ def test_axis_errors() -> None:
     s = e.summary()
     assert s["y"]["mean"] == pytest.approx(0.02) and s["y"]["max"] == pytest.approx(0.02)
     assert s["x"]["max"] == pytest.approx(0.09) and s["z"]["p95"] == 0.0
+
+
+def test_marker_store_grows_and_keeps_order() -> None:
+    from groundstation.fleet.deposition import MarkerStore
+
+    store = MarkerStore(capacity=2)
+    batches = [np.full((k, 3), float(k)) for k in (1, 3, 0, 5)]
+    for b in batches:
+        store.add(b)
+    assert len(store) == 9
+    assert np.array_equal(store.points, np.vstack(batches))
+    with pytest.raises(ValueError):
+        store.points[0, 0] = 1.0  # a view for the log, not for editing

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 import os
 import signal
 import subprocess
@@ -165,3 +166,34 @@ def test_low_battery_sends_the_uav_home_and_the_other_finishes_its_chunk(tmp_pat
     log = read_log(Path(s["run_dir"]) / "run.mcap")
     messages = [m.payload.message for m in log.on("/events")]
     assert any("uav1: battery low" in m for m in messages)
+
+
+def test_emergency_stop_lands_every_vehicle_where_it_is(tmp_path: Path) -> None:
+    session = RunSession(load_mission(DEMO), out_root=tmp_path)
+
+    async def fly_then_stop() -> tuple[dict, list[str]]:
+        task = asyncio.create_task(session.run())
+        stopped: list[str] = []
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not task.done():
+            runner = session.runner
+            if runner is not None and any(c.status == "printing" and c.layer >= 0
+                                          for c in runner.state.chunks.values()):
+                stopped = runner.emergency_stop()
+                break
+            await asyncio.sleep(0.2)
+        return await task, stopped
+
+    summary, stopped = asyncio.run(fly_then_stop())
+    assert stopped == ["uav1", "uav2"]  # names every vehicle it stops
+    assert not summary["completed"] and summary["chunks_done"] == 0
+    log = read_log(Path(summary["run_dir"]) / "run.mcap")
+    assert log.complete
+    messages = [m.payload.message for m in log.on("/events")]
+    assert any(m.startswith("EMERGENCY STOP") and "uav1, uav2" in m for m in messages)
+    # the printing UAV came down where it was: no flight back to its pad
+    state = log.on("/uav/uav1/state")[-1].payload
+    assert state["p"][2] < 0.1
+    assert math.dist(state["p"][:2], (-1.5, -1.5)) > 0.3
+    for name in ("uav1", "uav2"):
+        assert log.on(f"/uav/{name}/status")[-1].payload["armed"] is False

@@ -61,3 +61,34 @@ class MarkerEmitter:
         s = np.arange(first, dist + 1e-12, spacing)
         self._carry = dist - s[-1]
         return start + np.outer(s / dist, step)
+
+
+class MarkerStore:
+    """Every marker so far in one growing array (amortised O(1) append, O(1) view).
+
+    The cumulative point cloud is written every few seconds; stacking thousands of per-sample
+    arrays each time grew to tens of milliseconds per snapshot on long prints."""
+
+    def __init__(self, capacity: int = 4096) -> None:
+        self._data = np.empty((capacity, 3))
+        self._n = 0
+
+    def __len__(self) -> int:
+        return self._n
+
+    def add(self, points: np.ndarray) -> None:
+        pts = np.asarray(points, dtype=float).reshape(-1, 3)
+        need = self._n + len(pts)
+        if need > len(self._data):
+            grown = np.empty((max(need, 2 * len(self._data)), 3))
+            grown[: self._n] = self._data[: self._n]
+            self._data = grown
+        self._data[self._n:need] = pts
+        self._n = need
+
+    @property
+    def points(self) -> np.ndarray:
+        """A read-only view of the markers so far (n, 3)."""
+        view = self._data[: self._n]
+        view.flags.writeable = False
+        return view

@@ -26,6 +26,7 @@ import numpy as np
 from ..errors import FleetError
 from ..mission import Mission
 from .allocation import Allocator, Assignment, Job, UavRecord, UavState
+from .deposition import MarkerStore
 from .legs import Leg, PolylinePath
 from .pilot import Pilot
 from .run_state import ChunkView, RunState, UavView
@@ -90,7 +91,7 @@ class MissionRunner:
         self.structure_top = structure_top
         self.state = RunState()
         self.uavs: dict[str, UavRuntime] = {}
-        self.deposited: list[np.ndarray] = []
+        self.deposited = MarkerStore()
         self.chunk_records: dict[int, dict] = {}
         self.allocator = Allocator(
             {c.chunk_id: Job(c.chunk_id, c.order, c.depends_on, c.material_m3,
@@ -487,11 +488,11 @@ class MissionRunner:
         self.log.event(t, level, "runner", text)
 
     def _on_markers(self, uav: str, pts: np.ndarray) -> None:
-        self.deposited.append(pts)
+        self.deposited.add(pts)
         self.state.markers += len(pts)
         t = self._now()
         if t - self._cloud_t >= self.mission.logging.snapshot_interval:
-            self.log.cloud(t, np.vstack(self.deposited))
+            self.log.cloud(t, self.deposited.points)
             self._cloud_t = t
 
     def _update_view(self, u: UavRuntime) -> None:

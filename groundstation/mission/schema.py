@@ -235,7 +235,8 @@ class LoggingSettings:
     flush_interval: float = setting(1.0, gt=0, le=10, doc="flush the log at least this often (s)")
     chunk_size: int = setting(262144, ge=4096, doc="MCAP chunk size (bytes)")
     compression: Literal["zstd", "lz4", "none"] = setting("zstd", doc="MCAP chunk compression")
-    snapshot_interval: float = setting(2.0, gt=0, doc="cumulative deposition snapshot period (s)")
+    snapshot_interval: float = setting(10.0, gt=0, doc="cumulative deposition snapshot period "
+                                                       "(s of vehicle time)")
 
 
 @dataclass(frozen=True)
