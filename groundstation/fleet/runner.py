@@ -233,9 +233,13 @@ class MissionRunner:
             busy = [u.task for u in self.uavs.values() if u.task and not u.task.done()]
             for u in self.uavs.values():
                 if u.task is not None and u.task.done():
-                    exc = u.task.exception()
+                    done = u.task
+                    exc = done.exception()
                     u.task = None
-                    if exc is not None:  # recover in the background: others keep printing
+                    if exc is not None and done.get_name().startswith("recover-"):
+                        u.record.state = UavState.INACTIVE  # recovery itself failed: stop
+                        self.errors.append(f"{u.name}: recovery failed: {exc}")
+                    elif exc is not None:  # recover in the background: others keep printing
                         u.record.state = UavState.RETURNING
                         u.task = asyncio.create_task(self._sortie_failed(u, exc),
                                                      name=f"recover-{u.name}")
@@ -277,6 +281,7 @@ class MissionRunner:
         t = self._t(u)
         self.log.chunk_event(t, a.chunk_id, u.name, "assigned", a.start_layer)
         view.status, view.uav = "printing", u.name
+        u.pilot.layer = -1  # no layer of this chunk printed yet
         resume = a.start_layer > 0  # world layer index where a hand-over resumes
         path = chunk.path.from_layer(a.start_layer) if resume else chunk.path
         await self._ensure_airborne(u)
@@ -342,8 +347,11 @@ class MissionRunner:
             job = self.allocator.jobs[chunk_id]
             if not job.done:
                 layer = u.pilot.layer
-                if layer >= 0 and layer != job.next_layer:
-                    chunk = self.chunks[chunk_id]
+                chunk = self.chunks[chunk_id]
+                # resume at the layer in progress only if it is one of this chunk's (the pilot's
+                # layer is -1 until the print leg starts) and past where this sortie began
+                if layer in chunk.path.layers() and layer > max(job.next_layer,
+                                                                chunk.path.layers()[0]):
                     rest = chunk.path.from_layer(layer)
                     left = sum(1 for k in chunk.path.layers() if k >= layer)
                     self.allocator.interrupt(chunk_id, layer, chunk.material_m3 * left / max(
