@@ -100,6 +100,10 @@ class Pilot:
 
     async def fly(self, leg: Leg) -> Leg:
         """Track ``leg`` until it is done (end reached and settled, or its timeout passed)."""
+        if self._watchdog is not None and not self.streaming:
+            # offboard was lost while no leg was flying (idle hover): nothing would track
+            # this leg, so the sortie must fail now rather than wait forever
+            raise FleetError(f"{self.name}: not in offboard (lost while idle)")
         loop = asyncio.get_running_loop()
         self._leg_done = loop.create_future()
         leg.t0 = None  # set by the next odometry sample, on the vehicle clock
