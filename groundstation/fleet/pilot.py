@@ -24,6 +24,7 @@ from ..control.disturbance import DisturbanceObserver
 from ..control.model import ModelParameters
 from ..errors import FleetError
 from ..mission import Mission
+from . import frames
 from .deposition import MarkerEmitter, extruder_tip, rotation_matrix
 from .legs import Leg, PolylinePath
 from .tracking import AxisErrors
@@ -220,7 +221,7 @@ class Pilot:
         tip_ref = p_ref - np.array([0.0, 0.0, self.l_ex])
         extrude = leg.kind == "print" and leg.path.extruding_at(t_rel)
         layer = leg.path.layer_at(t_rel) if leg.kind == "print" else -1
-        thrust_norm = min(1.0, max(0.0, u[0] / self.gravity * self.link._hover_thrust))
+        thrust_norm = frames.thrust_to_normalised(u[0], self.gravity, self.link.hover_thrust)
         self.log.setpoint(self.name, od.t, float(u[0]), float(u[1]), float(u[2]), thrust_norm)
         st.setpoints_logged += 1
         self.log.nmpc(self.name, od.t, stats.iterations, stats.exit_status,

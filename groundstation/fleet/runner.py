@@ -319,11 +319,7 @@ class MissionRunner:
         if leg.interrupted_at_layer is not None:
             next_layer = leg.interrupted_at_layer
             sortie["end_layer"] = next_layer
-            rest = chunk.path.from_layer(next_layer)
-            all_layers = chunk.path.layers()
-            remaining = sum(1 for k in all_layers if k >= next_layer)
-            left = chunk.material_m3 * remaining / max(1, len(all_layers))
-            self.allocator.interrupt(a.chunk_id, next_layer, left, rest.duration)
+            self._hand_back(chunk, next_layer)
             view.status, view.uav = "interrupted", None
             self.log.chunk_event(t, a.chunk_id, u.name, "interrupted", next_layer)
         else:
@@ -335,6 +331,14 @@ class MissionRunner:
         u.record.current_chunk = None
         await self._after_sortie(u)
         self._changed.set()
+
+    def _hand_back(self, chunk: PreparedChunk, next_layer: int) -> None:
+        """Return the rest of ``chunk`` (layers from ``next_layer`` on) to the allocator."""
+        layers = chunk.path.layers()
+        remaining = sum(1 for k in layers if k >= next_layer)
+        self.allocator.interrupt(chunk.chunk_id, next_layer,
+                                 chunk.material_m3 * remaining / max(1, len(layers)),
+                                 chunk.path.from_layer(next_layer).duration)
 
     async def _sortie_failed(self, u: UavRuntime, exc: BaseException) -> None:
         """A sortie broke (vehicle left offboard, command refused...): take the UAV out, give
@@ -352,10 +356,7 @@ class MissionRunner:
                 # layer is -1 until the print leg starts) and past where this sortie began
                 if layer in chunk.path.layers() and layer > max(job.next_layer,
                                                                 chunk.path.layers()[0]):
-                    rest = chunk.path.from_layer(layer)
-                    left = sum(1 for k in chunk.path.layers() if k >= layer)
-                    self.allocator.interrupt(chunk_id, layer, chunk.material_m3 * left / max(
-                        1, len(chunk.path.layers())), rest.duration)
+                    self._hand_back(chunk, layer)
                 else:
                     job.assigned_to = None
                 self.state.chunks[chunk_id].status = "interrupted"
@@ -531,8 +532,8 @@ class MissionRunner:
         per_uav = {}
         for u in self.uavs.values():
             s = u.pilot.stats
-            body._rows.extend(s.body_errors._rows)
-            tip._rows.extend(s.tip_errors._rows)
+            body.merge(s.body_errors)
+            tip.merge(s.tip_errors)
             solve.extend(s.solve_times)
             per_uav[u.name] = {
                 "odometry_received": s.odometry_received, "odometry_lost": s.odometry_gaps,

@@ -14,6 +14,10 @@ class AxisErrors:
     def add(self, reference: np.ndarray, measured: np.ndarray) -> None:
         self._rows.append(np.asarray(measured, float) - np.asarray(reference, float))
 
+    def merge(self, other: AxisErrors) -> None:
+        """Add another collector's samples (e.g. every UAV's, for the run's totals)."""
+        self._rows.extend(other._rows)
+
     def __len__(self) -> int:
         return len(self._rows)
 

@@ -228,6 +228,11 @@ class VehicleLink:
             self.status.material_fraction = float(values[MATERIAL_FRACTION_SLOT])
 
     # -- commands --------------------------------------------------------------------------------
+    @property
+    def hover_thrust(self) -> float:
+        """The normalised throttle that hovers the vehicle (MPC_THR_HOVER as read)."""
+        return self._hover_thrust
+
     async def read_hover_thrust(self) -> float:
         """PX4's MPC_THR_HOVER: the normalised throttle that hovers the nominal vehicle."""
         try:
