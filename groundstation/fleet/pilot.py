@@ -82,6 +82,9 @@ class Pilot:
         self.mode_grace = 1.0  # s of wall time the mode may lag behind our offboard request
         self.offboard_active = False
         self.streaming = False
+        self.reference: np.ndarray | None = None  # body reference at the last control step
+        self.tracking_error = float("nan")  # |reference - position| at the last step, m
+        self.leg_progress = 0.0  # fraction of the current leg's duration flown
         self._next_control_t: float | None = None
         self._leg_done: asyncio.Future | None = None
         self._last_setpoint_wall = 0.0
@@ -218,6 +221,9 @@ class Pilot:
             st.solver_failures += 1
         p_ref, v_ref = leg.path.sample(np.array([t_rel]))
         p_ref, v_ref = p_ref[0], v_ref[0]
+        self.reference = p_ref
+        self.tracking_error = float(np.linalg.norm(p_ref - od.position))
+        self.leg_progress = min(1.0, t_rel / leg.path.duration) if leg.path.duration > 0 else 1.0
         tip_ref = p_ref - np.array([0.0, 0.0, self.l_ex])
         extrude = leg.kind == "print" and leg.path.extruding_at(t_rel)
         layer = leg.path.layer_at(t_rel) if leg.kind == "print" else -1

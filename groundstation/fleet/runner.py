@@ -92,6 +92,7 @@ class MissionRunner:
         self.state = RunState()
         self.uavs: dict[str, UavRuntime] = {}
         self.deposited = MarkerStore()
+        self._uav_deposits: dict[str, MarkerStore] = {}
         self.chunk_records: dict[int, dict] = {}
         self.allocator = Allocator(
             {c.chunk_id: Job(c.chunk_id, c.order, c.depends_on, c.material_m3,
@@ -498,6 +499,10 @@ class MissionRunner:
 
     def _on_markers(self, uav: str, pts: np.ndarray) -> None:
         self.deposited.add(pts)
+        store = self._uav_deposits.get(uav)
+        if store is None:
+            store = self._uav_deposits[uav] = MarkerStore()
+        store.add(pts)
         self.state.markers += len(pts)
         t = self._now()
         if t - self._cloud_t >= self.mission.logging.snapshot_interval:
@@ -516,12 +521,21 @@ class MissionRunner:
         v.link = "up" if v.heartbeat_age < self.mission.run.link_timeout else "lost"
         v.chunk = u.record.current_chunk
         v.layer = u.pilot.layer
+        v.layers = self.chunks[v.chunk].layers if v.chunk in self.chunks else 0
+        leg = u.pilot.leg
+        printing = leg is not None and leg.kind == "print"
+        v.progress = u.pilot.leg_progress if printing else 0.0
+        v.tracking_error = u.pilot.tracking_error
+        if u.pilot.reference is not None:
+            v.reference = tuple(float(x) for x in u.pilot.reference)
         v.paused = u.paused
         if u.pilot.stats.solve_times:
             v.solve_time_ms = 1e3 * float(np.median(u.pilot.stats.solve_times[-40:]))
         if u.link.latest is not None:
             v.position = tuple(float(x) for x in u.link.latest.position)
         self.state.vehicle_time = self._now()
+        # views, not copies: the console draws every marker so far at its own rate
+        self.state.deposits = [(name, s.points) for name, s in self._uav_deposits.items()]
 
     def summary(self) -> dict:
         """The run's metrics (summary.json)."""
