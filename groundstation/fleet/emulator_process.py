@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import signal
 import socket
@@ -20,6 +21,7 @@ from pathlib import Path
 
 from ..errors import FleetError
 from ..mission import Mission
+from ..mission.schema import SIGNING_KEY_ENV, VehicleFaultSettings
 
 
 def _block_free(base: int, count: int) -> bool:
@@ -50,10 +52,16 @@ def free_port_block(preferred: int, count: int) -> int:
     raise FleetError(f"no block of {count} free UDP ports found for the emulator")
 
 
-def emulator_config(mission: Mission, base_port: int | None = None) -> dict:
-    """The emulator's config (docs/sitl.md) for this mission's fleet and disturbances."""
+def emulator_config(mission: Mission, base_port: int | None = None,
+                    signing_key: bytes | None = None) -> dict:
+    """The emulator's config (docs/sitl.md) for this mission's fleet, disturbances and faults.
+
+    ``signing_key`` is left out unless given: this dict is written to the run folder, so
+    :class:`EmulatorProcess` hands the key over its own channel instead.
+    """
     s = mission.sitl
     sl = mission.slicer
+    f = mission.faults
     flow = sl.bead_width * sl.layer_height * sl.print_speed  # m^3/s while extruding
     density = mission.fleet.material_density
     vehicles = [{
@@ -66,8 +74,9 @@ def emulator_config(mission: Mission, base_port: int | None = None) -> dict:
         "material_m3": u.material_m3,
         "material_density": density,
         "extruder_flow": flow,
+        **_vehicle_faults(f.for_uav(u.name)),
     } for u in mission.fleet.uavs]
-    return {
+    config = {
         "vehicles": vehicles,
         "speed": s.speed,
         "seed": s.seed,
@@ -76,17 +85,41 @@ def emulator_config(mission: Mission, base_port: int | None = None) -> dict:
         "mocap": {
             "rate": s.odometry_rate,
             "position_noise": s.mocap_position_noise,
-            "attitude_noise_deg": s.mocap_attitude_noise * 180.0 / 3.141592653589793,
+            "attitude_noise_deg": math.degrees(s.mocap_attitude_noise),
             "latency": s.mocap_latency,
             "dropout_rate": s.mocap_dropout_rate,
+            "dropout_duration": f.mocap_dropout_duration,
         },
         "disturbances": {
             "mass_factor": s.mass_factor,
             "drag_factor": s.drag_factor,
+            "motor_factor": f.motor_factor,
             "wind_mean": list(s.wind_mean),
             "wind_gust_std": s.wind_gust_std,
         },
+        "faults": {
+            "loss_to_vehicle_percent": f.loss_to_vehicle_percent,
+            "loss_from_vehicle_percent": f.loss_from_vehicle_percent,
+            "latency": f.latency,
+            "jitter": f.jitter,
+            "wind_factor": f.wind_factor,
+        },
     }
+    if signing_key is not None:
+        config["signing_key"] = signing_key.hex()
+    return config
+
+
+_VEHICLE_FAULT_KEYS = ("link_drop_at", "link_drop_duration", "battery_fault_at",
+                       "battery_drain_factor", "battery_resistance_factor", "motor_factor",
+                       "reboot_at", "reboot_duration")
+
+
+def _vehicle_faults(faults: VehicleFaultSettings | None) -> dict:
+    """The emulator's per-vehicle fault keys (same names as the mission's)."""
+    if faults is None:
+        return {}
+    return {key: getattr(faults, key) for key in _VEHICLE_FAULT_KEYS}
 
 
 class EmulatorProcess:
@@ -99,6 +132,7 @@ class EmulatorProcess:
         self.log_path = self.run_dir / "sitl.log"
         self.proc: subprocess.Popen | None = None
         self.base_port = mission.sitl.base_port
+        self.signing = False
 
     def addresses(self) -> list[str]:
         """MAVSDK connection URLs, one per UAV (the ground station listens, udpin)."""
@@ -112,10 +146,22 @@ class EmulatorProcess:
                                                indent=2))
         cmd = [sys.executable, "-m", "sitl_emulator.cli", "--config", str(self.config_path),
                "--vehicles", str(len(self.mission.fleet.uavs))]
+        key = self.mission.security.signing_key()
+        if key is not None:
+            # through a pipe: never in the run folder, the command line or the environment
+            cmd += ["--signing-key-file", "/dev/stdin"]
+        self.signing = key is not None
         self._log = open(self.log_path, "wb")  # noqa: SIM115 - closed in stop()
+        env = {k: v for k, v in os.environ.items() if k != SIGNING_KEY_ENV}
         self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, start_new_session=True,
-                                     env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                                     stdin=subprocess.PIPE if key else subprocess.DEVNULL,
+                                     start_new_session=True,
+                                     env={**env, "PYTHONUNBUFFERED": "1"})
+        if key is not None:
+            with contextlib.suppress(OSError):  # an emulator that died at once: reported below
+                self.proc.stdin.write(key.hex().encode("ascii") + b"\n")
+            with contextlib.suppress(OSError):
+                self.proc.stdin.close()
         time.sleep(0.3)
         if self.proc.poll() is not None:
             raise FleetError(f"the emulator exited at once (code {self.proc.returncode}); "

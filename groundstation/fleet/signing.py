@@ -182,6 +182,9 @@ class SigningBridge:
         try:
             self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+            # as MAVSDK's own udpin socket: `groundstation estop` may take the port over for
+            # the moment it needs to stop the vehicle and hear its acks (docs/security.md)
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             self.sock.bind((host, port))
         except OSError as exc:
             raise FleetError(f"cannot listen on udp {host}:{port}: "

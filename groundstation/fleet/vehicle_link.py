@@ -28,7 +28,9 @@ from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.plugins.offboard import Attitude
 
 from ..errors import FleetError
+from ..mission import Mission
 from . import frames
+from .signing import SigningBridge, connect_signed
 from .vehicle_state import Odometry, VehicleStatus
 
 EXTRUDER_ACTUATOR_INDEX = 1  # MAV_CMD_DO_SET_ACTUATOR param1: the extruder (see docs/sitl.md)
@@ -40,11 +42,18 @@ OdometryCallback = Callable[[Odometry, bool], None]  # (sample, newest of its ba
 
 
 class VehicleLink:
-    """A connection to one vehicle; create, ``await connect()``, use, ``await close()``."""
+    """A connection to one vehicle; create, ``await connect()``, use, ``await close()``.
 
-    def __init__(self, name: str, address: str) -> None:
+    With ``signing_key`` (32 bytes) the link speaks signed MAVLink 2 through a
+    :class:`~groundstation.fleet.signing.SigningBridge`: unsigned or wrongly signed telemetry is
+    dropped before MAVSDK sees it, and every command and setpoint is signed.
+    """
+
+    def __init__(self, name: str, address: str, signing_key: bytes | None = None) -> None:
         self.name = name
         self.address = address
+        self._signing_key = signing_key
+        self.bridge: SigningBridge | None = None
         self.status = VehicleStatus()
         self.latest: Odometry | None = None
         self.on_odometry: OdometryCallback | None = None
@@ -61,6 +70,21 @@ class VehicleLink:
         self.setpoints_resent = 0
         self._last_attitude: Attitude | None = None
 
+    @classmethod
+    def for_mission(cls, mission: Mission, index: int, address: str) -> VehicleLink:
+        """The link to UAV ``index`` of ``mission``, signed when the mission has a key."""
+        return cls(mission.fleet.uavs[index].name, address,
+                   signing_key=mission.security.signing_key())
+
+    def __repr__(self) -> str:
+        return (f"VehicleLink({self.name!r}, {self.address!r}, "
+                f"signing={'on' if self.signing else 'off'})")
+
+    @property
+    def signing(self) -> bool:
+        """True when this link signs and checks MAVLink 2 signatures."""
+        return self._signing_key is not None
+
     # -- connection ------------------------------------------------------------------------------
     async def connect(self, timeout: float = 20.0) -> None:
         """Open the MAVLink connection and wait for the autopilot's heartbeat."""
@@ -68,13 +92,22 @@ class VehicleLink:
         config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         self._mavsdk = Mavsdk(config)
         try:
-            await self._mavsdk.add_any_connection(self.address)
+            if self._signing_key is not None:
+                self.bridge = connect_signed(self._mavsdk, self.address, self._signing_key)
+            else:
+                await self._mavsdk.add_any_connection(self.address)
+        except FleetError as exc:
+            self._release()
+            raise FleetError(f"{self.name}: {exc.message}") from None
         except Exception as exc:  # noqa: BLE001 - MAVSDK raises its own connection errors
+            self._release()
             raise FleetError(f"{self.name}: cannot open {self.address}: {exc}") from None
         system = await self._mavsdk.first_autopilot(timeout_s=timeout)
         if system is None:
+            hint = self._silence_hint()
+            self._release()
             raise FleetError(f"{self.name}: no autopilot heard on {self.address} within "
-                             f"{timeout:.0f} s (is the vehicle or the emulator running?)")
+                             f"{timeout:.0f} s ({hint})")
         self._system = system
         from mavsdk.plugins.telemetry import Telemetry
 
@@ -89,6 +122,17 @@ class VehicleLink:
         self._subscribe()
         self.status.connected = True
 
+    def _silence_hint(self) -> str:
+        """Why nothing was heard, as far as the link can tell (never shows the key)."""
+        bridge = self.bridge
+        if bridge is None:
+            return "is the vehicle or the emulator running?"
+        c = bridge.counters
+        if c.unsigned or c.bad_signature:
+            return (f"signing may mismatch: {c.unsigned} unsigned and {c.bad_signature} wrongly "
+                    "signed frames were rejected; does the vehicle have the mission's key?")
+        return "signing is on; is the vehicle or the emulator running, with the mission's key?"
+
     async def close(self) -> None:
         """Unsubscribe and release MAVSDK; safe to call more than once."""
         self._closed = True
@@ -99,11 +143,17 @@ class VehicleLink:
                 getattr(plugin, f"unsubscribe_{name}")(handle)
         self._subscriptions.clear()
         self._plugins.clear()
+        self._release()
+        self.status.connected = False
+
+    def _release(self) -> None:
+        """The signing bridge first (its reader thread feeds MAVSDK), then MAVSDK itself."""
+        if self.bridge is not None:
+            self.bridge.close()
         if self._mavsdk is not None:
             with contextlib.suppress(Exception):
                 self._mavsdk.destroy()
             self._mavsdk = None
-        self.status.connected = False
 
     # -- telemetry -------------------------------------------------------------------------------
     def _subscribe(self) -> None:
@@ -238,7 +288,9 @@ class VehicleLink:
         try:
             value = await self._plugins["param_async"].get_param_float("MPC_THR_HOVER")
         except Exception as exc:  # noqa: BLE001
-            raise FleetError(f"{self.name}: cannot read MPC_THR_HOVER: {exc}") from None
+            hint = "" if self.signing else (" (a vehicle that signs MAVLink ignores unsigned "
+                                            "requests: give the mission its key, [security])")
+            raise FleetError(f"{self.name}: cannot read MPC_THR_HOVER: {exc}{hint}") from None
         if not 0.05 < value < 0.95:
             raise FleetError(f"{self.name}: implausible MPC_THR_HOVER {value}")
         self._hover_thrust = float(value)
@@ -276,6 +328,10 @@ class VehicleLink:
 
     async def land(self) -> None:
         await self._action("land")
+
+    async def takeoff(self) -> None:
+        """PX4 Takeoff mode to its MIS_TAKEOFF_ALT (used by tests and manual checks)."""
+        await self._action("takeoff")
 
     async def hold(self) -> None:
         await self._action("hold")

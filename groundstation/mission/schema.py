@@ -10,10 +10,13 @@ Decomposition for Enabling Aerial 3D Printing") wherever the paper gives one.
 from __future__ import annotations
 
 import math
+import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+from ..errors import MissionError
 from .typed_toml import setting
 
 Vec3 = tuple[float, float, float]
@@ -239,6 +242,151 @@ class LoggingSettings:
                                                        "(s of vehicle time)")
 
 
+SIGNING_KEY_ENV = "AERIAL_PRINT_SIGNING_KEY"
+SIGNING_KEY_BYTES = 32
+
+
+@dataclass(frozen=True)
+class VehicleFaultSettings:
+    """Faults of one emulated UAV, chosen by name; times are the emulator's clock (s)."""
+
+    uav: str = setting(doc="name of the UAV, as in [[fleet.uavs]]")
+    link_drop_at: float = setting(0.0, ge=0, doc="the UAV's link drops at this time (s)")
+    link_drop_duration: float = setting(0.0, ge=0, le=86400,
+                                        doc="length of the drop, both directions (s); 0: none")
+    battery_fault_at: float = setting(0.0, ge=0, doc="the battery starts to sag at this time (s)")
+    battery_drain_factor: float = setting(1.0, ge=1, le=100,
+                                          doc="energy drawn / modelled from then on (above 1: "
+                                              "the pack empties faster)")
+    battery_resistance_factor: float = setting(1.0, ge=1, le=100,
+                                               doc="internal resistance / modelled from then "
+                                                   "on (above 1: the voltage sags more)")
+    motor_factor: float = setting(1.0, gt=0.2, le=2, doc="thrust / nominal of this UAV's motors "
+                                                         "(below 1: a weak motor set)")
+    reboot_at: float = setting(0.0, ge=0, doc="the autopilot reboots at this time (s); 0: never")
+    reboot_duration: float = setting(2.0, gt=0, le=600,
+                                     doc="silence while rebooting (s): no MAVLink, motors off")
+
+
+@dataclass(frozen=True)
+class FaultSettings:
+    """Faults the emulator injects, all off by default (docs/sitl.md); see [sitl] for wind."""
+
+    loss_to_vehicle_percent: float = setting(0.0, ge=0, le=100,
+                                             doc="datagrams to the UAVs lost at random (%)")
+    loss_from_vehicle_percent: float = setting(0.0, ge=0, le=100,
+                                               doc="datagrams from the UAVs lost at random (%)")
+    latency: float = setting(0.0, ge=0, le=5, doc="extra one-way delay of every datagram (s)")
+    jitter: float = setting(0.0, ge=0, le=5, doc="random extra delay per datagram, uniform in "
+                                                 "[0, jitter] (s); datagrams may overtake")
+    wind_factor: float = setting(1.0, ge=0, le=20, doc="[sitl] wind (mean and gusts) scaled "
+                                                       "by this (above 1: stronger)")
+    motor_factor: float = setting(1.0, gt=0.2, le=2, doc="thrust / nominal of every UAV's "
+                                                         "motors (below 1: weak motors)")
+    mocap_dropout_duration: float = setting(0.05, gt=0, le=10,
+                                            doc="mean length of one mocap dropout burst (s); "
+                                                "how often: sitl.mocap_dropout_rate")
+    vehicle: list[VehicleFaultSettings] = setting(
+        default_factory=list,
+        doc="array of [[faults.vehicle]] tables, at most one per UAV, with the keys `uav` (the "
+            "UAV's name), `link_drop_at`, `link_drop_duration`, `battery_fault_at`, "
+            "`battery_drain_factor`, `battery_resistance_factor`, `motor_factor`, `reboot_at` "
+            "and `reboot_duration` (times on the emulator's clock, s; meanings in docs/sitl.md, "
+            "'Faults from the mission')")
+
+    def _check(self, path: str) -> list[str]:
+        names = [v.uav for v in self.vehicle]
+        return [f"{path}.vehicle[{i}].uav: {name!r} has faults listed twice"
+                for i, name in enumerate(names) if names.index(name) != i]
+
+    @property
+    def active(self) -> bool:
+        """True when anything differs from a fault-free emulator."""
+        return self != FaultSettings()
+
+    def for_uav(self, name: str) -> VehicleFaultSettings | None:
+        """The faults listed for UAV ``name``, if any."""
+        return next((v for v in self.vehicle if v.uav == name), None)
+
+    def unknown_uavs(self, fleet_names: list[str], path: str) -> list[str]:
+        """Problems for [[faults.vehicle]] tables naming a UAV the fleet does not have."""
+        known = ", ".join(fleet_names)
+        return [f"{path}.vehicle[{i}].uav: no UAV named {v.uav!r} in the fleet (known: {known})"
+                for i, v in enumerate(self.vehicle) if v.uav not in fleet_names]
+
+
+@dataclass(frozen=True)
+class SecuritySettings:
+    """MAVLink 2 message signing (docs/security.md); the key never goes in the mission file."""
+
+    signing_key_file: Path | None = setting(None, doc="file holding the 64-hex-digit signing "
+                                                      "key (relative to the mission file), "
+                                                      "readable by its owner only; the "
+                                                      f"environment variable {SIGNING_KEY_ENV} "
+                                                      "may give the key instead")
+    require_signing: bool = setting(False, doc="refuse the mission unless a key is given "
+                                               "(file or environment)")
+
+    def _check(self, path: str) -> list[str]:
+        return self._resolve(path, os.environ)[1]
+
+    def signing_key(self, env: Mapping[str, str] | None = None) -> bytes | None:
+        """The 32-byte key (file or environment), or None: signing off. MissionError if bad."""
+        key, problems = self._resolve("security", os.environ if env is None else env)
+        if problems:
+            raise MissionError(problems, source="mission security")
+        return key
+
+    def _resolve(self, path: str, env: Mapping[str, str]) -> tuple[bytes | None, list[str]]:
+        """The key and the problems found; messages never contain the key's value."""
+        problems: list[str] = []
+        from_file = from_env = None
+        if self.signing_key_file is not None:
+            from_file = _read_key_file(self.signing_key_file, f"{path}.signing_key_file",
+                                       problems)
+        text = env.get(SIGNING_KEY_ENV, "").strip()
+        if text:
+            from_env = _parse_key(text, SIGNING_KEY_ENV, problems)
+        if from_file is not None and from_env is not None and from_file != from_env:
+            problems.append(f"{path}.signing_key_file and {SIGNING_KEY_ENV} hold different keys "
+                            "(values not shown): unset one of them")
+        key = from_env if from_env is not None else from_file
+        if key is None and self.require_signing and not problems:
+            problems.append(f"{path}.require_signing: no signing key given (set "
+                            f"{path}.signing_key_file or {SIGNING_KEY_ENV})")
+        return (None if problems else key), problems
+
+
+def _parse_key(text: str, where: str, problems: list[str]) -> bytes | None:
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        problems.append(f"{where}: must be 64 hex digits (0-9, a-f); the value is not shown")
+        return None
+    if len(key) != SIGNING_KEY_BYTES:
+        problems.append(f"{where}: must be {SIGNING_KEY_BYTES} bytes (64 hex digits), got "
+                        f"{len(key)} bytes; the value is not shown")
+        return None
+    return key
+
+
+def _read_key_file(path: Path, where: str, problems: list[str]) -> bytes | None:
+    if not path.is_file():
+        problems.append(f"{where}: file not found: {path}")
+        return None
+    if os.name == "posix" and path.stat().st_mode & 0o077:
+        mode = path.stat().st_mode & 0o777
+        problems.append(f"{where}: {path} can be read by other users (mode {mode:o}); "
+                        f"chmod 600 it")
+        return None
+    try:
+        text = path.read_text(encoding="ascii").strip()
+    except (OSError, UnicodeDecodeError):
+        problems.append(f"{where}: cannot read {path} as text")
+        return None
+    return _parse_key(text, where, problems)
+
+
 @dataclass(frozen=True)
 class Mission:
     """A whole mission file, validated."""
@@ -254,7 +402,18 @@ class Mission:
     sitl: SitlSettings = setting(default_factory=SitlSettings)
     run: RunSettings = setting(default_factory=RunSettings)
     logging: LoggingSettings = setting(default_factory=LoggingSettings)
+    faults: FaultSettings = setting(default_factory=FaultSettings)
+    security: SecuritySettings = setting(default_factory=SecuritySettings)
     source: Path | None = field(default=None, compare=False)
+
+    def _check(self, path: str) -> list[str]:
+        """Rules across sections: faults name UAVs of the fleet and need the emulator."""
+        faults = _join_key(path, "faults")
+        problems = self.faults.unknown_uavs([u.name for u in self.fleet.uavs], faults)
+        if self.faults.active and not self.sitl.enabled:
+            problems.append(f"{faults}: only the bundled emulator injects faults, and "
+                            "sitl.enabled is false")
+        return problems
 
     @property
     def phi_extr_max(self) -> float:
@@ -265,3 +424,7 @@ class Mission:
     def phi_max(self) -> float:
         """The paper's unified cut-slope bound: max(phi_conn_max, phi_extr_max) (radians)."""
         return max(self.search.phi_conn_max, self.phi_extr_max)
+
+
+def _join_key(path: str, key: str) -> str:
+    return f"{path}.{key}" if path else key
