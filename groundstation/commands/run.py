@@ -52,6 +52,7 @@ async def _fly(session: RunSession, console: Console, quiet: bool) -> dict:
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, session.request_stop, f"signal {sig.name}")
+    loop.add_signal_handler(signal.SIGUSR1, emergency_stop, session, console)
     task = asyncio.create_task(session.run())
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console,
@@ -78,6 +79,21 @@ async def _fly(session: RunSession, console: Console, quiet: bool) -> dict:
                     info += f"  chunk {view.id} layer {u.layer}"
                 bar.update(uav_bars[name], completed=1 if u.state == "inactive" else 0,
                            info=info)
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
         loop.remove_signal_handler(sig)
     return task.result()
+
+
+def emergency_stop(session: RunSession, console: Console) -> None:
+    """SIGUSR1 (sent by ``groundstation estop``): extruders off, every UAV lands in place.
+
+    Before the fleet flies there is nothing to land: the run is stopped before take-off.
+    """
+    console.print("[bold red]EMERGENCY STOP[/] requested (SIGUSR1)")
+    stop = getattr(session, "emergency_stop", None)
+    if stop is not None:
+        stop()
+    elif session.runner is not None:
+        session.runner.emergency_stop()
+    else:
+        session.request_stop("emergency stop before take-off")
