@@ -7,6 +7,8 @@ mission runner). A timer redraws the visible view at 8 Hz whatever the telemetry
 
 from __future__ import annotations
 
+import contextlib
+import sys
 import time
 from collections.abc import Iterable
 
@@ -18,6 +20,7 @@ from textual.widgets import DataTable, Footer, Static, TabbedContent, TabPane
 
 from ..errors import UserError
 from .feeds import Feed, LiveFeed, ReplayFeed
+from .library_log import capture_mavsdk
 from .panes import EventPane, FleetPane, LivePane, PlanPane, event_line, show
 from .screens import ConfirmStopScreen, SeekScreen
 
@@ -72,6 +75,8 @@ class ConsoleApp(App[None]):
         self._last_wall = time.monotonic()
         self.redraw_count = 0
         self.messages: list[str] = []  # what the operator was told, newest last
+        self._quit_asked = False
+        self._release_library_log = None
 
     # -- layout ----------------------------------------------------------------------------------
     def compose(self) -> ComposeResult:
@@ -95,8 +100,37 @@ class ConsoleApp(App[None]):
         self.panes = {"plan": self.query_one(PlanPane), "fleet": self.query_one(FleetPane),
                       "live": self.query_one(LivePane), "events": self.query_one(EventPane)}
         self.sub_title = self.feed.title
+        self._release_library_log = (capture_mavsdk(self.feed.library_log)
+                                     if isinstance(self.feed, LiveFeed) else None)
         self.redraw()
         self.set_interval(1.0 / REDRAW_HZ, self.redraw)
+
+    def on_unmount(self) -> None:
+        if self._release_library_log is not None:
+            self._release_library_log()
+
+    def run(self, *args: object, **kwargs: object) -> object:
+        """Run the console; if it was closed during a flight, wait for every UAV to land."""
+        result = super().run(*args, **kwargs)
+        feed = self.feed
+        if isinstance(feed, LiveFeed) and feed.running:
+            print("console closed during the run: waiting for every UAV to land...",
+                  file=sys.stderr, flush=True)
+            feed.wait()
+        return result
+
+    async def action_quit(self) -> None:
+        """Quitting during a flight asks once, then lands every UAV (the run ends itself)."""
+        feed = self.feed
+        if isinstance(feed, LiveFeed) and feed.running:
+            if not self._quit_asked:
+                self._quit_asked = True
+                self.tell("a run is going: ctrl+q again lands every UAV and closes the console",
+                          "warning")
+                return
+            with contextlib.suppress(UserError):
+                feed.land("console closed")
+        self.exit()
 
     # -- redraw ----------------------------------------------------------------------------------
     def redraw(self) -> None:
@@ -113,6 +147,7 @@ class ConsoleApp(App[None]):
         show(self.last_event, event_line(events[-1]) if events else Text("no events yet",
                                                                          style="dim"))
         active = self.tabs.active or self.initial_tab
+        self.last_event.display = active != "events"  # the log itself shows the newest line
         pane = self.panes.get(active)
         if pane is not None:
             pane.redraw(self.feed, self.selected_uav)

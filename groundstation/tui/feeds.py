@@ -9,7 +9,9 @@ playback controls instead. No Textual here: the app owns the screen, the feeds o
 from __future__ import annotations
 
 import asyncio
+import concurrent.futures
 import contextlib
+import threading
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -20,6 +22,7 @@ import numpy as np
 from ..errors import UserError
 from ..fleet.run_state import ChunkView, RunState
 from ..recording.replay import ReplayModel, preflight_from_events
+from .library_log import LibraryLog
 
 HISTORY_SECONDS = 30.0
 SPEEDS = (0.25, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0)
@@ -152,7 +155,14 @@ class LiveFeed(Feed):
     ``session_factory(on_phase)`` builds the session; ``plan_factory()`` (optional) plans and
     slices ahead of the start so the operator can inspect the plan first. Commands are refused
     with a reason (never raised to the screen) when there is no runner yet.
+
+    The session runs on an event loop of its own, in its own thread: a slow frame of the screen
+    must never delay a setpoint (at 5x emulator speed PX4's offboard timeout is 0.2 s of wall
+    time). The console reads the runner's state through a snapshot taken once per frame and
+    sends every command to the run's loop, where the runner's own code runs it.
     """
+
+    COMMAND_TIMEOUT = 5.0  # s to wait for the run's loop to carry out a command
 
     def __init__(self, title: str, session_factory: Callable[[Callable[[str], None]], object],
                  plan_factory: Callable[[], object] | None = None) -> None:
@@ -164,11 +174,16 @@ class LiveFeed(Feed):
         self._plan: object | None = None
         self._meshes: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._history: dict[str, deque] = {}
+        self._snapshot: RunState | None = None
+        self._chunk_marks: dict[int, tuple[str, str | None, bool]] = {}
+        self._run_loop: asyncio.AbstractEventLoop | None = None
+        self.library_log = LibraryLog()
         self.summary: dict | None = None
         self.running = False
 
     # the run
     def _phase(self, message: str) -> None:
+        """The session's progress callback (called on the run's thread)."""
         self._idle.phase = message.split(":")[0].split(" (")[0]
         self._idle.add_event(self._idle.vehicle_time, "info", message)
 
@@ -177,29 +192,79 @@ class LiveFeed(Feed):
         if self._plan_factory is None:
             raise CommandRefused("this console cannot plan ahead; start the run")
         self._idle.phase = "planning"
-        loop = asyncio.get_running_loop()
-        prepared = await loop.run_in_executor(None, self._plan_factory)
+        prepared = await asyncio.to_thread(self._plan_factory)
         self._set_plan(getattr(prepared, "plan", prepared))
         self._idle.phase = "planned"
 
     async def run(self) -> dict | None:
-        """Run the whole session (plan, slice, emulator, flight); returns its summary."""
+        """Run the whole session (plan, slice, emulator, flight) on its own thread and loop;
+        returns its summary."""
         if self.running:
             raise CommandRefused("the run is already going")
         self.running = True
         self.session = self._session_factory(self._phase)
         try:
-            self.summary = await self.session.run()
+            self.summary = await self._fly_on_own_thread()
         except UserError as exc:
             self._idle.error = exc.message
-            self._idle.add_event(self.state().vehicle_time, "error", exc.message)
+            self._idle.add_event(self._idle.vehicle_time, "error", exc.message)
             st = self._runner_state()
             if st is not None:
                 st.error = exc.message
                 st.add_event(st.vehicle_time, "error", exc.message)
-        finally:
-            self.running = False
+        except asyncio.CancelledError:
+            # the console is closing while the run goes on (see wait()): still running
+            raise
+        except Exception:
+            self._ended()
+            raise
+        self._ended()
         return self.summary
+
+    def _ended(self) -> None:
+        self.wait(5.0)
+        self.running = False
+        self._run_loop = None
+        self.tick(0.0)  # the final state, even if no frame follows
+
+    async def _fly_on_own_thread(self) -> dict:
+        """``session.run()`` on a new loop in a thread of its own (not an executor thread:
+        :meth:`wait` lets the console wait for the vehicles to land after the screen closed)."""
+        ui_loop = asyncio.get_running_loop()
+        finished: asyncio.Future = ui_loop.create_future()
+
+        def report(result: object, exc: BaseException | None) -> None:
+            if finished.done():
+                return
+            if exc is None:
+                finished.set_result(result)
+            else:
+                finished.set_exception(exc)
+
+        def fly() -> None:
+            result, error = None, None
+            try:
+                result = asyncio.run(self._fly())
+            except BaseException as exc:  # noqa: BLE001 - handed to the console's loop
+                error = exc
+            with contextlib.suppress(RuntimeError):  # the console has closed its loop
+                ui_loop.call_soon_threadsafe(report, result, error)
+
+        self._thread = threading.Thread(target=fly, name="mission-run")
+        self._thread.start()
+        return await finished
+
+    async def _fly(self) -> dict:
+        self._run_loop = asyncio.get_running_loop()
+        return await self.session.run()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until the run's thread ended (True) or ``timeout`` passed (False)."""
+        thread = getattr(self, "_thread", None)
+        if thread is not None:
+            thread.join(timeout)
+            return not thread.is_alive()
+        return True
 
     def _set_plan(self, plan: object) -> None:
         if plan is None or plan is self._plan:
@@ -219,15 +284,12 @@ class LiveFeed(Feed):
 
     # data
     def state(self) -> RunState:
-        prepared = getattr(self.session, "prepared", None) if self.session is not None else None
-        if prepared is not None:
-            self._set_plan(prepared.plan)
-        st = self._runner_state()
-        return self._idle if st is None else st
+        if self._snapshot is None:
+            self.tick(0.0)
+        return self._snapshot
 
     def events(self) -> list[tuple[float, str, str]]:
-        st = self._runner_state()
-        return self._idle.events + (st.events if st is not None else [])
+        return self.state().events
 
     def plan_tree(self) -> dict | None:
         return getattr(self._plan, "tree", None)
@@ -236,10 +298,21 @@ class LiveFeed(Feed):
         return self._meshes
 
     def tick(self, wall_dt: float) -> None:
+        """Once per frame: copy the runner's state (it changes on the run's thread), note the
+        chunk lifecycle and library warnings in the event log, extend the plot history."""
+        prepared = getattr(self.session, "prepared", None) if self.session is not None else None
+        if prepared is not None:
+            self._set_plan(prepared.plan)
+        for level, text in self.library_log.drain():
+            self._idle.add_event(self._idle.vehicle_time, level, text)
         st = self._runner_state()
         if st is None:
+            self._snapshot = copy_state(self._idle, self._idle.events)
             return
-        for name, u in st.uavs.items():
+        self._idle.vehicle_time = st.vehicle_time
+        self._note_chunk_changes(st)
+        self._snapshot = copy_state(st, merge_events(self._idle.events, list(st.events)))
+        for name, u in self._snapshot.uavs.items():
             if u.position is None:
                 continue
             buf = self._history.setdefault(name, deque(maxlen=4000))
@@ -247,6 +320,25 @@ class LiveFeed(Feed):
                 continue
             ref = u.reference if u.reference is not None else (np.nan,) * 3
             buf.append((st.vehicle_time, u.position, ref))
+
+    def _note_chunk_changes(self, st: RunState) -> None:
+        """The runner logs the chunk lifecycle to the MCAP only; show it here the same way."""
+        for cid, c in list(st.chunks.items()):
+            mark = (c.status, c.uav, c.start is not None)
+            old = self._chunk_marks.get(cid, ("pending", None, False))
+            self._chunk_marks[cid] = mark
+            if mark == old:
+                continue
+            if mark[2] and not old[2]:
+                what = f"started ({c.uav})"
+            elif c.status == "printing" and c.uav != old[1]:
+                what = f"assigned ({c.uav})"
+            elif c.status != old[0] and c.status != "printing":
+                what = c.status + (f" ({old[1]})" if old[1] else "")
+            else:
+                continue
+            level = "warning" if c.status in ("interrupted", "failed") else "info"
+            self._idle.add_event(st.vehicle_time, level, f"chunk {cid}: {what}")
 
     def history(self, uav: str, seconds: float = HISTORY_SECONDS) -> History:
         since = self.state().vehicle_time - seconds
@@ -258,6 +350,28 @@ class LiveFeed(Feed):
                        np.array([r[1] for r in rows], float))
 
     # commands
+    def _on_run_loop(self, fn: Callable[..., object], *args: object) -> object:
+        """Call ``fn(*args)`` on the run's loop (the runner is not thread-safe); its result."""
+        loop = self._run_loop
+        if loop is None or loop.is_closed():
+            raise CommandRefused("the run is not going")
+        done: concurrent.futures.Future = concurrent.futures.Future()
+
+        def job() -> None:
+            try:
+                done.set_result(fn(*args))
+            except BaseException as exc:  # noqa: BLE001 - handed to the caller below
+                done.set_exception(exc)
+
+        try:
+            loop.call_soon_threadsafe(job)
+            return done.result(timeout=self.COMMAND_TIMEOUT)
+        except RuntimeError as exc:  # the loop closed between the check and the call
+            raise CommandRefused("the run has just ended") from exc
+        except concurrent.futures.TimeoutError as exc:
+            raise CommandRefused(f"the run did not take the command within "
+                                 f"{self.COMMAND_TIMEOUT:g} s") from exc
+
     def _need_runner(self) -> object:
         runner = self._runner()
         if runner is None or not getattr(runner, "uavs", None):
@@ -271,39 +385,39 @@ class LiveFeed(Feed):
         return runner
 
     def pause(self, name: str) -> str:
-        self._need_uav(name).pause(name)
+        self._on_run_loop(self._need_uav(name).pause, name)
         return f"{name}: paused (finishes its chunk, takes no new one)"
 
     def resume(self, name: str) -> str:
-        self._need_uav(name).resume(name)
+        self._on_run_loop(self._need_uav(name).resume, name)
         return f"{name}: resumed"
 
     def pause_all(self) -> str:
         runner = self._need_runner()
-        for name in runner.uavs:
-            runner.pause(name)
+        for name in list(runner.uavs):
+            self._on_run_loop(runner.pause, name)
         return "all UAVs paused"
 
     def resume_all(self) -> str:
         runner = self._need_runner()
-        for name in runner.uavs:
-            runner.resume(name)
+        for name in list(runner.uavs):
+            self._on_run_loop(runner.resume, name)
         return "all UAVs resumed"
 
     def return_to_base(self, name: str) -> str:
-        self._need_uav(name).return_to_base(name)
+        self._on_run_loop(self._need_uav(name).return_to_base, name)
         return f"{name}: returning to base at the end of its layer"
 
     def return_all(self) -> str:
         runner = self._need_runner()
-        for name in runner.uavs:
-            runner.return_to_base(name)
+        for name in list(runner.uavs):
+            self._on_run_loop(runner.return_to_base, name)
         return "all UAVs return to base"
 
-    def land(self) -> str:
-        if self.session is None:
+    def land(self, reason: str = "operator: land") -> str:
+        if self.session is None or not self.running:
             raise CommandRefused("nothing is flying")
-        self.session.request_stop("operator: land")
+        self._on_run_loop(self.session.request_stop, reason)
         return "stopping the print: extruders off, every UAV home and landed"
 
     def emergency_stop(self) -> str:
@@ -311,11 +425,24 @@ class LiveFeed(Feed):
         stop = getattr(runner, "emergency_stop", None)
         if stop is None:
             raise CommandRefused("this runner has no emergency stop; use land")
-        stop()
-        return "EMERGENCY STOP: extruders off, every vehicle lands where it is"
+        names = self._on_run_loop(stop)
+        listed = ", ".join(names) if isinstance(names, list | tuple) and names else "every vehicle"
+        return f"EMERGENCY STOP: extruders off, landing where they are: {listed}"
 
     def vehicles(self) -> list[str]:
         return list(self.state().uavs)
+
+
+def copy_state(st: RunState, events: list[tuple[float, str, str]]) -> RunState:
+    """A shallow copy of a state another thread keeps changing, safe to iterate for a frame."""
+    return RunState(phase=st.phase, vehicle_time=st.vehicle_time, uavs=dict(st.uavs),
+                    chunks=dict(st.chunks), events=events, markers=st.markers,
+                    deposits=list(st.deposits), error=st.error)
+
+
+def merge_events(*lists: list[tuple[float, str, str]]) -> list[tuple[float, str, str]]:
+    """Events of several sources in time order (stable: same-time events keep their order)."""
+    return sorted((e for lst in lists for e in lst), key=lambda e: e[0])
 
 
 def load_chunk_meshes(plan: object) -> dict[int, tuple[np.ndarray, np.ndarray]]:

@@ -52,7 +52,7 @@ def update_row(table: DataTable, row: str, cells: dict[str, object]) -> None:
         same = (str(old) == str(value) and getattr(old, "style", None)
                 == getattr(value, "style", None))
         if not same:
-            table.update_cell(row, key, value)
+            table.update_cell(row, key, value, update_width=True)
 
 
 def show(widget: Static, text: Text) -> None:
@@ -311,7 +311,8 @@ class LivePane(Horizontal):
                 bounds = (allv.min(axis=0), allv.max(axis=0))
             show(self.deposition, deposition_view(w, h, state.deposits, list(state.uavs),
                                                   bounds))
-        show(self.deposition_title, Text(f"deposition from above: {state.markers} markers"))
+        show(self.deposition_title, Text(f"deposition, top view: {state.markers} markers",
+                                          no_wrap=True, overflow="ellipsis"))
 
 
 class EventPane(Vertical):
