@@ -161,6 +161,8 @@ class ConsoleApp(App[None]):
             text.append("REPLAY ", style="bold black on cyan")
             text.append(f" {'▶ playing' if f.playing else '‖ paused'} {f.speed:g}x  ", style="bold")
             text.append(f"t {f.t:6.1f}/{f.model.t_end:.1f} s  ")
+            if not f.model.complete:
+                text.append("log cut short  ", style="bold yellow")
         else:
             text.append("LIVE ", style="bold black on green")
             text.append(f" t {st.vehicle_time:6.1f} s  ")

@@ -20,6 +20,7 @@ UAV_COLOURS = ["bright_cyan", "bright_magenta", "bright_blue", "bright_red", "br
                "orange1", "chartreuse1", "deep_pink2"]
 REFERENCE_COLOUR = "dodger_blue1"
 MEASURED_COLOUR = "green3"
+ON_TRACK_COLOUR = "bright_white"  # reference and measured in the same cell
 TIP_COLOUR = "dark_orange"
 PROJECTIONS = {"top": (0, 1), "side": (0, 2)}  # (u, v) world axes
 
@@ -114,7 +115,8 @@ def deposition_view(width: int, height: int, deposits: Sequence[tuple[str, np.nd
 
 def axis_plot(width: int, height: int, label: str, t: np.ndarray, reference: np.ndarray,
               measured: np.ndarray, t_window: tuple[float, float]) -> Text:
-    """Reference (blue) and measured (green) of one axis against time, value range on the left.
+    """Reference (blue) and measured (green) of one axis against time, value range on the left;
+    white where both pass through the same cell.
 
     The left 7 columns carry the label and the range; the plot takes the rest.
     """
@@ -130,10 +132,19 @@ def axis_plot(width: int, height: int, label: str, t: np.ndarray, reference: np.
     else:
         lo, hi = -1.0, 1.0
     view = View.fit(canvas, t_window, (lo, hi), equal=False, margin=0.0)
+    reference_cells = np.zeros_like(canvas.bits, dtype=bool)
     for series, colour in ((reference, REFERENCE_COLOUR), (measured, MEASURED_COLOUR)):
         if len(t):
             du, dv = view.to_dots(t, series)
             canvas.lines(du, dv, colour)
+        if colour == REFERENCE_COLOUR:
+            reference_cells = canvas.bits != 0
+    # a cell holding both lines would show only the last one drawn: give it a colour of its own
+    measured_index = canvas.palette.index(MEASURED_COLOUR) if MEASURED_COLOUR in canvas.palette \
+        else -1
+    both = reference_cells & (canvas.colour == measured_index)
+    if both.any():
+        canvas.colour[both] = canvas._colour_index(ON_TRACK_COLOUR)
     plot = canvas.to_text().split("\n")
     side = [f"{label:<{margin}}", f"{hi:+{margin - 1}.2f} ", "", f"{lo:+{margin - 1}.2f} "]
     out = Text(no_wrap=True, overflow="crop")

@@ -18,6 +18,7 @@ from textual.widgets.tree import TreeNode
 from ..fleet.run_state import RunState, UavView
 from .drawing import (
     MEASURED_COLOUR,
+    ON_TRACK_COLOUR,
     REFERENCE_COLOUR,
     STATUS_COLOURS,
     UAV_COLOURS,
@@ -73,8 +74,8 @@ class PlanPane(Vertical):
 
     DEFAULT_CSS = """
     PlanPane #plan-tree { width: 22; border-right: vkey $primary; }
-    PlanPane #chunk-table { height: 1fr; min-height: 4; }
-    PlanPane #plan-views { height: 9; }
+    PlanPane #chunk-table { height: auto; max-height: 45%; min-height: 3; }
+    PlanPane #plan-views { height: 1fr; min-height: 6; }
     PlanPane .view { width: 1fr; height: 100%; }
     PlanPane .view-title { height: 1; color: $text-muted; }
     PlanPane #top-view, PlanPane #side-view { height: 1fr; }
@@ -263,7 +264,7 @@ class LivePane(Horizontal):
     LivePane #axes { width: 1fr; }
     LivePane #live-title { height: 1; }
     LivePane .axis { height: 1fr; }
-    LivePane #deposition-box { width: 34; border-left: vkey $primary; }
+    LivePane #deposition-box { width: 42%; min-width: 30; border-left: vkey $primary; }
     LivePane #deposition-title { height: 1; color: $text-muted; }
     LivePane #deposition { height: 1fr; }
     """
@@ -285,14 +286,15 @@ class LivePane(Horizontal):
 
     def redraw(self, feed: Feed, selected_uav: str | None) -> None:
         state = feed.state()
-        title = Text()
+        title = Text(no_wrap=True, overflow="ellipsis")
         if selected_uav is None:
             title.append("no UAV yet", style="dim")
         else:
             title.append(selected_uav, style="bold")
             title.append(" ━ reference", style=REFERENCE_COLOUR)
             title.append(" ━ measured", style=MEASURED_COLOUR)
-            title.append("  30 s  [ ] UAV", style="dim")
+            title.append(" ━ both", style=ON_TRACK_COLOUR)
+            title.append("  last 30 s", style="dim")
         show(self.title_line, title)
         if selected_uav is not None:
             hist = feed.history(selected_uav)
