@@ -11,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures
 import contextlib
+import dataclasses
 import threading
 from collections import deque
 from collections.abc import Callable
@@ -312,6 +313,8 @@ class LiveFeed(Feed):
         self._idle.vehicle_time = st.vehicle_time
         self._note_chunk_changes(st)
         self._snapshot = copy_state(st, merge_events(self._idle.events, list(st.events)))
+        if st.phase in ("landing", "done"):
+            self._overlay_vehicle_status(self._snapshot)
         for name, u in self._snapshot.uavs.items():
             if u.position is None:
                 continue
@@ -320,6 +323,24 @@ class LiveFeed(Feed):
                 continue
             ref = u.reference if u.reference is not None else (np.nan,) * 3
             buf.append((st.vehicle_time, u.position, ref))
+
+    def _overlay_vehicle_status(self, snap: RunState) -> None:
+        """Stopgap: the runner stops refreshing its UAV views once printing ends, so while
+        the fleet lands (and after) the console shows each vehicle's own last report of
+        arming, mode and position instead of the values from before the landing."""
+        runtimes = getattr(self._runner(), "uavs", None) or {}
+        for name, rt in list(runtimes.items()):
+            link = getattr(rt, "link", None)
+            status, latest = getattr(link, "status", None), getattr(link, "latest", None)
+            view = snap.uavs.get(name)
+            if view is None or status is None:
+                continue
+            fresh = dataclasses.replace(view, armed=bool(status.armed),
+                                        mode=str(status.flight_mode))
+            if latest is not None:
+                fresh.position = tuple(float(x) for x in latest.position)
+                snap.vehicle_time = max(snap.vehicle_time, float(latest.t))
+            snap.uavs[name] = fresh
 
     def _note_chunk_changes(self, st: RunState) -> None:
         """The runner logs the chunk lifecycle to the MCAP only; show it here the same way."""

@@ -91,8 +91,10 @@ def main() -> None:
         n_in, n_out = trim(run_dir / "run.mcap", OUT / "run.mcap")
         (OUT / "plan").mkdir(parents=True, exist_ok=True)
         shutil.copy(run_dir / "plan" / "plan.json", OUT / "plan" / "plan.json")
+        whole = (run_dir / "run.mcap").stat().st_size
     size = (OUT / "run.mcap").stat().st_size
-    print(f"{OUT / 'run.mcap'}: {n_out} of {n_in} messages, {size / 1e6:.2f} MB")
+    print(f"{OUT / 'run.mcap'}: {n_out} of {n_in} messages, {size / 1e6:.2f} MB "
+          f"(whole log {whole / 1e6:.2f} MB)")
 
 
 if __name__ == "__main__":
