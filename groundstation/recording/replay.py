@@ -192,8 +192,13 @@ class ReplayModel:
             v = views[e.chunk]
             if e.event in ("assigned", "started"):
                 v.status, v.uav = "printing", e.uav
-                if e.event == "started" and v.start is None:
-                    v.start = e.t
+                v.layer = -1
+                if e.event == "started":
+                    # a fresh chunk starts at its first layer, a hand-over at the layer logged
+                    layers = self.chunks[e.chunk].layers
+                    v.layer = e.layer if e.layer > 0 else (layers[0] if layers else -1)
+                    if v.start is None:
+                        v.start = e.t
             elif e.event == "interrupted":
                 v.status, v.uav = "interrupted", None
             elif e.event == "done":
@@ -235,6 +240,8 @@ class ReplayModel:
             chunk = mine[0]
             view.chunk = chunk.id
             layers = self.chunks[chunk.id].layers
+            if view.layer not in layers:  # no print reference yet: the layer it starts at
+                view.layer = chunk.layer
             chunk.layer = view.layer
             view.layers = len(layers)
             if view.layer in layers:

@@ -167,11 +167,12 @@ class ConsoleApp(App[None]):
             text.append("LIVE ", style="bold black on green")
             text.append(f" t {st.vehicle_time:6.1f} s  ")
         text.append(f"{st.phase}  ", style="bold")
-        text.append(f"chunks {st.chunks_done}/{len(st.chunks)}  markers {st.markers}  ")
-        if self.selected_uav:
-            text.append(f"UAV {self.selected_uav}", style="bold")
-        if st.error:
-            text.append(f"  {st.error}", style="bold red")
+        if st.error:  # before the counters: at 80 columns the end of the line is cut
+            text.append(f"{st.error}  ", style="bold red")
+        text.append(f"chunks {st.chunks_done}/{len(st.chunks)}  markers {st.markers}")
+        selected = f"  [{self.selected_uav}]" if self.selected_uav else ""
+        if len(text.plain) + len(selected) <= self.size.width - 2:  # the fleet table shows it too
+            text.append(selected, style="bold")
         return text
 
     def on_tabbed_content_tab_activated(self, event: TabbedContent.TabActivated) -> None:

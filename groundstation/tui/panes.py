@@ -275,7 +275,7 @@ class LivePane(Horizontal):
             for axis in "xyz":
                 yield Static(id=f"axis-{axis}", classes="axis")
         with Vertical(id="deposition-box"):
-            yield Static("deposition, top view", id="deposition-title")
+            yield Static("deposition", id="deposition-title")
             yield Static(id="deposition")
 
     def on_mount(self) -> None:
@@ -313,7 +313,7 @@ class LivePane(Horizontal):
                 bounds = (allv.min(axis=0), allv.max(axis=0))
             show(self.deposition, deposition_view(w, h, state.deposits, list(state.uavs),
                                                   bounds))
-        show(self.deposition_title, Text(f"deposition, top view: {state.markers} markers",
+        show(self.deposition_title, Text(f"deposition: {state.markers} markers",
                                           no_wrap=True, overflow="ellipsis"))
 
 
