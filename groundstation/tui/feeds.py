@@ -12,6 +12,7 @@ import asyncio
 import concurrent.futures
 import contextlib
 import dataclasses
+import re
 import threading
 from collections import deque
 from collections.abc import Callable
@@ -456,9 +457,15 @@ class LiveFeed(Feed):
 
 def copy_state(st: RunState, events: list[tuple[float, str, str]]) -> RunState:
     """A shallow copy of a state another thread keeps changing, safe to iterate for a frame."""
-    return RunState(phase=st.phase, vehicle_time=st.vehicle_time, uavs=dict(st.uavs),
+    uavs = dict(sorted(dict(st.uavs).items(), key=lambda kv: name_order(kv[0])))
+    return RunState(phase=st.phase, vehicle_time=st.vehicle_time, uavs=uavs,
                     chunks=dict(st.chunks), events=events, markers=st.markers,
                     deposits=list(st.deposits), error=st.error)
+
+
+def name_order(name: str) -> tuple:
+    """Sort key putting uav2 before uav10 (the runner lists UAVs in the order they connected)."""
+    return tuple(int(part) if part.isdigit() else part for part in re.split(r"(\d+)", name))
 
 
 def merge_events(*lists: list[tuple[float, str, str]]) -> list[tuple[float, str, str]]:
