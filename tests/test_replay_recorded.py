@@ -164,3 +164,20 @@ def test_a_log_cut_before_any_message_is_refused_with_a_reason(tmp_path: Path) -
     head.write_bytes(data[:200])
     with pytest.raises(LogError, match="no messages could be read"):
         open_replay(head)
+
+
+def test_report_writes_every_figure_from_the_recorded_log(tmp_path: Path,
+                                                          model: ReplayModel) -> None:
+    from groundstation.cli import main
+
+    out = tmp_path / "report"
+    assert main(["report", str(LOG), "--out", str(out)]) == 0
+    figures = {"fig4_paths_3d.png", "fig5_axes.png", "fig6_deposition_sequence.png",
+               "tracking_error_histograms.png", "battery.png", "nmpc_solve_time.png"}
+    assert {p.name for p in out.glob("*.png")} == figures
+    for name in figures:
+        data = (out / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000, name
+    md = (out / "report.md").read_text()
+    assert set(re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)) == figures
+    assert f"{len(model.chunks)} of {len(model.chunks)} chunks printed" in md
