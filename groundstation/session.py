@@ -62,8 +62,9 @@ class RunSession:
     """One run of a mission; ``await run()`` once. ``request_stop()`` from a signal handler."""
 
     def __init__(self, mission: Mission, out_root: Path | None = None,
-                 on_phase: Phase | None = None) -> None:
+                 on_phase: Phase | None = None, resume_from: Path | None = None) -> None:
         self.mission = mission
+        self.resume_from = resume_from
         self.out_root = Path(out_root or mission.run.out_dir)
         self.on_phase = on_phase or (lambda _msg: None)
         stamp = time.strftime("%Y%m%d-%H%M%S")
@@ -78,13 +79,26 @@ class RunSession:
         if self.runner is not None:
             self.runner.request_stop(reason)
 
+    def emergency_stop(self) -> None:
+        """Extruders off, every vehicle lands where it is (``groundstation estop``, SIGUSR1)."""
+        self._stop_requested = True
+        if self.runner is not None:
+            self.runner.emergency_stop()
+
     async def run(self) -> dict:
         """Plan, slice, fly and record; returns the summary (also in summary.json)."""
         from .control import NmpcController
+        from .fleet import live_run
         from .fleet.emulator_process import EmulatorProcess
+        from .fleet.resume import resume_point
         from .fleet.runner import MissionRunner, PreparedChunk, write_summary
 
         mission = self.mission
+        resume = None
+        if self.resume_from is not None:  # fail before anything is planned or flown
+            resume = resume_point(self.resume_from, mission)
+            self.on_phase(f"resuming {self.resume_from}: {len(resume.done)} chunk(s) done, "
+                          f"{len(resume.next_layer)} to finish from a layer ({resume.log_note})")
         self.run_dir.mkdir(parents=True, exist_ok=True)
         loop = asyncio.get_running_loop()
         self.prepared = await loop.run_in_executor(
@@ -113,7 +127,8 @@ class RunSession:
             elif not all(addresses):
                 raise FleetError("sitl.enabled is false but not every UAV has an address")
             self.runner = MissionRunner(mission, chunks, self.run_dir, run_log, addresses,
-                                        lambda: NmpcController(mission.nmpc), top)
+                                        lambda: NmpcController(mission.nmpc), top,
+                                        resume=resume)
             if self._stop_requested:
                 self.runner.request_stop("stop requested before take-off")
             self.on_phase("flying")
@@ -121,8 +136,10 @@ class RunSession:
             # 50-100 ms: long enough to starve a sped-up vehicle of setpoints. Freeze it.
             gc.collect()
             gc.freeze()
+            live_run.write_live(self.run_dir, mission, addresses)  # for groundstation estop
             summary = await self.runner.run()
         finally:
+            live_run.remove_live(self.run_dir)
             run_log.close()
             if emulator is not None:
                 emulator.stop()

@@ -96,7 +96,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         fleet.close()
     if not args.quiet:
-        print(f"stopped at simulation time {fleet.time:.2f} s", flush=True)
+        print(f"stopped at simulation time {fleet.time:.2f} s; lockstep waited "
+              f"{fleet.lockstep_waits} time(s), {fleet.lockstep_wait_wall:.2f} s of wall time, "
+              f"gave up {fleet.lockstep_releases} time(s); {fleet.reanchors} re-anchor(s)",
+              flush=True)
     return 0
 
 

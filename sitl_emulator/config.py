@@ -139,6 +139,12 @@ class FleetConfig:
     base_port: int = _opt(14540, ge=1024, le=65535, doc="UDP port of vehicle 0")
     host: str = _opt("127.0.0.1", doc="address the ground station listens on")
     physics_rate: float = _opt(250.0, ge=250, le=5000, doc="plant integration rate (Hz)")
+    lockstep_lead: float = _opt(0.12, ge=0, le=10,
+                                doc="the clock runs at most this far past a vehicle's last "
+                                    "offboard setpoint (s of simulation time); 0: no lockstep")
+    lockstep_max_wait: float = _opt(0.5, gt=0, le=10,
+                                    doc="wall time the clock waits for a late setpoint before "
+                                        "it gives up and the offboard-loss failsafe may act (s)")
     service_time: float = _opt(0.0, ge=0, le=3600,
                                doc="a vehicle resting disarmed on the ground this long gets a "
                                    "fresh battery and a full material load (s); 0: never")

@@ -4,6 +4,13 @@ One loop (a thread for in-process use, the main thread for the CLI) steps every 
 physics rate, sends what is due and reads the sockets between steps. The simulation clock
 advances in fixed steps and never runs ahead of ``speed`` x the wall clock; when the machine
 cannot keep up it runs as fast as it can and re-anchors, so it never bursts to catch up.
+
+Lockstep with the offboard controller (like PX4's lockstep SITL, where the simulator waits for
+the autopilot; here it waits for the ground station): while a vehicle flies in offboard, the
+clock does not run more than ``lockstep_lead`` past that vehicle's last setpoint. A sped-up run on
+a loaded machine then slows down instead of starving the controller; the speed reached is
+reported, not assumed. A controller that really stopped is released after ``lockstep_max_wait``
+of wall time, and the vehicle's offboard-loss failsafe then behaves exactly as without lockstep.
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ from collections.abc import Callable, Iterator
 from .config import FleetConfig
 from .endpoint import VehicleEndpoint
 from .errors import SitlConfigError
+from .modes import FlightMode
 from .vehicle import EmulatedVehicle, TrueState
 
 POLL_EVERY = 8  # physics steps between socket polls when running flat out
@@ -51,6 +59,11 @@ class EmulatedFleet:
         self._wall0 = 0.0
         self._sim0 = 0.0
         self.reanchors = 0
+        self.lockstep_waits = 0  # times the clock waited for a late setpoint
+        self.lockstep_wait_wall = 0.0  # s of wall time spent waiting
+        self.lockstep_releases = 0  # waits that gave up (the controller had stopped)
+        self._released: dict[int, float] = {}  # vehicle -> setpoint time given up on
+        self._waiting_since: float | None = None
         self.error: BaseException | None = None
 
     # --- life cycle ------------------------------------------------------------------------------
@@ -126,6 +139,9 @@ class EmulatedFleet:
                 wait = (self.time + self.dt - target) / self.speed
                 self._wait(socks, by_sock, min(wait, 0.05))
                 continue
+            if self._lockstep_holds():
+                self._wait(socks, by_sock, 0.001)
+                continue
             with self.lock:
                 n = 0
                 while (self.time + self.dt <= target + 1e-12 and n < POLL_EVERY
@@ -138,6 +154,36 @@ class EmulatedFleet:
                 # too slow for this speed: carry on from here instead of bursting to catch up
                 self._wall0, self._sim0 = self.clock(), self.time
                 self.reanchors += 1
+
+    def _lockstep_holds(self) -> bool:
+        """True while the next step would run past a late offboard setpoint (see module doc)."""
+        lead = self.config.lockstep_lead
+        if lead <= 0 or math.isinf(self.speed):
+            return False
+        late = None
+        for i, v in enumerate(self.vehicles):
+            ap = v.autopilot
+            sp = ap.offboard
+            if (sp is None or not ap.armed or ap.mode is not FlightMode.OFFBOARD
+                    or self._released.get(i) == sp.time):
+                continue
+            if self.time + self.dt > sp.time + lead:
+                late = i if late is None else late
+        now = self.clock()
+        if late is None:
+            if self._waiting_since is not None:  # resume at the set speed, no catch-up burst
+                self.lockstep_wait_wall += now - self._waiting_since
+                self._waiting_since = None
+                self._wall0, self._sim0 = now, self.time
+            return False
+        if self._waiting_since is None:
+            self._waiting_since = now
+            self.lockstep_waits += 1
+        elif now - self._waiting_since > self.config.lockstep_max_wait:
+            self._released[late] = self.vehicles[late].autopilot.offboard.time
+            self.lockstep_releases += 1
+            return self._lockstep_holds()
+        return True
 
     def _wait(self, socks: list, by_sock: dict, timeout: float) -> None:
         if not socks:

@@ -6,6 +6,7 @@ import argparse
 import asyncio
 import signal
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from rich.console import Console
@@ -23,14 +24,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, help="folder for runs and plan cache "
                                                  "(default: the mission's run.out_dir)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    parser.add_argument("--resume", type=Path, metavar="RUN_DIR",
+                        help="carry on an interrupted run: chunks it finished are not printed "
+                             "again, the one it was printing goes on at its layer")
 
 
 def run(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
     console = Console(stderr=True)
     session = RunSession(mission, out_root=args.out,
-                         on_phase=lambda msg: console.print(f"[bold]>[/] {msg}"))
-    summary = asyncio.run(_fly(session, console, args.quiet))
+                         on_phase=lambda msg: console.print(f"[bold]>[/] {msg}"),
+                         resume_from=args.resume)
+    release = _route_mavsdk_log(session.run_dir / "mavsdk.log", console)
+    try:
+        summary = asyncio.run(_fly(session, console, args.quiet))
+    finally:
+        release()
     console.print(f"run folder: {session.run_dir}")
     done, total = summary["chunks_done"], summary["chunks_total"]
     tip = summary["tracking"]["extruder_tip"]
@@ -43,6 +52,36 @@ def run(args: argparse.Namespace) -> int:
     for err in summary["errors"]:
         console.print(f"[red]error:[/] {err}")
     return 0 if summary["completed"] else 1
+
+
+def _route_mavsdk_log(path: Path, console: Console) -> Callable[[], None]:
+    """MAVSDK's own log lines go to ``path`` (warnings and errors also to the terminal), so
+    they do not tear the progress bars; the vehicles' messages are in the run's event log."""
+    try:
+        from mavsdk import logging as mavsdk_logging
+    except ImportError:
+        return lambda: None
+    levels = ("debug", "info", "warning", "error")
+    state: dict = {"file": None}
+
+    def on_line(level: object, message: str, _file: str | None, _line: int) -> bool:
+        name = levels[min(max(int(level), 0), len(levels) - 1)]
+        if state["file"] is None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            state["file"] = open(path, "a", buffering=1)  # noqa: SIM115 - closed in release
+        state["file"].write(f"{name}: {message}\n")
+        if name in ("warning", "error"):
+            console.print(f"[yellow]MAVSDK {name}:[/] {message}")
+        return True  # handled: MAVSDK does not print it
+
+    mavsdk_logging.log_subscribe(on_line)
+
+    def release() -> None:
+        mavsdk_logging.log_unsubscribe()
+        if state["file"] is not None:
+            state["file"].close()
+
+    return release
 
 
 async def _fly(session: RunSession, console: Console, quiet: bool) -> dict:

@@ -89,6 +89,12 @@ def roll_pitch_to_thrust_axis(roll: float, pitch: float) -> np.ndarray:
                      math.cos(pitch) * math.cos(roll)])
 
 
+def thrust_axis(roll: float, pitch: float) -> tuple[float, float, float]:
+    """:func:`roll_pitch_to_thrust_axis` as a plain tuple, for the per-sample path."""
+    cr = math.cos(roll)
+    return cr * math.sin(pitch), -math.sin(roll), cr * math.cos(pitch)
+
+
 def model_roll_pitch(q_enu_flu: np.ndarray) -> tuple[float, float]:
     """The NMPC's roll and pitch of a measured ENU/FLU attitude."""
     return thrust_axis_to_roll_pitch(quat_to_matrix(q_enu_flu)[:, 2])

@@ -5,8 +5,9 @@ control instant triggers one NMPC step and one attitude setpoint, so the loop fo
 clock at any simulation speed and never runs on stale state. Between legs the pilot holds the
 last point of the previous leg; it always has something to track while in offboard.
 
-A watchdog (wall clock) stops offboard when no fresh setpoint went out for ``stale_after``:
-MAVSDK would otherwise repeat the last attitude setpoint forever.
+A watchdog stops offboard when the vehicle's clock has run ``stale_after`` past the last fresh
+setpoint (the controller stalled while the vehicle flew on); the last setpoint is re-sent only
+briefly to bridge a late odometry sample, never indefinitely.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from ..control.model import ModelParameters
 from ..errors import FleetError
 from ..mission import Mission
 from . import frames
-from .deposition import MarkerEmitter, extruder_tip, rotation_matrix
+from .deposition import MarkerEmitter
 from .legs import Leg, PolylinePath
 from .tracking import AxisErrors
 from .vehicle_link import VehicleLink
@@ -76,10 +77,13 @@ class Pilot:
         self.extruder_commanded = False
         self.extruder_confirmed: bool | None = False
         self.yaw = float("nan")  # heading held during the flight (ENU), set on the first sample
-        self.stale_after = 0.2  # s of wall time without a fresh setpoint
+        self.stale_after = 0.2  # s of vehicle time flown without a fresh setpoint
+        self.resend_for = 0.2  # s of wall time the last setpoint may be repeated
         speed = mission.sitl.speed if mission.sitl.enabled else 1.0
         self.keepalive = max(0.01, 0.5 * self.dt / speed)  # s of wall time
-        self.mode_grace = 1.0  # s of wall time the mode may lag behind our offboard request
+        # s of wall time the reported mode may lag behind our offboard request (heartbeats
+        # come once per second of vehicle time)
+        self.mode_grace = max(0.15, 1.5 / speed)
         self.offboard_active = False
         self.streaming = False
         self.reference: np.ndarray | None = None  # body reference at the last control step
@@ -88,6 +92,7 @@ class Pilot:
         self._next_control_t: float | None = None
         self._leg_done: asyncio.Future | None = None
         self._last_setpoint_wall = 0.0
+        self._last_setpoint_t: float | None = None  # vehicle time of the last fresh setpoint
         self._last_odometry_t: float | None = None
         self._pending_markers: list[np.ndarray] = []
         self._marker_batch_t = 0.0
@@ -186,11 +191,14 @@ class Pilot:
         self._last_odometry_t = od.t
         if not np.isfinite(self.yaw):
             self.yaw = od.yaw
-        rot = rotation_matrix(od.q_enu_flu)
-        tip = extruder_tip(od.position, od.q_enu_flu, self.l_ex)
+        # the extruder hangs along the thrust (body z) axis; scalar math, this runs per sample
+        ax, ay, az = frames.thrust_axis(od.roll, od.pitch)
+        px, py, pz = od.position.tolist()
+        length = self.l_ex
+        tip = np.array([px - length * ax, py - length * ay, pz - length * az])
         self.log.odometry(self.name, od.t, od.position, od.velocity, od.q_enu_flu, od.roll,
                           od.pitch, od.yaw, tip)
-        self._deposit(od, tip, -rot[:, 2])
+        self._deposit(od, tip, (-ax, -ay, -az))
         if od.t - self._status_t >= 0.5:
             self._log_status(od.t)
         due = self._next_control_t is None or od.t + 1e-9 >= self._next_control_t
@@ -213,6 +221,7 @@ class Pilot:
         self.observer.applied(od.t, x, u)
         self.link.send_attitude(u[0], u[1], u[2], self.yaw, self.gravity)
         self._last_setpoint_wall = time.monotonic()
+        self._last_setpoint_t = od.t
         st = self.stats
         st.control_steps += 1
         stats = out.stats
@@ -286,9 +295,10 @@ class Pilot:
         self.yaw = yaw
         self.link.send_attitude(self.mission.nmpc.u_min[0], 0.0, 0.0, yaw, self.gravity)
         self._last_setpoint_wall = time.monotonic()
+        self._last_setpoint_t = od.t if od is not None else None
 
     # -- deposition ------------------------------------------------------------------------------
-    def _deposit(self, od: Odometry, tip: np.ndarray, down: np.ndarray) -> None:
+    def _deposit(self, od: Odometry, tip: np.ndarray, down: tuple[float, float, float]) -> None:
         on = bool(self.extruder_confirmed) and self.link.status.extruder_on is not False
         new = self.emitter.update(tip, down, on)
         if len(new):
@@ -329,20 +339,40 @@ class Pilot:
     def _now(self) -> float:
         return self.link.latest.t if self.link.latest is not None else 0.0
 
-    def abort_leg(self, reason: str) -> None:
-        """End the current leg with an error (the sortie that awaits it decides what next)."""
+    def abort_leg(self, reason: str, error: type[FleetError] = FleetError) -> bool:
+        """End the current leg with ``error`` (the sortie that awaits it decides what next);
+        False when no leg was being flown."""
         if self._leg_done is not None and not self._leg_done.done():
-            self._leg_done.set_exception(FleetError(f"{self.name}: {reason}"))
+            self._leg_done.set_exception(error(f"{self.name}: {reason}"))
+            return True
+        return False
+
+    async def halt(self) -> None:
+        """Stop streaming setpoints without commanding anything (the link is down): the
+        vehicle's own failsafe takes over. Markers so far are flushed."""
+        self.offboard_active = False
+        self.streaming = False
+        self.extruder_confirmed = None  # unknown until the vehicle reports again
+        self.emitter.reset()
+        if self._watchdog is not None:
+            self._watchdog.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._watchdog
+            self._watchdog = None
+        self._flush_markers(force=True)
 
     async def _watch(self) -> None:
-        """Keep-alive, staleness and mode watchdog (wall clock).
+        """Keep-alive, staleness and mode watchdog.
 
         * A control step is due every ``dt`` of vehicle time; when odometry is briefly late
           (a loaded machine, a sped-up emulator) the last setpoint is re-sent every
-          ``keepalive`` so the vehicle's own offboard-loss failsafe does not fire on a gap the
-          controller will catch up with.
-        * No fresh setpoint for ``stale_after``: the controller has stalled; offboard is stopped
-          and the vehicle holds (MAVSDK would otherwise repeat the last setpoint forever).
+          ``keepalive`` for at most ``resend_for`` of wall time, so the vehicle's own
+          offboard-loss failsafe does not fire on a gap the controller will catch up with, but
+          a vehicle we no longer hear from is never fed a stale attitude for long.
+        * The vehicle's clock ran ``stale_after`` past the last fresh setpoint: the controller
+          has stalled while the vehicle flew on; offboard is stopped and the vehicle holds.
+          Judged on the vehicle clock, so a sped-up emulator that waits for us (lockstep) does
+          not count as a stall, and a 10x one is not given ten times longer.
         * The vehicle left offboard by itself (failsafe, operator, disarm): the leg ends.
         """
         period = self.keepalive
@@ -354,14 +384,17 @@ class Pilot:
                 continue
             now = time.monotonic()
             age = now - self._last_setpoint_wall
-            if self.keepalive < age <= self.stale_after:
+            if self.keepalive < age <= self.resend_for:
                 self.link.resend_attitude()
-            if age > self.stale_after:
+            flown = (self._now() - self._last_setpoint_t
+                     if self._last_setpoint_t is not None else 0.0)
+            if flown > self.stale_after:
                 self.stats.watchdog_trips += 1
                 self.offboard_active = False
                 self.streaming = False
                 self.log.event(self._now(), "error", self.name,
-                               "setpoints stale: offboard stopped, vehicle holds")
+                               f"setpoints stale ({flown:.2f} s of vehicle time without a "
+                               "fresh one): offboard stopped, vehicle holds")
                 self.abort_leg("setpoints went stale (controller stalled)")
                 with contextlib.suppress(Exception):
                     await self.link.stop_offboard()

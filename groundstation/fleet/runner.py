@@ -29,6 +29,7 @@ from .allocation import Allocator, Assignment, Job, UavRecord, UavState
 from .deposition import MarkerStore
 from .legs import Leg, PolylinePath
 from .pilot import Pilot
+from .resume import ResumePoint
 from .run_state import ChunkView, RunState, UavView
 from .vehicle_link import VehicleLink
 
@@ -38,6 +39,16 @@ TRANSIT_SPEED = 0.6  # m/s, take-off, transit and return legs
 TRANSIT_ACCEL = 0.4  # m/s^2
 BASE_HOVER = 1.0  # m above the pad while idle in the air
 MAX_SORTIE_FAILURES = 3  # a UAV whose sorties keep failing leaves the print
+MONITOR_PERIOD = 0.02  # s of wall time between link and geofence checks
+LINK_LOST_FLOOR = 0.75  # s of wall time: a sped-up emulator may wait 0.5 s for us (lockstep)
+
+
+class LinkLost(FleetError):
+    """No telemetry from a vehicle for longer than the link timeout."""
+
+
+class GeofenceBreach(FleetError):
+    """A vehicle left the mission's geofence box."""
 
 
 @dataclass
@@ -74,6 +85,10 @@ class UavRuntime:
     recall: bool = False  # return to base requested by the operator
     failures: int = 0
     stops: list[str] = field(default_factory=list)
+    link_lost: bool = False
+    lost_wall: float | None = None  # wall clock when the link was declared lost
+    parked_lost: bool = False  # lost while on the pad: out of the allocation until it is back
+    breach: bool = False  # outside the geofence (until it has landed)
 
 
 class MissionRunner:
@@ -81,7 +96,7 @@ class MissionRunner:
 
     def __init__(self, mission: Mission, chunks: list[PreparedChunk], run_dir: Path,
                  run_log: object, addresses: list[str], controller_factory: object,
-                 structure_top: float) -> None:
+                 structure_top: float, resume: ResumePoint | None = None) -> None:
         self.mission = mission
         self.chunks = {c.chunk_id: c for c in chunks}
         self.run_dir = Path(run_dir)
@@ -104,9 +119,30 @@ class MissionRunner:
         self._cloud_t = -1e9
         self._wall_start = time.monotonic()
         self.errors: list[str] = []
+        self.speed = mission.sitl.speed if mission.sitl.enabled else 1.0
+        self.link_timeout_wall = max(mission.run.link_timeout / self.speed, LINK_LOST_FLOOR)
+        self.geofence = self._geofence_box(chunks)
+        self.link_events: list[dict] = []  # lost / recovered, for summary.json
+        self._monitor_task: asyncio.Task | None = None
         for c in chunks:
             self.state.chunks[c.chunk_id] = ChunkView(c.chunk_id, c.order, c.material_m3,
                                                       False, c.depends_on, layers=c.layers)
+        self.resume = resume
+        if resume is not None:
+            self._apply_resume(resume)
+
+    def _apply_resume(self, resume: ResumePoint) -> None:
+        """Chunks an earlier run finished are done; those it started go on at their layer."""
+        for cid in resume.done:
+            if cid in self.chunks:
+                self.allocator.complete(cid)
+                self.state.chunks[cid].status = "done"
+        for cid, layer in resume.next_layer.items():
+            chunk = self.chunks.get(cid)
+            if chunk is not None and layer in chunk.path.layers():
+                self._hand_back(chunk, layer)
+                self.state.chunks[cid].status = "interrupted"
+                self.state.chunks[cid].layer = layer
 
     # -- operator commands -----------------------------------------------------------------------
     def request_stop(self, reason: str = "stop requested") -> None:
@@ -149,6 +185,7 @@ class MissionRunner:
             self.state.phase = "connecting"
             await self._connect()
             await self._preflight()
+            self._monitor_task = asyncio.create_task(self._monitor(), name="link-monitor")
             self.state.phase = "printing"
             await self._print_all()
         except FleetError as exc:
@@ -158,6 +195,10 @@ class MissionRunner:
         finally:
             self.state.phase = "landing"
             await self._all_home()
+            if self._monitor_task is not None:
+                self._monitor_task.cancel()
+                with contextlib.suppress(BaseException):
+                    await self._monitor_task
             self.state.phase = "done"
             for u in self.uavs.values():
                 await u.link.close()
@@ -168,7 +209,7 @@ class MissionRunner:
 
         async def one(i: int) -> UavRuntime:
             s = uav_settings[i]
-            link = VehicleLink(s.name, s.address or self.addresses[i])
+            link = VehicleLink.for_mission(self.mission, i, s.address or self.addresses[i])
             await link.connect(timeout=30.0)
             await link.read_hover_thrust()
             pilot = Pilot(link, self.controller_factory(), self.mission, self.log, i,
@@ -342,39 +383,43 @@ class MissionRunner:
                                  chunk.path.from_layer(next_layer).duration)
 
     async def _sortie_failed(self, u: UavRuntime, exc: BaseException) -> None:
-        """A sortie broke (vehicle left offboard, command refused...): take the UAV out, give
-        its chunk back from the layer it was on, and try to bring the vehicle down safely."""
+        """A sortie broke (vehicle left offboard, command refused, link lost, geofence): take
+        the UAV out, give its chunk back from the layer it was on, and bring the vehicle down
+        safely. A lost link keeps the chunk for this UAV for ``run.handover_after``; a healthy
+        UAV that is down and disarmed again may fly again."""
         message = exc.message if isinstance(exc, FleetError) else f"{type(exc).__name__}: {exc}"
         self.errors.append(message)
         self._event("error", f"{u.name} out of the print: {message}")
-        chunk_id = u.record.current_chunk
-        if chunk_id is not None:
-            job = self.allocator.jobs[chunk_id]
-            if not job.done:
-                layer = u.pilot.layer
-                chunk = self.chunks[chunk_id]
-                # resume at the layer in progress only if it is one of this chunk's (the pilot's
-                # layer is -1 until the print leg starts) and past where this sortie began
-                if layer in chunk.path.layers() and layer > max(job.next_layer,
-                                                                chunk.path.layers()[0]):
-                    self._hand_back(chunk, layer)
-                else:
-                    job.assigned_to = None
-                self.state.chunks[chunk_id].status = "interrupted"
-                self.log.chunk_event(self._t(u), chunk_id, u.name, "interrupted", layer)
-        u.record.current_chunk = None
+        lost = isinstance(exc, LinkLost)
+        if lost:
+            await u.pilot.halt()  # commands cannot reach it: its own failsafe holds and lands
+        held = self._give_back(u, hold=lost)
         u.failures += 1
-        with contextlib.suppress(Exception):
-            await u.pilot.stop()
-            if u.link.status.armed:
-                await u.link.land()
-        # the vehicle lands by itself (its failsafe) or on our command; once it is down and
-        # disarmed it may fly again: a glitch must not take a healthy UAV out of the print
-        deadline = time.monotonic() + 60.0
-        while u.link.status.armed and time.monotonic() < deadline:
+        if lost:
+            await self._await_link(u, held)
+        if isinstance(exc, GeofenceBreach) and u.link_lost is False:
+            with contextlib.suppress(Exception):
+                await u.pilot.stop()
+                await u.link.hold()
+                self._event("warning", f"{u.name}: holding after the geofence breach, then "
+                                       "returning to its base")
+                await self._sleep_vehicle(u, 2.0)
+                await u.link.return_to_launch()
+        elif not u.link_lost:
+            with contextlib.suppress(Exception):
+                await u.pilot.stop()
+                if u.link.status.armed:
+                    await u.link.land()
+        # the vehicle lands by itself (its failsafe, its Return) or on our command; once it is
+        # down and disarmed it may fly again: a glitch must not take a healthy UAV out
+        deadline = time.monotonic() + 60.0 + 120.0 / self.speed
+        while (u.link.status.armed or u.link_lost) and time.monotonic() < deadline \
+                and not self._stop.is_set():
             await asyncio.sleep(0.1)
         u.airborne = False
-        if u.link.status.armed or u.failures >= MAX_SORTIE_FAILURES:
+        u.breach = False
+        breached = isinstance(exc, GeofenceBreach)  # not a glitch: it stays out
+        if u.link.status.armed or u.link_lost or breached or u.failures >= MAX_SORTIE_FAILURES:
             u.record.state = UavState.INACTIVE
             self._event("error", f"{u.name}: out of the print after {u.failures} failure(s)")
         else:
@@ -382,6 +427,163 @@ class MissionRunner:
             self._changed.set()
             await self._service(u)
         self._changed.set()
+
+    def _give_back(self, u: UavRuntime, hold: bool = False) -> int | None:
+        """Hand the UAV's unfinished chunk back at the layer in progress; with ``hold`` it stays
+        reserved for this UAV (returned id) until :meth:`_release` gives it to the fleet."""
+        chunk_id = u.record.current_chunk
+        u.record.current_chunk = None
+        if chunk_id is None:
+            return None
+        job = self.allocator.jobs[chunk_id]
+        if job.done:
+            return None
+        layer = u.pilot.layer
+        chunk = self.chunks[chunk_id]
+        # resume at the layer in progress only if it is one of this chunk's (the pilot's layer
+        # is -1 until the print leg starts) and past where this sortie began
+        if layer in chunk.path.layers() and layer > max(job.next_layer, chunk.path.layers()[0]):
+            self._hand_back(chunk, layer)
+        else:
+            job.assigned_to = None
+            layer = job.next_layer
+        view = self.state.chunks[chunk_id]
+        view.status, view.uav = "interrupted", None
+        self.log.chunk_event(self._t(u), chunk_id, u.name, "interrupted", layer)
+        sorties = self.chunk_records.get(chunk_id, {}).get("sorties", [])
+        if sorties and sorties[-1]["uav"] == u.name and "end" not in sorties[-1]:
+            sorties[-1].update(end=self._t(u), end_layer=layer, failed=True)
+        if not hold:
+            return None
+        job.assigned_to = u.name
+        self._event("warning", f"chunk {chunk_id} paused at layer {layer}, kept for {u.name} "
+                               f"for {self.mission.run.handover_after:g} s")
+        return chunk_id
+
+    def _release(self, chunk_id: int, why: str) -> None:
+        job = self.allocator.jobs[chunk_id]
+        if not job.done:
+            job.assigned_to = None
+            self._event("info", f"chunk {chunk_id}: {why}; it resumes at layer "
+                                f"{job.next_layer} with the next UAV ready")
+        self._changed.set()
+
+    async def _await_link(self, u: UavRuntime, held: int | None) -> None:
+        """Wait for a lost link to come back; the held chunk goes to the fleet after
+        ``handover_after`` (vehicle time) or as soon as the link is back."""
+        deadline = time.monotonic() + self.mission.run.handover_after / self.speed
+        u.record.state = UavState.INACTIVE
+        while u.link_lost and not self._stop.is_set():
+            if held is not None and time.monotonic() > deadline:
+                self._release(held, f"{u.name} still lost after "
+                                    f"{self.mission.run.handover_after:g} s, handed over")
+                held = None
+            await asyncio.sleep(0.05)
+        if held is not None:
+            self._release(held, f"{u.name} is back")
+        # re-synchronise: wait until its mode, arming and extruder state have been reported
+        await self._sleep_vehicle(u, 1.5)
+
+    async def _sleep_vehicle(self, u: UavRuntime, seconds: float) -> None:
+        """Sleep ``seconds`` of the vehicle's clock (bounded in wall time)."""
+        start, wall = self._t(u), time.monotonic()
+        while self._t(u) - start < seconds and time.monotonic() - wall < seconds + 1.0:
+            await asyncio.sleep(0.02)
+
+    # -- link and geofence monitor ---------------------------------------------------------------
+    def _geofence_box(self, chunks: list[PreparedChunk]) -> tuple[np.ndarray, np.ndarray]:
+        r = self.mission.run
+        if r.geofence_min is not None:
+            return np.asarray(r.geofence_min, float), np.asarray(r.geofence_max, float)
+        pts = [np.asarray(u.base, float)[None, :] for u in self.mission.fleet.uavs]
+        pts += [np.asarray(c.mesh_vertices, float) for c in chunks if len(c.mesh_vertices)]
+        allp = np.vstack(pts)
+        top = max((float(np.max(np.asarray(c.mesh_vertices)[:, 2])) for c in chunks
+                   if len(c.mesh_vertices)), default=0.0)
+        ceiling = (top + self.mission.extruder.length + self.mission.slicer.safe_height
+                   + len(self.mission.fleet.uavs) * r.separation)
+        lo = allp.min(axis=0) - r.geofence_margin
+        hi = allp.max(axis=0) + r.geofence_margin
+        lo[2] = float(allp[:, 2].min()) - 0.5
+        hi[2] = max(hi[2], ceiling + r.geofence_margin)
+        return lo, hi
+
+    async def _monitor(self) -> None:
+        """Link health and geofence, every ``MONITOR_PERIOD`` of wall time.
+
+        A link is lost after ``run.link_timeout`` of vehicle time without odometry (at least
+        ``LINK_LOST_FLOOR`` of wall time: a sped-up emulator pauses while it waits for our
+        setpoints). A stall of this process is not blamed on the links: the silence is
+        counted only from when this loop has been running smoothly again.
+        """
+        last = time.monotonic()
+        smooth_since = last
+        while True:
+            await asyncio.sleep(MONITOR_PERIOD)
+            now = time.monotonic()
+            if now - last > 5 * MONITOR_PERIOD:
+                smooth_since = now
+            last = now
+            for u in self.uavs.values():
+                rx = max(u.link.last_rx_wall, u.link.status.last_odometry_wall)
+                if rx <= 0.0:
+                    continue
+                if not u.link_lost and now - max(rx, smooth_since) > self.link_timeout_wall:
+                    self._on_link_lost(u, now - rx)
+                elif u.link_lost and rx > (u.lost_wall or 0.0):
+                    self._on_link_back(u, now)
+                if not u.link_lost and u.airborne and not u.breach:
+                    self._check_geofence(u)
+
+    def _on_link_lost(self, u: UavRuntime, silent: float) -> None:
+        u.link_lost, u.lost_wall = True, time.monotonic()
+        u.link.status.extruder_on = None  # unknown until it reports again
+        self.link_events.append({"uav": u.name, "event": "lost", "t": self._t(u),
+                                 "silent_wall_s": round(silent, 3)})
+        self._event("error", f"{u.name}: LINK LOST (no telemetry for {silent:.2f} s of wall "
+                             "time); extruder state unknown, its failsafe holds and lands it")
+        u.pilot.log_status()
+        reason = "link lost"
+        if u.task is not None and not u.task.done():
+            if not u.pilot.abort_leg(reason, LinkLost) and u.record.state is UavState.IDLE:
+                u.parked_lost = True
+        elif u.airborne:
+            u.task = asyncio.create_task(self._sortie_failed(u, LinkLost(f"{u.name}: {reason}")),
+                                         name=f"recover-{u.name}")
+        else:
+            u.parked_lost = True
+        if u.parked_lost:
+            u.record.state = UavState.INACTIVE
+        self._changed.set()
+
+    def _on_link_back(self, u: UavRuntime, now: float) -> None:
+        lost_for = now - (u.lost_wall or now)
+        u.link_lost = False
+        self.link_events.append({"uav": u.name, "event": "recovered", "t": self._t(u),
+                                 "lost_wall_s": round(lost_for, 3),
+                                 "lost_vehicle_s": round(lost_for * self.speed, 2)})
+        self._event("info", f"{u.name}: link back after {lost_for * self.speed:.1f} s "
+                            "(vehicle time); re-synchronising")
+        if u.parked_lost:
+            u.parked_lost = False
+            if u.task is None or u.task.done():
+                u.record.state = UavState.IDLE
+        self._changed.set()
+
+    def _check_geofence(self, u: UavRuntime) -> None:
+        p = u.link.latest.position if u.link.latest is not None else None
+        lo, hi = self.geofence
+        if p is None or (np.all(p >= lo) and np.all(p <= hi)):
+            return
+        u.breach = True
+        where = ", ".join(f"{x:.2f}" for x in p)
+        self._event("error", f"{u.name}: GEOFENCE breach at ({where}) m: hold, then return "
+                             "to base")
+        reason = "left the geofence"
+        if not u.pilot.abort_leg(reason, GeofenceBreach) and (u.task is None or u.task.done()):
+            u.task = asyncio.create_task(
+                self._sortie_failed(u, GeofenceBreach(f"{u.name}: {reason}")),
+                name=f"recover-{u.name}")
 
     async def _after_sortie(self, u: UavRuntime) -> None:
         """Hover above the base if the UAV can take the next chunk, otherwise land."""
@@ -518,7 +720,7 @@ class MissionRunner:
             u.record.material_m3 / max(u.record.material_capacity_m3, 1e-12))
         v.heartbeat_age = time.monotonic() - st.last_odometry_wall if st.odometry_count else float(
             "nan")
-        v.link = "up" if v.heartbeat_age < self.mission.run.link_timeout else "lost"
+        v.link = "lost" if u.link_lost else "up"
         v.chunk = u.record.current_chunk
         v.layer = u.pilot.layer
         v.layers = self.chunks[v.chunk].layers if v.chunk in self.chunks else 0
@@ -582,6 +784,11 @@ class MissionRunner:
                                   "p95": float(np.nanpercentile(st, 95)),
                                   "max": float(np.nanmax(st)), "count": len(solve)},
             "markers": self.state.markers,
+            "links": list(self.link_events),
+            "resumed_from": None if self.resume is None else {
+                "run_dir": str(self.resume.source), "done_before": sorted(self.resume.done),
+                "continued_at_layer": {str(k): v for k, v in self.resume.next_layer.items()},
+                "log": self.resume.log_note},
             "uavs": per_uav,
         }
 

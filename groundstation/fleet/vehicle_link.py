@@ -59,6 +59,7 @@ class VehicleLink:
         self.on_odometry: OdometryCallback | None = None
         self.on_status_text: Callable[[str, str], None] | None = None
         self.setpoints_sent = 0
+        self.last_rx_wall = 0.0  # wall clock of the last odometry sample MAVSDK handed us
         self._mavsdk: Mavsdk | None = None
         self._system = None
         self._plugins: dict[str, object] = {}
@@ -214,6 +215,7 @@ class VehicleLink:
 
         def c_callback(c, _ud: object) -> None:
             try:
+                self.last_rx_wall = time.monotonic()  # on MAVSDK's thread: the link's pulse
                 pb, q, vb = c.position_body, c.q, c.velocity_body
                 queue.append((c.time_usec, (pb.x_m, pb.y_m, pb.z_m), (q.w, q.x, q.y, q.z),
                               (vb.x_m_s, vb.y_m_s, vb.z_m_s), c.child_frame_id))
@@ -335,6 +337,10 @@ class VehicleLink:
 
     async def hold(self) -> None:
         await self._action("hold")
+
+    async def return_to_launch(self) -> None:
+        """The vehicle's own Return mode: climb, fly to its home position and land."""
+        await self._action("return_to_launch")
 
     async def set_extruder(self, on: bool) -> None:
         """Switch the extruder through MAV_CMD_DO_SET_ACTUATOR (acknowledged by the vehicle)."""

@@ -227,8 +227,26 @@ class RunSettings:
     service_time: float = setting(30.0, ge=0, doc="battery swap and material refill on the pad "
                                                   "(s); the emulator's ground crew takes this long")
     link_timeout: float = setting(1.0, gt=0, doc="no telemetry for this long: link lost (s)")
+    handover_after: float = setting(30.0, ge=0, doc="a UAV whose link is lost keeps its chunk "
+                                                    "this long (s); then another UAV resumes it")
+    geofence_min: Vec3 | None = setting(None, length=3, doc="low corner of the geofence box, ENU "
+                                                            "(m); default: the work area (bases, "
+                                                            "structure, transit altitudes) plus "
+                                                            "geofence_margin")
+    geofence_max: Vec3 | None = setting(None, length=3, doc="high corner of the geofence box, "
+                                                            "ENU (m)")
+    geofence_margin: float = setting(1.5, ge=0, doc="margin around the work area of the "
+                                                    "default geofence (m)")
     out_dir: Path = setting(Path("runs"), doc="where run folders go (relative to the cwd "
                                               "when left at the default)")
+
+    def _check(self, path: str) -> list[str]:
+        lo, hi = self.geofence_min, self.geofence_max
+        if (lo is None) != (hi is None):
+            return [f"{path}.geofence_min/geofence_max: give both corners or neither"]
+        if lo is not None and not all(a < b for a, b in zip(lo, hi, strict=True)):
+            return [f"{path}.geofence_max: every coordinate must be above geofence_min's"]
+        return []
 
 
 @dataclass(frozen=True)

@@ -75,6 +75,15 @@ class McapRecorder:
             data = json.dumps(payload, separators=(",", ":"), default=_json_default).encode()
             self._add(topic, channel, data, log_time_ns)
 
+    def write_json_text(self, topic: str, schema_name: str, text: str, log_time_ns: int,
+                        json_schema: dict | None = None) -> None:
+        """Write an already formatted JSON object (the hot odometry path formats its own)."""
+        with self._lock:
+            channel = self._channel(
+                topic, schema_name, MessageEncoding.JSON,
+                lambda: self._json_schema(schema_name, json_schema or {"type": "object"}))
+            self._add(topic, channel, text.encode(), log_time_ns)
+
     def attach(self, name: str, media_type: str, data: bytes, log_time_ns: int = 0) -> None:
         """Store a file (the mission, a chunk mesh...) inside the log."""
         with self._lock:

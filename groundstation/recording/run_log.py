@@ -83,9 +83,15 @@ class RunLog:
                  roll: float, pitch: float, yaw: float, tip: np.ndarray) -> None:
         ns = self.ns(t)
         self.recorder.write_proto(f"/uav/{uav}/pose", fx.pose_in_frame(ns, p, q_wxyz), ns)
-        self._json(f"/uav/{uav}/state", UAV_STATE, t, {
-            "t": t, "p": _r(p), "v": _r(v), "roll": roll, "pitch": pitch, "yaw": yaw,
-            "tip": _r(tip)})
+        # formatted directly: this runs for every odometry sample (1-2 kHz in a sped-up run)
+        px, py, pz = p.tolist()
+        vx, vy, vz = v.tolist()
+        tx, ty, tz = tip.tolist()
+        data = (f'{{"t":{t!r},"p":[{px:.6f},{py:.6f},{pz:.6f}],"v":[{vx:.6f},{vy:.6f},{vz:.6f}],'
+                f'"roll":{roll!r},"pitch":{pitch!r},"yaw":{yaw!r},'
+                f'"tip":[{tx:.6f},{ty:.6f},{tz:.6f}]}}')
+        self.recorder.write_json_text(f"/uav/{uav}/state", UAV_STATE, data, ns,
+                                      SCHEMAS[UAV_STATE])
 
     def transform(self, uav: str, t: float, p: np.ndarray, q_wxyz: np.ndarray) -> None:
         ns = self.ns(t)
