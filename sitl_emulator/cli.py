@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
+import threading
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -29,6 +32,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="MAVLink 2 signing: a file holding the 64-hex-digit key (overrides "
                         "signing_key; keeps the key out of config files and the process list)")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.add_argument("--exit-with-parent", action="store_true",
+                   help="stop when the process that started it is gone (a killed ground "
+                        "station must not leave vehicles streaming to its ports)")
     return p
 
 
@@ -70,6 +76,22 @@ def resolve_config(args: argparse.Namespace) -> FleetConfig:
     return config
 
 
+def _watch_parent(fleet: EmulatedFleet) -> None:
+    """Stop the fleet once our parent process has died (we are re-parented)."""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(0.25)
+            if os.getppid() != parent:
+                print("sitl-emulator: the ground station that started it is gone; stopping",
+                      flush=True)
+                fleet.request_stop()
+                return
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -85,6 +107,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
+    if args.exit_with_parent:
+        _watch_parent(fleet)
     if not args.quiet:
         for i, port in enumerate(fleet.ports()):
             x, y, z = config.start_of(i)

@@ -39,6 +39,11 @@ def _log_state(run_dir: Path) -> tuple[set[int], int]:
     return done, max((m.log_time_ns for m in log.messages), default=0)
 
 
+def _running(pattern: str) -> bool:
+    found = subprocess.run(["pgrep", "-f", pattern], capture_output=True)
+    return found.returncode == 0
+
+
 def test_a_killed_run_keeps_its_log_and_resumes_without_reprinting(tmp_path: Path) -> None:
     mission_path = tmp_path / "demo.toml"
     mission_path.write_text(DEMO.read_text().replace(
@@ -63,6 +68,13 @@ def test_a_killed_run_keeps_its_log_and_resumes_without_reprinting(tmp_path: Pat
         os.killpg(proc.pid, signal.SIGKILL)  # the ground station and its emulator
         proc.wait(timeout=10)
     assert run_dir is not None and done, proc.stderr.read().decode()[-2000:]
+    # its emulator (own session, so the kill did not reach it) notices and stops by itself:
+    # vehicles of a dead run must not stream into the next run's ports
+    config = str(run_dir / "sitl_config.json")
+    deadline = time.monotonic() + 15
+    while time.monotonic() < deadline and _running(config):
+        time.sleep(0.25)
+    assert not _running(config), "the emulator outlived its ground station"
 
     log = read_log(run_dir / "run.mcap")
     assert not log.complete and "not closed" in log.loss_note()

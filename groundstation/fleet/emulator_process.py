@@ -145,7 +145,7 @@ class EmulatorProcess:
         self.config_path.write_text(json.dumps(emulator_config(self.mission, self.base_port),
                                                indent=2))
         cmd = [sys.executable, "-m", "sitl_emulator.cli", "--config", str(self.config_path),
-               "--vehicles", str(len(self.mission.fleet.uavs))]
+               "--vehicles", str(len(self.mission.fleet.uavs)), "--exit-with-parent"]
         key = self.mission.security.signing_key()
         if key is not None:
             # through a pipe: never in the run folder, the command line or the environment

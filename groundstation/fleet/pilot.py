@@ -89,6 +89,9 @@ class Pilot:
         self.reference: np.ndarray | None = None  # body reference at the last control step
         self.tracking_error = float("nan")  # |reference - position| at the last step, m
         self.leg_progress = 0.0  # fraction of the current leg's duration flown
+        self.held = False  # deconfliction: the reference stands still, the extruder is off
+        self.hold_time = 0.0  # s of vehicle time spent held
+        self._prev_control_t: float | None = None
         self._next_control_t: float | None = None
         self._leg_done: asyncio.Future | None = None
         self._last_setpoint_wall = 0.0
@@ -122,6 +125,14 @@ class Pilot:
         finally:
             self._leg_done = None
         return leg
+
+    def set_held(self, held: bool) -> None:
+        """Deconfliction: stop (True) or restart (False) the current leg where it is."""
+        if held != self.held:
+            self.log.event(self._now(), "warning" if held else "info", self.name,
+                           "holding: another UAV is in the way" if held
+                           else "way clear: going on")
+        self.held = held
 
     def hold_here(self) -> None:
         """Track the current position (used before take-off and after a leg is cancelled)."""
@@ -213,6 +224,12 @@ class Pilot:
             return
         if leg.t0 is None:
             leg.t0 = od.t
+        elif self.held and self._prev_control_t is not None:
+            # held: the leg's clock stops, so the reference stays where it was
+            step = od.t - self._prev_control_t
+            leg.t0 += step
+            self.hold_time += step
+        self._prev_control_t = od.t
         t_rel = od.t - leg.t0
         x = od.model_state()
         d = self.observer.estimate(od.t, x)
@@ -234,7 +251,7 @@ class Pilot:
         self.tracking_error = float(np.linalg.norm(p_ref - od.position))
         self.leg_progress = min(1.0, t_rel / leg.path.duration) if leg.path.duration > 0 else 1.0
         tip_ref = p_ref - np.array([0.0, 0.0, self.l_ex])
-        extrude = leg.kind == "print" and leg.path.extruding_at(t_rel)
+        extrude = leg.kind == "print" and leg.path.extruding_at(t_rel) and not self.held
         layer = leg.path.layer_at(t_rel) if leg.kind == "print" else -1
         thrust_norm = frames.thrust_to_normalised(u[0], self.gravity, self.link.hover_thrust)
         self.log.setpoint(self.name, od.t, float(u[0]), float(u[1]), float(u[2]), thrust_norm)

@@ -40,13 +40,15 @@ def resume_point(run_dir: Path, mission: Mission) -> ResumePoint:
     log_path = run_dir / "run.mcap"
     plan_path = run_dir / "plan" / "plan.json"
     if not log_path.is_file():
-        raise MissionError(f"--resume {run_dir}: no run.mcap there (not a run folder?)")
+        raise MissionError(["no run.mcap there (not a run folder?)"], source=f"--resume {run_dir}")
     if not plan_path.is_file():
-        raise MissionError(f"--resume {run_dir}: no plan/plan.json there (not a run folder?)")
+        raise MissionError(["no plan/plan.json there (not a run folder?)"],
+                           source=f"--resume {run_dir}")
     plan = read_plan(plan_path)
     if plan.settings_hash != plan_settings_hash(mission):
-        raise MissionError(f"--resume {run_dir}: that run was planned from another mesh or other "
-                           "planning settings; resume it with the mission it was flown with")
+        raise MissionError(["that run was planned from another mesh or other planning "
+                            "settings; resume it with the mission it was flown with"],
+                           source=f"--resume {run_dir}")
     log = read_log(log_path)
     _check_slicing(log.attachments, mission, run_dir)
     done: set[int] = set()
@@ -91,5 +93,5 @@ def _check_slicing(attachments: dict[str, bytes], mission: Mission, run_dir: Pat
     except (UnicodeDecodeError, tomllib.TOMLDecodeError, OSError):
         return
     if old_slicer != new_slicer:
-        raise MissionError(f"--resume {run_dir}: the [slicer] section changed since that run; "
-                           "layers would not match")
+        raise MissionError(["the [slicer] section changed since that run; layers would "
+                            "not match"], source=f"--resume {run_dir}")

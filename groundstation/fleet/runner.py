@@ -26,6 +26,14 @@ import numpy as np
 from ..errors import FleetError
 from ..mission import Mission
 from .allocation import Allocator, Assignment, Job, UavRecord, UavState
+from .deconfliction import (
+    LiveUav,
+    UavShape,
+    WorkingVolume,
+    live_actions,
+    make_conflict_predicate,
+    uav_distance,
+)
 from .deposition import MarkerStore
 from .legs import Leg, PolylinePath
 from .pilot import Pilot
@@ -40,6 +48,8 @@ TRANSIT_ACCEL = 0.4  # m/s^2
 BASE_HOVER = 1.0  # m above the pad while idle in the air
 MAX_SORTIE_FAILURES = 3  # a UAV whose sorties keep failing leaves the print
 MONITOR_PERIOD = 0.02  # s of wall time between link and geofence checks
+DECONFLICT_PERIOD = 0.05  # s of wall time between two live deconfliction checks
+LOOKAHEAD = 2.0  # s of each UAV's reference checked ahead by the live rule (vehicle time)
 LINK_LOST_FLOOR = 0.75  # s of wall time: a sped-up emulator may wait 0.5 s for us (lockstep)
 
 
@@ -121,6 +131,19 @@ class MissionRunner:
         self.errors: list[str] = []
         self.speed = mission.sitl.speed if mission.sitl.enabled else 1.0
         self.link_timeout_wall = max(mission.run.link_timeout / self.speed, LINK_LOST_FLOOR)
+        r = mission.run
+        self.shape = UavShape(body_radius=r.body_radius, extruder_length=mission.extruder.length,
+                              max_tilt=max(abs(mission.nmpc.u_min[1]), abs(mission.nmpc.u_max[1]),
+                                           abs(mission.nmpc.u_min[2]), abs(mission.nmpc.u_max[2])))
+        # transit altitudes are stacked so that two UAVs crossing at their own altitudes keep
+        # the separation, bodies and extruders included
+        self.altitude_step = (self.shape.extruder_length + self.shape.body_radius
+                              + self.shape.rod_radius + r.separation + 0.1)
+        if r.allocation == "parallel":
+            self.allocator.conflicts = make_conflict_predicate(self._sortie_volume, r.separation)
+        self.min_separation = float("inf")  # smallest clearance flown between two UAVs
+        self.deconflict_holds = 0
+        self._deconflict_task: asyncio.Task | None = None
         self.geofence = self._geofence_box(chunks)
         self.link_events: list[dict] = []  # lost / recovered, for summary.json
         self._monitor_task: asyncio.Task | None = None
@@ -186,6 +209,9 @@ class MissionRunner:
             await self._connect()
             await self._preflight()
             self._monitor_task = asyncio.create_task(self._monitor(), name="link-monitor")
+            if len(self.uavs) > 1:
+                self._deconflict_task = asyncio.create_task(self._deconflict(),
+                                                            name="deconfliction")
             self.state.phase = "printing"
             await self._print_all()
         except FleetError as exc:
@@ -195,10 +221,11 @@ class MissionRunner:
         finally:
             self.state.phase = "landing"
             await self._all_home()
-            if self._monitor_task is not None:
-                self._monitor_task.cancel()
-                with contextlib.suppress(BaseException):
-                    await self._monitor_task
+            for task in (self._monitor_task, self._deconflict_task):
+                if task is not None:
+                    task.cancel()
+                    with contextlib.suppress(BaseException):
+                        await task
             self.state.phase = "done"
             for u in self.uavs.values():
                 await u.link.close()
@@ -490,6 +517,66 @@ class MissionRunner:
         while self._t(u) - start < seconds and time.monotonic() - wall < seconds + 1.0:
             await asyncio.sleep(0.02)
 
+    # -- deconfliction ---------------------------------------------------------------------------
+    def _sortie_volume(self, chunk_id: int, start_layer: int, uav: str) -> WorkingVolume:
+        """The print path from ``start_layer`` with its climb-in and climb-out columns up to the
+        UAV's transit altitude; transits themselves are at stacked altitudes, and the live rule
+        covers what drifts."""
+        chunk = self.chunks[chunk_id]
+        first = chunk.path.layers()[0]
+        path = chunk.path.from_layer(start_layer) if start_layer > first else chunk.path
+        p = np.asarray(path.p, dtype=float)
+        index = next(i for i, s in enumerate(self.mission.fleet.uavs) if s.name == uav)
+        z = self._transit_altitude(index)
+        cols = [np.array([p[0], [p[0][0], p[0][1], max(z, p[0][2])]]),
+                np.array([p[-1], [p[-1][0], p[-1][1], max(z, p[-1][2])]])]
+        return WorkingVolume.from_paths([cols[0], p, cols[1]], self.shape)
+
+    async def _deconflict(self) -> None:
+        """The live rule (deconfliction.live_actions) on the flying UAVs' next stretch of
+        reference: a UAV that would come closer than the separation holds where it is (its leg
+        clock stops, extruder off) until the way is clear. Also measures the clearance flown."""
+        sep = self.mission.run.separation
+        while True:
+            await asyncio.sleep(DECONFLICT_PERIOD)
+            flying = [u for u in self.uavs.values() if u.airborne and not u.link_lost
+                      and u.link.latest is not None and u.pilot.streaming]
+            if len(flying) < 2:
+                for u in flying:
+                    u.pilot.set_held(False)
+                continue
+            pos = {u.name: u.link.latest.position for u in flying}
+            names = sorted(pos)
+            for i, a in enumerate(names):
+                for b in names[i + 1:]:
+                    d = float(uav_distance(pos[a], pos[b], self.shape)[0])
+                    self.min_separation = min(self.min_separation, d)
+            live = [LiveUav(u.name, pos[u.name], self._ahead(u), self._priority(u))
+                    for u in flying]
+            acts = live_actions(live, sep, self.shape)
+            for u in flying:
+                held = acts.get(u.name, "go") != "go"
+                if held and not u.pilot.held:
+                    self.deconflict_holds += 1
+                u.pilot.set_held(held)
+
+    def _ahead(self, u: UavRuntime) -> np.ndarray:
+        leg, od = u.pilot.leg, u.link.latest
+        if leg is None or leg.t0 is None:
+            return od.position[None, :]
+        t_rel = od.t - leg.t0
+        ts = np.linspace(t_rel, min(leg.path.duration, t_rel + LOOKAHEAD), 6)
+        return np.asarray(leg.path.sample(ts)[0], dtype=float)
+
+    def _priority(self, u: UavRuntime) -> float:
+        """Printing first (longest remaining chain first), then transits; returns home last."""
+        leg = u.pilot.leg
+        chunk = u.record.current_chunk
+        if chunk is None:
+            return -1.0
+        base = self.allocator.chain(chunk)
+        return base + (1e6 if leg is not None and leg.kind == "print" else 0.0)
+
     # -- link and geofence monitor ---------------------------------------------------------------
     def _geofence_box(self, chunks: list[PreparedChunk]) -> tuple[np.ndarray, np.ndarray]:
         r = self.mission.run
@@ -500,8 +587,8 @@ class MissionRunner:
         allp = np.vstack(pts)
         top = max((float(np.max(np.asarray(c.mesh_vertices)[:, 2])) for c in chunks
                    if len(c.mesh_vertices)), default=0.0)
-        ceiling = (top + self.mission.extruder.length + self.mission.slicer.safe_height
-                   + len(self.mission.fleet.uavs) * r.separation)
+        ceiling = max(top, self.structure_top) + self.mission.extruder.length + \
+            self.mission.slicer.safe_height + len(self.mission.fleet.uavs) * self.altitude_step
         lo = allp.min(axis=0) - r.geofence_margin
         hi = allp.max(axis=0) + r.geofence_margin
         lo[2] = float(allp[:, 2].min()) - 0.5
@@ -625,9 +712,10 @@ class MissionRunner:
         return bool(np.isfinite(b) and b < self.mission.run.battery_reserve)
 
     # -- flight primitives -----------------------------------------------------------------------
-    def _transit_altitude(self, u: UavRuntime) -> float:
+    def _transit_altitude(self, u: UavRuntime | int) -> float:
+        index = u if isinstance(u, int) else u.index
         return (self.structure_top + self.mission.extruder.length
-                + self.mission.slicer.safe_height + u.index * self.mission.run.separation)
+                + self.mission.slicer.safe_height + index * self.altitude_step)
 
     def _transit(self, u: UavRuntime, target: np.ndarray) -> PolylinePath:
         p = u.link.latest.position.copy()
@@ -756,6 +844,7 @@ class MissionRunner:
                 "setpoints_sent": u.link.setpoints_sent, "setpoints_logged": s.setpoints_logged,
                 "control_steps": s.control_steps, "solver_failures": s.solver_failures,
                 "markers": s.markers, "watchdog_trips": s.watchdog_trips,
+                "deconfliction_hold_s": round(u.pilot.hold_time, 2),
                 "body_error": s.body_errors.summary(), "tip_error": s.tip_errors.summary(),
             }
         chunks = []
@@ -785,6 +874,10 @@ class MissionRunner:
                                   "max": float(np.nanmax(st)), "count": len(solve)},
             "markers": self.state.markers,
             "links": list(self.link_events),
+            "min_separation_m": (None if not np.isfinite(self.min_separation)
+                                 else round(self.min_separation, 3)),
+            "separation_m": self.mission.run.separation,
+            "deconfliction_holds": self.deconflict_holds,
             "resumed_from": None if self.resume is None else {
                 "run_dir": str(self.resume.source), "done_before": sorted(self.resume.done),
                 "continued_at_layer": {str(k): v for k, v in self.resume.next_layer.items()},

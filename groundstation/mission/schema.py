@@ -220,7 +220,10 @@ class RunSettings:
 
     allocation: Literal["sequential", "parallel"] = setting("sequential",
                                                             doc="paper's rule or parallel")
-    separation: float = setting(1.0, gt=0, doc="minimum distance between UAV bodies (m)")
+    separation: float = setting(1.0, gt=0, doc="minimum distance between UAVs, bodies and "
+                                                "extruders included (m)")
+    body_radius: float = setting(0.3, gt=0, le=5, doc="UAV body radius, propellers included "
+                                                      "(m), for the separation")
     control_rate: float = setting(20.0, gt=0, le=200, doc="NMPC rate (Hz)")
     takeoff_height: float = setting(1.0, gt=0, doc="take-off height above the base (m)")
     battery_reserve: float = setting(0.25, ge=0, lt=1, doc="go home below this battery fraction")

@@ -1,0 +1,91 @@
+"""The whole run under the issue-9 fault mix: ``python benchmarks/mission_faults.py``.
+
+Flies the quick-demo mission (two emulated UAVs, the real runner over MAVLink/MAVSDK) with 5 %
+packet loss both ways, 50 ms of jitter, one 3 s link drop of uav1 while it prints and a battery
+sag on uav2, all from the mission's ``[faults]`` section. Prints one JSON line: chunks completed,
+markers laid and markers outside their chunk (bounds plus 5 cm), odometry samples lost per UAV,
+setpoints sent, link losses with their recovery times, sortie failures, wall time.
+Target: every chunk completed and no marker outside its chunk.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[0] = str(ROOT)  # never let this folder shadow a standard module
+
+import numpy as np  # noqa: E402
+import trimesh  # noqa: E402
+
+from groundstation.mission import load_mission  # noqa: E402
+from groundstation.planning import read_plan  # noqa: E402
+from groundstation.recording.replay import open_replay  # noqa: E402
+from groundstation.session import RunSession  # noqa: E402
+
+FAULTS = """
+[faults]
+loss_to_vehicle_percent = 5.0
+loss_from_vehicle_percent = 5.0
+jitter = 0.05
+
+[[faults.vehicle]]
+uav = "uav1"
+link_drop_at = 35.0
+link_drop_duration = 3.0
+
+[[faults.vehicle]]
+uav = "uav2"
+battery_fault_at = 20.0
+battery_drain_factor = 3.0
+battery_resistance_factor = 3.0
+"""
+
+
+def main() -> dict:
+    sys.setswitchinterval(0.0001)
+    demo = ROOT / "missions" / "quick_demo.toml"
+    with tempfile.TemporaryDirectory() as out:
+        path = Path(out) / "faults.toml"
+        path.write_text(demo.read_text().replace(
+            "meshes/small_ring.stl", str(demo.parent / "meshes" / "small_ring.stl")) + FAULTS)
+        start = time.monotonic()
+        session = RunSession(load_mission(path), out_root=Path(out) / "runs")
+        s = asyncio.run(session.run())
+        wall = time.monotonic() - start
+        run_dir = Path(s["run_dir"])
+        model = open_replay(run_dir / "run.mcap")
+        plan = read_plan(run_dir / "plan")
+        outside = int(np.sum(model.marker_chunk < 0))
+        for chunk in plan.chunks:
+            pts = model.marker_xyz[model.marker_chunk == chunk.id]
+            lo, hi = trimesh.load(chunk.mesh_path, force="mesh").bounds
+            inside = np.all((pts >= lo - 0.05) & (pts <= hi + 0.05), axis=1)
+            outside += int(np.sum(~inside))
+    return {
+        "benchmark": "mission_faults",
+        "completed": s["completed"],
+        "chunks": f"{s['chunks_done']}/{s['chunks_total']}",
+        "markers": s["markers"],
+        "markers_outside_their_chunk": outside,
+        "odometry_lost": {n: u["odometry_lost"] for n, u in s["uavs"].items()},
+        "odometry_received": {n: u["odometry_received"] for n, u in s["uavs"].items()},
+        "setpoints_sent": {n: u["setpoints_sent"] for n, u in s["uavs"].items()},
+        "link_events": s["links"],
+        "sortie_failures": len(s["errors"]),
+        "errors": s["errors"],
+        "tip_p95_cm": {a: round(100 * v["p95"], 2)
+                       for a, v in s["tracking"]["extruder_tip"].items()},
+        "realtime_factor": round(s["realtime_factor"] or 0.0, 2),
+        "wall_s": round(wall, 1),
+        "target_met": bool(s["completed"] and outside == 0),
+    }
+
+
+if __name__ == "__main__":
+    print(json.dumps(main()))

@@ -1,0 +1,40 @@
+"""Parallel printing end to end: two emulated UAVs, the dependency graph and the separation.
+
+The quick-demo ring in ``parallel`` mode (slow test, about a minute): every chunk starts only
+after the chunks it rests on are finished, and the clearance flown between the two UAVs, bodies
+and extruders included, never drops below the mission's separation.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+
+import pytest
+
+from groundstation.mission import load_mission
+from groundstation.session import RunSession
+
+ROOT = Path(__file__).resolve().parents[1]
+DEMO = ROOT / "missions" / "quick_demo.toml"
+
+pytestmark = pytest.mark.slow
+
+
+def test_parallel_print_respects_supports_and_separation(tmp_path: Path) -> None:
+    text = DEMO.read_text().replace("meshes/small_ring.stl",
+                                    str(DEMO.parent / "meshes" / "small_ring.stl"))
+    path = tmp_path / "parallel.toml"
+    path.write_text(text + '\n[run]\nallocation = "parallel"\nseparation = 0.8\n')
+    session = RunSession(load_mission(path), out_root=tmp_path / "runs")
+    s = asyncio.run(session.run())
+    assert s["completed"], s["errors"]
+    plan = session.prepared.plan
+    by_id = {c["chunk"]: c for c in s["chunks"]}
+    for chunk in plan.chunks:
+        first_start = min(so["start"] for so in by_id[chunk.id]["sorties"])
+        for support in chunk.depends_on:
+            assert first_start >= by_id[support]["end"] - 1e-6, (chunk.id, support)
+    if s["min_separation_m"] is not None:  # both were in the air at some point
+        assert s["min_separation_m"] >= 0.8
+    assert {u for c in s["chunks"] for u in c["uav"]} <= {"uav1", "uav2"}
