@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import secrets
 from pathlib import Path
 
 import pytest
@@ -68,10 +69,17 @@ def test_a_lost_link_pauses_the_chunk_and_the_print_resumes_at_that_layer(tmp_pa
 
 def test_leaving_the_geofence_holds_then_returns_the_uav_to_its_base(tmp_path: Path) -> None:
     # the ceiling is below the transit altitudes: each UAV breaches the fence on its first
-    # climb, and is out of the print after it (the run ends without printing)
-    path = _mission(tmp_path, "", run_extra="geofence_min = [-4.0, -4.0, -1.0]\n"
-                                            "geofence_max = [4.0, 4.0, 1.6]\n")
+    # climb, and is out of the print after it (the run ends without printing). The links are
+    # signed (MAVLink 2 signing through the bridge) and the key must appear in no output.
+    key = secrets.token_hex(32)
+    key_file = tmp_path / "mission.key"
+    key_file.write_text(key + "\n")
+    key_file.chmod(0o600)
+    path = _mission(tmp_path, '[security]\nsigning_key_file = "mission.key"\n',
+                    run_extra="geofence_min = [-4.0, -4.0, -1.0]\n"
+                              "geofence_max = [4.0, 4.0, 1.6]\n")
     mission = load_mission(path)
+    assert mission.security.signing_key() == bytes.fromhex(key)
     session = RunSession(mission, out_root=tmp_path / "runs")
     s = asyncio.run(session.run())
     events = _events(s)
@@ -87,3 +95,8 @@ def test_leaving_the_geofence_holds_then_returns_the_uav_to_its_base(tmp_path: P
     assert log.on(f"/uav/{name}/status")[-1].payload["armed"] is False
     assert not s["completed"]
     assert any("geofence" in e for e in s["errors"])
+    # signed all the way (commands were acknowledged, telemetry accepted), key nowhere
+    for f in Path(s["run_dir"]).rglob("*"):
+        if f.is_file():
+            data = f.read_bytes()
+            assert key.encode() not in data and bytes.fromhex(key) not in data, f

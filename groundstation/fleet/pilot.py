@@ -46,6 +46,7 @@ class PilotStats:
     control_steps: int = 0
     odometry_received: int = 0
     odometry_gaps: int = 0  # samples missing, judged from the odometry timestamps
+    odometry_reordered: int = 0  # samples that arrived after a newer one (network jitter)
     setpoints_logged: int = 0
     markers: int = 0
     watchdog_trips: int = 0
@@ -194,12 +195,19 @@ class Pilot:
     def _on_odometry(self, od: Odometry, latest: bool = True) -> None:
         st = self.stats
         st.odometry_received += 1
-        if self._last_odometry_t is not None:
+        in_order = self._last_odometry_t is None or od.t > self._last_odometry_t
+        if not in_order:
+            # a sample overtaken on the network: it was counted as a gap when its successor
+            # came, so it is one fewer lost; logged, but neither deposited nor controlled on
+            st.odometry_gaps = max(0, st.odometry_gaps - 1)
+            st.odometry_reordered += 1
+        elif self._last_odometry_t is not None:
             expected = 1.0 / self.mission.sitl.odometry_rate
             gap = od.t - self._last_odometry_t
             if gap > 1.5 * expected:
                 st.odometry_gaps += int(round(gap / expected)) - 1
-        self._last_odometry_t = od.t
+        if in_order:
+            self._last_odometry_t = od.t
         if not np.isfinite(self.yaw):
             self.yaw = od.yaw
         # the extruder hangs along the thrust (body z) axis; scalar math, this runs per sample
@@ -209,6 +217,8 @@ class Pilot:
         tip = np.array([px - length * ax, py - length * ay, pz - length * az])
         self.log.odometry(self.name, od.t, od.position, od.velocity, od.q_enu_flu, od.roll,
                           od.pitch, od.yaw, tip)
+        if not in_order:
+            return
         self._deposit(od, tip, (-ax, -ay, -az))
         if od.t - self._status_t >= 0.5:
             self._log_status(od.t)

@@ -97,6 +97,7 @@ class UavRuntime:
     stops: list[str] = field(default_factory=list)
     link_lost: bool = False
     lost_wall: float | None = None  # wall clock when the link was declared lost
+    lost_t: float = 0.0  # vehicle time of the last sample before the loss
     parked_lost: bool = False  # lost while on the pad: out of the allocation until it is back
     breach: bool = False  # outside the geofence (until it has landed)
 
@@ -623,7 +624,7 @@ class MissionRunner:
                     self._check_geofence(u)
 
     def _on_link_lost(self, u: UavRuntime, silent: float) -> None:
-        u.link_lost, u.lost_wall = True, time.monotonic()
+        u.link_lost, u.lost_wall, u.lost_t = True, time.monotonic(), self._t(u)
         u.link.status.extruder_on = None  # unknown until it reports again
         self.link_events.append({"uav": u.name, "event": "lost", "t": self._t(u),
                                  "silent_wall_s": round(silent, 3)})
@@ -645,12 +646,13 @@ class MissionRunner:
 
     def _on_link_back(self, u: UavRuntime, now: float) -> None:
         lost_for = now - (u.lost_wall or now)
+        silent = self._t(u) - u.lost_t  # vehicle time between the last sample and this one
         u.link_lost = False
         self.link_events.append({"uav": u.name, "event": "recovered", "t": self._t(u),
-                                 "lost_wall_s": round(lost_for, 3),
-                                 "lost_vehicle_s": round(lost_for * self.speed, 2)})
-        self._event("info", f"{u.name}: link back after {lost_for * self.speed:.1f} s "
-                            "(vehicle time); re-synchronising")
+                                 "declared_lost_wall_s": round(lost_for, 3),
+                                 "silent_vehicle_s": round(silent, 2)})
+        self._event("info", f"{u.name}: link back after {silent:.1f} s of vehicle time "
+                            "without telemetry; re-synchronising")
         if u.parked_lost:
             u.parked_lost = False
             if u.task is None or u.task.done():
@@ -841,6 +843,7 @@ class MissionRunner:
             solve.extend(s.solve_times)
             per_uav[u.name] = {
                 "odometry_received": s.odometry_received, "odometry_lost": s.odometry_gaps,
+                "odometry_reordered": s.odometry_reordered,
                 "setpoints_sent": u.link.setpoints_sent, "setpoints_logged": s.setpoints_logged,
                 "control_steps": s.control_steps, "solver_failures": s.solver_failures,
                 "markers": s.markers, "watchdog_trips": s.watchdog_trips,

@@ -60,6 +60,7 @@ class VehicleLink:
         self.on_status_text: Callable[[str, str], None] | None = None
         self.setpoints_sent = 0
         self.last_rx_wall = 0.0  # wall clock of the last odometry sample MAVSDK handed us
+        self.odometry_reordered = 0  # samples older than one already received
         self._mavsdk: Mavsdk | None = None
         self._system = None
         self._plugins: dict[str, object] = {}
@@ -241,9 +242,14 @@ class VehicleLink:
             pos, q_ned, vel, vel_in_body=int(child_frame) != BODY_NED_FRAME)
         sample = Odometry(t=time_usec * 1e-6, position=p, velocity=v, q_enu_flu=q,
                           roll=roll, pitch=pitch, yaw=yaw)
-        self.latest = sample
         self.status.last_odometry_wall = time.monotonic()
         self.status.odometry_count += 1
+        if self.latest is not None and sample.t <= self.latest.t:
+            # overtaken on the network (jitter): recorded, but never the state we control on
+            self.odometry_reordered += 1
+            latest = False
+        else:
+            self.latest = sample
         if self.on_odometry is not None:
             self.on_odometry(sample, latest)
 
