@@ -60,14 +60,18 @@ class Seen:
 
 
 async def until(pilot, condition, what: str, timeout: float = 60.0) -> None:  # noqa: ANN001
-    """Poll ``condition`` while the console runs; fail saying what never happened."""
+    """Poll ``condition`` while the console runs; fail saying what never happened and what
+    the event log said meanwhile."""
     loop = asyncio.get_running_loop()
     end = loop.time() + timeout
     while loop.time() < end:
         if condition():
             return
         await pilot.pause(0.05)
-    raise AssertionError(f"never happened within {timeout:g} s: {what}")
+    events = "\n".join(f"{t:7.1f} {level:7} {text}" for t, level, text
+                       in pilot.app.feed.events()[-25:])
+    raise AssertionError(f"never happened within {timeout:g} s: {what}; the console said "
+                         f"{pilot.app.messages[-3:]}; last events:\n{events}")
 
 
 def event_texts(feed: LiveFeed) -> list[str]:

@@ -263,3 +263,27 @@ def test_parse_time() -> None:
         parse_time("x")
     with pytest.raises(ValueError):
         parse_time("nan")
+
+
+async def test_a_failing_command_is_reported_and_the_console_stays_up() -> None:
+    app, feed, sessions = live_app()
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.press("s")
+        await wait_for(pilot, lambda: sessions and sessions[0].runner is not None)
+        runner = sessions[0].runner
+
+        def broken(name: str) -> None:
+            raise RuntimeError(f"no link to {name}")
+
+        runner.return_to_base = broken
+        await pilot.press("r")
+        assert app.messages[-1] == "the command failed: RuntimeError: no link to uav1"
+        runner.resume = None  # an instance attribute hiding the method (MissionRunner does)
+        await pilot.press("p")
+        await pilot.pause(0.3)
+        await pilot.press("p")  # resume still reaches the runner's method
+        assert runner.calls[-2:] == [("pause", "uav1"), ("resume", "uav1")]
+        await pilot.press("exclamation_mark", "y")  # and the e-stop still works
+        await wait_for(pilot, lambda: ("emergency_stop",) in runner.calls)
+        sessions[0].request_stop("test over")
+        await wait_for(pilot, lambda: not feed.running)

@@ -192,6 +192,8 @@ class ConsoleApp(App[None]):
             self.tell(fn(*args))
         except UserError as exc:
             self.tell(exc.message, "warning")
+        except Exception as exc:  # noqa: BLE001 - the console must stay up (e-stop, land)
+            self.tell(f"the command failed: {type(exc).__name__}: {exc}", "error")
         self.redraw()
 
     def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:

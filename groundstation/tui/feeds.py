@@ -387,10 +387,13 @@ class LiveFeed(Feed):
 
         try:
             loop.call_soon_threadsafe(job)
-            return done.result(timeout=self.COMMAND_TIMEOUT)
         except RuntimeError as exc:  # the loop closed between the check and the call
             raise CommandRefused("the run has just ended") from exc
+        try:
+            return done.result(timeout=self.COMMAND_TIMEOUT)
         except concurrent.futures.TimeoutError as exc:
+            if done.done():  # the command itself raised TimeoutError
+                raise
             raise CommandRefused(f"the run did not take the command within "
                                  f"{self.COMMAND_TIMEOUT:g} s") from exc
 
@@ -411,7 +414,8 @@ class LiveFeed(Feed):
         return f"{name}: paused (finishes its chunk, takes no new one)"
 
     def resume(self, name: str) -> str:
-        self._on_run_loop(self._need_uav(name).resume, name)
+        runner = self._need_uav(name)
+        self._on_run_loop(_operator_command(runner, "resume"), name)
         return f"{name}: resumed"
 
     def pause_all(self) -> str:
@@ -422,8 +426,9 @@ class LiveFeed(Feed):
 
     def resume_all(self) -> str:
         runner = self._need_runner()
+        resume = _operator_command(runner, "resume")
         for name in list(runner.uavs):
-            self._on_run_loop(runner.resume, name)
+            self._on_run_loop(resume, name)
         return "all UAVs resumed"
 
     def return_to_base(self, name: str) -> str:
@@ -453,6 +458,16 @@ class LiveFeed(Feed):
 
     def vehicles(self) -> list[str]:
         return list(self.state().uavs)
+
+
+def _operator_command(runner: object, name: str) -> Callable[..., object]:
+    """The runner's operator command ``name``, looked up on its class: MissionRunner keeps the
+    point a resumed run started from in an instance attribute also called ``resume``, which
+    hides the ``resume(uav)`` command on the instance."""
+    method = getattr(type(runner), name, None)
+    if not callable(method):
+        raise CommandRefused(f"this runner has no {name} command")
+    return method.__get__(runner)
 
 
 def copy_state(st: RunState, events: list[tuple[float, str, str]]) -> RunState:
