@@ -3,7 +3,8 @@
 ``python benchmarks/mission.py [MISSION]`` (default: missions/quick_demo.toml; the paper mission
 is missions/paper_rectangle.toml, about 45 simulated minutes) flies the mission with its default
 disturbances and prints one JSON line: completion, extruder-tip and body p95 error per axis,
-the real-time factor reached, odometry samples lost, NMPC solve times, wall time.
+the real-time factor reached, odometry samples lost, setpoints sent and logged, watchdog trips,
+NMPC solve times, how long the emulator's lockstep clock waited for the controllers, wall time.
 """
 
 from __future__ import annotations
@@ -27,6 +28,9 @@ def main(mission_path: str) -> dict:
     with tempfile.TemporaryDirectory() as out:
         session = RunSession(mission, out_root=Path(out))
         s = asyncio.run(session.run())
+        sitl_log = Path(s["run_dir"]) / "sitl.log"
+        lines = sitl_log.read_text().splitlines() if sitl_log.is_file() else []
+        lockstep = next((ln for ln in reversed(lines) if "lockstep" in ln), "")
     tip, body = s["tracking"]["extruder_tip"], s["tracking"]["uav"]
     return {
         "benchmark": "mission",
@@ -44,6 +48,10 @@ def main(mission_path: str) -> dict:
         "markers": s["markers"],
         "vehicle_time_s": round(s["vehicle_time_s"], 1),
         "wall_time_s": round(s["wall_time_s"], 1),
+        "setpoints_sent": sum(u["setpoints_sent"] for u in s["uavs"].values()),
+        "setpoints_logged": sum(u["setpoints_logged"] for u in s["uavs"].values()),
+        "watchdog_trips": sum(u["watchdog_trips"] for u in s["uavs"].values()),
+        "emulator": lockstep,
         "errors": s["errors"],
     }
 

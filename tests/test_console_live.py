@@ -218,7 +218,7 @@ def test_return_to_base_lands_that_uav_and_the_other_takes_over(seen: Seen) -> N
     st = seen.states["after_rtb"]
     assert st.uavs["uav2"].chunk is not None
     assert st.chunks[0].status in ("printing", "done")
-    assert any(t.startswith("chunk ") and "(uav2)" in t for t in texts[landed - 5:])
+    assert any(t.startswith("chunk ") and "(uav2" in t for t in texts[landed - 5:])
 
 
 def test_emergency_stop_cancelled_stops_nothing(seen: Seen) -> None:

@@ -151,7 +151,7 @@ class MissionRunner:
         for c in chunks:
             self.state.chunks[c.chunk_id] = ChunkView(c.chunk_id, c.order, c.material_m3,
                                                       False, c.depends_on, layers=c.layers)
-        self.resume = resume
+        self.resume_point = resume  # not `resume`: that is the operator command
         if resume is not None:
             self._apply_resume(resume)
 
@@ -222,6 +222,8 @@ class MissionRunner:
         finally:
             self.state.phase = "landing"
             await self._all_home()
+            for u in self.uavs.values():  # the views end with the vehicles on the ground
+                self._update_view(u)
             for task in (self._monitor_task, self._deconflict_task):
                 if task is not None:
                     task.cancel()
@@ -349,7 +351,7 @@ class MissionRunner:
         chunk = self.chunks[a.chunk_id]
         view = self.state.chunks[a.chunk_id]
         t = self._t(u)
-        self.log.chunk_event(t, a.chunk_id, u.name, "assigned", a.start_layer)
+        self._chunk_event(t, a.chunk_id, u.name, "assigned", a.start_layer)
         view.status, view.uav = "printing", u.name
         u.pilot.layer = -1  # no layer of this chunk printed yet
         resume = a.start_layer > 0  # world layer index where a hand-over resumes
@@ -360,7 +362,7 @@ class MissionRunner:
         t = self._t(u)
         if view.start is None:
             view.start = t
-        self.log.chunk_event(t, a.chunk_id, u.name, "started", a.start_layer)
+        self._chunk_event(t, a.chunk_id, u.name, "started", a.start_layer)
         rec = self.chunk_records.setdefault(a.chunk_id, {"chunk": a.chunk_id, "sorties": []})
         # layers are world-grid indices: [start_layer, end_layer) is what this sortie printed
         sortie = {"uav": u.name, "start": t, "start_layer": path.layers()[0]}
@@ -391,12 +393,12 @@ class MissionRunner:
             sortie["end_layer"] = next_layer
             self._hand_back(chunk, next_layer)
             view.status, view.uav = "interrupted", None
-            self.log.chunk_event(t, a.chunk_id, u.name, "interrupted", next_layer)
+            self._chunk_event(t, a.chunk_id, u.name, "interrupted", next_layer)
         else:
             sortie["end_layer"] = chunk.path.layers()[-1] + 1
             self.allocator.complete(a.chunk_id)
             view.status, view.end = "done", t
-            self.log.chunk_event(t, a.chunk_id, u.name, "done")
+            self._chunk_event(t, a.chunk_id, u.name, "done")
         u.record.state = UavState.RETURNING
         u.record.current_chunk = None
         await self._after_sortie(u)
@@ -477,7 +479,7 @@ class MissionRunner:
             layer = job.next_layer
         view = self.state.chunks[chunk_id]
         view.status, view.uav = "interrupted", None
-        self.log.chunk_event(self._t(u), chunk_id, u.name, "interrupted", layer)
+        self._chunk_event(self._t(u), chunk_id, u.name, "interrupted", layer)
         sorties = self.chunk_records.get(chunk_id, {}).get("sorties", [])
         if sorties and sorties[-1]["uav"] == u.name and "end" not in sorties[-1]:
             sorties[-1].update(end=self._t(u), end_layer=layer, failed=True)
@@ -606,9 +608,14 @@ class MissionRunner:
         """
         last = time.monotonic()
         smooth_since = last
+        views_at = last
         while True:
             await asyncio.sleep(MONITOR_PERIOD)
             now = time.monotonic()
+            if now - views_at >= 0.2:  # front ends poll these: keep them fresh all run long
+                views_at = now
+                for u in self.uavs.values():
+                    self._update_view(u)
             if now - last > 5 * MONITOR_PERIOD:
                 smooth_since = now
             last = now
@@ -784,6 +791,12 @@ class MissionRunner:
     def _now(self) -> float:
         return max((self._t(u) for u in self.uavs.values()), default=0.0)
 
+    def _chunk_event(self, t: float, chunk: int, uav: str, event: str, layer: int = -1) -> None:
+        """A chunk lifecycle event, in the log and in the front ends' event list alike."""
+        self.log.chunk_event(t, chunk, uav, event, layer)
+        text = f"chunk {chunk}: {event} ({uav}" + (f", layer {layer})" if layer >= 0 else ")")
+        self.state.add_event(t, "warning" if event == "interrupted" else "info", text)
+
     def _event(self, level: str, text: str) -> None:
         t = self._now()
         self.state.add_event(t, level, text)
@@ -881,10 +894,12 @@ class MissionRunner:
                                  else round(self.min_separation, 3)),
             "separation_m": self.mission.run.separation,
             "deconfliction_holds": self.deconflict_holds,
-            "resumed_from": None if self.resume is None else {
-                "run_dir": str(self.resume.source), "done_before": sorted(self.resume.done),
-                "continued_at_layer": {str(k): v for k, v in self.resume.next_layer.items()},
-                "log": self.resume.log_note},
+            "resumed_from": None if self.resume_point is None else {
+                "run_dir": str(self.resume_point.source),
+                "done_before": sorted(self.resume_point.done),
+                "continued_at_layer": {str(k): v
+                                       for k, v in self.resume_point.next_layer.items()},
+                "log": self.resume_point.log_note},
             "uavs": per_uav,
         }
 

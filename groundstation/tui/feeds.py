@@ -11,7 +11,6 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures
 import contextlib
-import dataclasses
 import re
 import threading
 from collections import deque
@@ -177,7 +176,6 @@ class LiveFeed(Feed):
         self._meshes: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._history: dict[str, deque] = {}
         self._snapshot: RunState | None = None
-        self._chunk_marks: dict[int, tuple[str, str | None, bool]] = {}
         self._run_loop: asyncio.AbstractEventLoop | None = None
         self.library_log = LibraryLog()
         self.summary: dict | None = None
@@ -301,7 +299,7 @@ class LiveFeed(Feed):
 
     def tick(self, wall_dt: float) -> None:
         """Once per frame: copy the runner's state (it changes on the run's thread), note the
-        chunk lifecycle and library warnings in the event log, extend the plot history."""
+        library warnings in the event log, extend the plot history."""
         prepared = getattr(self.session, "prepared", None) if self.session is not None else None
         if prepared is not None:
             self._set_plan(prepared.plan)
@@ -312,10 +310,7 @@ class LiveFeed(Feed):
             self._snapshot = copy_state(self._idle, self._idle.events)
             return
         self._idle.vehicle_time = st.vehicle_time
-        self._note_chunk_changes(st)
         self._snapshot = copy_state(st, merge_events(self._idle.events, list(st.events)))
-        if st.phase in ("landing", "done"):
-            self._overlay_vehicle_status(self._snapshot)
         for name, u in self._snapshot.uavs.items():
             if u.position is None:
                 continue
@@ -324,43 +319,6 @@ class LiveFeed(Feed):
                 continue
             ref = u.reference if u.reference is not None else (np.nan,) * 3
             buf.append((st.vehicle_time, u.position, ref))
-
-    def _overlay_vehicle_status(self, snap: RunState) -> None:
-        """Stopgap: the runner stops refreshing its UAV views once printing ends, so while
-        the fleet lands (and after) the console shows each vehicle's own last report of
-        arming, mode and position instead of the values from before the landing."""
-        runtimes = getattr(self._runner(), "uavs", None) or {}
-        for name, rt in list(runtimes.items()):
-            link = getattr(rt, "link", None)
-            status, latest = getattr(link, "status", None), getattr(link, "latest", None)
-            view = snap.uavs.get(name)
-            if view is None or status is None:
-                continue
-            fresh = dataclasses.replace(view, armed=bool(status.armed),
-                                        mode=str(status.flight_mode))
-            if latest is not None:
-                fresh.position = tuple(float(x) for x in latest.position)
-                snap.vehicle_time = max(snap.vehicle_time, float(latest.t))
-            snap.uavs[name] = fresh
-
-    def _note_chunk_changes(self, st: RunState) -> None:
-        """The runner logs the chunk lifecycle to the MCAP only; show it here the same way."""
-        for cid, c in list(st.chunks.items()):
-            mark = (c.status, c.uav, c.start is not None)
-            old = self._chunk_marks.get(cid, ("pending", None, False))
-            self._chunk_marks[cid] = mark
-            if mark == old:
-                continue
-            if mark[2] and not old[2]:
-                what = f"started ({c.uav})"
-            elif c.status == "printing" and c.uav != old[1]:
-                what = f"assigned ({c.uav})"
-            elif c.status != old[0] and c.status != "printing":
-                what = c.status + (f" ({old[1]})" if old[1] else "")
-            else:
-                continue
-            level = "warning" if c.status in ("interrupted", "failed") else "info"
-            self._idle.add_event(st.vehicle_time, level, f"chunk {cid}: {what}")
 
     def history(self, uav: str, seconds: float = HISTORY_SECONDS) -> History:
         since = self.state().vehicle_time - seconds
