@@ -107,6 +107,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
+    fleet.verbose = not args.quiet
     if args.exit_with_parent:
         _watch_parent(fleet)
     if not args.quiet:

@@ -64,6 +64,7 @@ class EmulatedFleet:
         self.lockstep_releases = 0  # waits that gave up (the controller had stopped)
         self._released: dict[int, float] = {}  # vehicle -> setpoint time given up on
         self._waiting_since: float | None = None
+        self.verbose = False  # the CLI prints lockstep give-ups
         self.error: BaseException | None = None
 
     # --- life cycle ------------------------------------------------------------------------------
@@ -182,6 +183,10 @@ class EmulatedFleet:
         elif now - self._waiting_since > self.config.lockstep_max_wait:
             self._released[late] = self.vehicles[late].autopilot.offboard.time
             self.lockstep_releases += 1
+            if self.verbose:
+                print(f"lockstep: no setpoint for vehicle {late} within "
+                      f"{self.config.lockstep_max_wait:g} s of wall time at simulation time "
+                      f"{self.time:.2f} s; running on without it", flush=True)
             return self._lockstep_holds()
         return True
 

@@ -47,6 +47,7 @@ TRANSIT_SPEED = 0.6  # m/s, take-off, transit and return legs
 TRANSIT_ACCEL = 0.4  # m/s^2
 BASE_HOVER = 1.0  # m above the pad while idle in the air
 MAX_SORTIE_FAILURES = 3  # a UAV whose sorties keep failing leaves the print
+IDLE_HOVER_MAX = 15.0  # s of vehicle time an idle UAV hovers for the next chunk before it lands
 MONITOR_PERIOD = 0.02  # s of wall time between link and geofence checks
 DECONFLICT_PERIOD = 0.05  # s of wall time between two live deconfliction checks
 LOOKAHEAD = 2.0  # s of each UAV's reference checked ahead by the live rule (vehicle time)
@@ -100,6 +101,7 @@ class UavRuntime:
     lost_t: float = 0.0  # vehicle time of the last sample before the loss
     parked_lost: bool = False  # lost while on the pad: out of the allocation until it is back
     breach: bool = False  # outside the geofence (until it has landed)
+    idle_since: float | None = None  # vehicle time it began to hover idle above its pad
 
 
 class MissionRunner:
@@ -302,6 +304,7 @@ class MissionRunner:
                                             if not u.paused and not u.recall]):
                 u = self.uavs[a.uav]
                 u.task = asyncio.create_task(self._sortie(u, a), name=f"sortie-{u.name}")
+            self._park_idle_hoverers()
             busy = [u.task for u in self.uavs.values() if u.task and not u.task.done()]
             for u in self.uavs.values():
                 if u.task is not None and u.task.done():
@@ -325,6 +328,30 @@ class MissionRunner:
             if u.task is not None:
                 with contextlib.suppress(Exception):
                     await u.task
+
+    def _park_idle_hoverers(self) -> None:
+        """An idle UAV hovering above its pad is not given a chunk soon (another is printing,
+        or what is left does not fit it): it lands instead of draining its battery in the air
+        (an idle hover down to the vehicle's critical level ends in its own forced landing)."""
+        for u in self.uavs.values():
+            if (u.airborne and u.record.state is UavState.IDLE and u.idle_since is not None
+                    and (u.task is None or u.task.done())
+                    and self._t(u) - u.idle_since > IDLE_HOVER_MAX):
+                u.idle_since = None
+                u.record.state = UavState.RETURNING
+                u.task = asyncio.create_task(self._park(u), name=f"park-{u.name}")
+
+    async def _park(self, u: UavRuntime) -> None:
+        self._event("info", f"{u.name}: no chunk for it yet, landing on its pad to wait")
+        await self._land(u)
+        self._refresh_records()
+        nxt = self.allocator.pending()
+        if nxt and not any(self.allocator.can_carry(u.record, j) for j in nxt):
+            u.record.state = UavState.SERVICING
+            await self._service(u)
+        else:
+            u.record.state = UavState.IDLE if nxt else UavState.INACTIVE
+        self._changed.set()
 
     def _stuck(self) -> bool:
         return all(u.record.state in (UavState.INACTIVE,) or u.paused
@@ -350,6 +377,7 @@ class MissionRunner:
     async def _sortie(self, u: UavRuntime, a: Assignment) -> None:
         chunk = self.chunks[a.chunk_id]
         view = self.state.chunks[a.chunk_id]
+        u.idle_since = None
         t = self._t(u)
         self._chunk_event(t, a.chunk_id, u.name, "assigned", a.start_layer)
         view.status, view.uav = "printing", u.name
@@ -689,6 +717,7 @@ class MissionRunner:
         fit = bool(nxt) and self.allocator.can_carry(u.record, nxt[0])
         if fit and not self._stop.is_set() and not u.recall:
             u.record.state = UavState.IDLE
+            u.idle_since = self._t(u)
             return
         await self._land(u)
         if self._stop.is_set() or not nxt:
