@@ -7,7 +7,9 @@ makespan, the speed-up over one UAV of the same mode, the utilisation (share of 
 spent printing) and the minimum clearance between UAVs flying at the same time, measured on the
 simulated tracks. Target: four UAVs in parallel need at most 40 % of the sequential makespan,
 and the clearance never drops below the separation. Also reports the parallel makespan with
-deconfliction off, which bounds what any safe schedule could reach. One JSON line at the end.
+deconfliction off (unsafe: it shows what the schedule itself costs) and the critical chain (the
+longest chain of printing along the dependency graph, a bound no fleet can beat). The service
+time is the mission's ``run.service_time``. One JSON line at the end.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from groundstation.fleet.schedule import (  # noqa: E402
+    ScheduleSimulation,
     chunks_from_slices,
     fleet_from_mission,
     settings_from_mission,
@@ -59,6 +62,8 @@ def main() -> None:
     unsafe = simulate(chunks, fleet, dataclasses.replace(base, policy="parallel",
                                                          deconflict=False))
     ratio = cases["parallel_4"]["makespan_s"] / cases["sequential_4"]["makespan_s"]
+    chain = max(ScheduleSimulation(chunks, fleet, base).allocator.chain(c.chunk_id)
+                for c in chunks)
     seps = [c["min_separation_m"] for c in cases.values() if c["min_separation_m"] is not None]
     figures = {"benchmark": "fleet", "mission": mission.name, "chunks": len(chunks),
                "separation_m": base.separation, "body_radius_m": base.shape.body_radius,
@@ -68,7 +73,9 @@ def main() -> None:
                "separation_held": min(seps) >= base.separation,
                "parallel4_without_deconfliction_s": round(unsafe.makespan, 1),
                "parallel4_without_deconfliction_ratio":
-                   round(unsafe.makespan / cases["sequential_4"]["makespan_s"], 3)}
+                   round(unsafe.makespan / cases["sequential_4"]["makespan_s"], 3),
+               "critical_chain_s": round(chain, 1),
+               "critical_chain_ratio": round(chain / cases["sequential_4"]["makespan_s"], 3)}
     print(json.dumps(figures))
 
 

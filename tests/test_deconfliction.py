@@ -103,3 +103,19 @@ def test_partial_sorties_end_before_the_first_layer_that_does_not_fit() -> None:
     assert job.material_m3 == pytest.approx(0.07) and job.duration_s == pytest.approx(70.0)
     assert Allocator({0: Job(0, 0, (), 0.1, 100.0, 10, layer_costs=costs)},
                      partial=False).assign([u]) == []
+
+
+def test_tracks_clearance_in_space_and_time() -> None:
+    from groundstation.fleet.deconfliction import tracks_clearance
+
+    t = np.arange(0.0, 20.0, 0.5)
+    # a crosses x = 0 at t = 10, b stands at x = 0, 2 m to the side, from t = 12 on
+    a = (t, np.column_stack([(t - 10) * 0.2, np.zeros_like(t), np.ones_like(t)]))
+    tb = np.arange(12.0, 30.0, 0.5)
+    b = (tb, np.tile([0.0, 0.6, 1.0], (len(tb), 1)))
+    late = tracks_clearance(a, b, SHAPE)  # when b arrives a is 0.4 m past: 0.72 - 0.6
+    assert late == pytest.approx(np.hypot(0.4, 0.6) - 0.6, abs=1e-6)
+    # with 2 s of slack b may be there when a passes: the clearance is the worst case
+    assert tracks_clearance(a, b, SHAPE, slack=2.0) == pytest.approx(0.0, abs=1e-6)
+    far = (tb, np.tile([0.0, 5.0, 1.0], (len(tb), 1)))
+    assert tracks_clearance(a, far, SHAPE, slack=2.0, limit=1.0) == 1.0

@@ -127,3 +127,30 @@ def test_marker_store_grows_and_keeps_order() -> None:
     assert np.array_equal(store.points, np.vstack(batches))
     with pytest.raises(ValueError):
         store.points[0, 0] = 1.0  # a view for the log, not for editing
+
+
+def test_needs_service_waits_only_for_a_job_that_comes_to_it() -> None:
+    jobs = {0: Job(0, 0, (), 0.041, 100.0, 5), 1: Job(1, 1, (0,), 0.045, 100.0, 5)}
+    alloc = Allocator(jobs, policy="parallel")
+    back = UavRecord("back", material_m3=0.044, material_capacity_m3=0.05)
+    assert not alloc.needs_service(back, [back])  # chunk 0 fits: it waits for it
+    full = UavRecord("full", material_m3=0.05, material_capacity_m3=0.05)
+    assert alloc.needs_service(back, [back, full])  # the fuller one would take it
+    alloc.assign([full])
+    assert alloc.needs_service(back, [back, full])  # only chunk 1 is left and it does not fit
+    assert not alloc.needs_service(full, [back, full])  # a full UAV is never serviced
+    low = UavRecord("low", material_m3=0.05, material_capacity_m3=0.05, battery_fraction=0.3,
+                    battery_drain_per_s=0.001)
+    alloc2 = Allocator({0: Job(0, 0, (), 0.041, 100.0, 5)}, policy="parallel")
+    assert alloc2.needs_service(low, [low])  # battery: 0.3 - 0.1 is below the reserve
+
+
+def test_needs_service_counts_chunks_that_finish_soon() -> None:
+    alloc = Allocator(jobs_chain(), policy="parallel")
+    printer = UavRecord("p", material_m3=0.05, material_capacity_m3=0.05)
+    other = UavRecord("q", material_m3=0.05, material_capacity_m3=0.05)
+    alloc.assign([printer, other])  # 0 and 1 are printed
+    back = UavRecord("b", material_m3=0.012, material_capacity_m3=0.05)
+    assert alloc.needs_service(back, [printer, other, back])  # nothing ready for it
+    # chunk 0 ends before a service would: chunk 2 (0.01) becomes ready and fits
+    assert not alloc.needs_service(back, [printer, other, back], soon={0})

@@ -98,11 +98,29 @@ def test_live_wait_rule_keeps_separation_even_when_slowed(neighbours, slow) -> N
     assert sorted(x.chunk_id for x in s.sorties) == [0, 1]
 
 
-def test_volume_check_never_runs_conflicting_chunks_together(neighbours) -> None:
-    s = simulate(neighbours, uavs(2), FAST, [Slowdown("u0", 10.0, 200.0, 0.4)])
+@pytest.mark.parametrize("slow", [None, Slowdown("u0", 10.0, 200.0, 0.4),
+                                  Slowdown("u1", 30.0, 300.0, 0.3)])
+def test_forecast_check_never_runs_conflicting_chunks_together(neighbours, slow) -> None:
+    s = simulate(neighbours, uavs(2), FAST, [slow] if slow else [])
     a, b = sorted(s.sorties, key=lambda x: x.start)
-    assert b.start >= a.end  # not printed at the same time
-    assert s.min_separation() >= 1.0
+    assert b.start >= a.end  # never printed at the same time: they would always be too close
+    assert s.min_separation() >= FAST.separation
+
+
+def test_forecast_check_lets_far_chunks_overlap_and_a_slowdown_stays_safe(diamond) -> None:
+    # chunks 0 and 1 are 4 m apart: printed together, even with one UAV slowed mid-print
+    s = simulate(diamond, uavs(3), FAST, [Slowdown("u0", 30.0, 250.0, 0.3)])
+    first = {x.chunk_id: x for x in s.sorties}
+    assert first[1].start < first[0].end and first[0].start < first[1].end
+    assert check_dependencies(s, diamond) == []
+    assert s.min_separation() >= FAST.separation
+
+
+def test_a_uav_back_with_enough_material_takes_the_next_chunk_without_service(diamond) -> None:
+    s = simulate(diamond, uavs(1, load=1.0), FAST)
+    assert s.services == []  # the load covers everything: never serviced
+    small = simulate(diamond, uavs(1, load=max(c.material_m3 for c in diamond) * 1.01), FAST)
+    assert len(small.services) >= 2  # a load per chunk: serviced when the next does not fit
 
 
 def test_hand_over_resumes_at_the_right_layer(mission) -> None:

@@ -28,7 +28,7 @@ Two optional extensions (both off by default):
 from __future__ import annotations
 
 import enum
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Collection, Iterable, Sequence
 from dataclasses import dataclass, field
 from functools import cache
 
@@ -81,10 +81,14 @@ class Assignment:
     chunk_id: int
     start_layer: int
     end_layer: int | None = None  # planned stop before this layer (partial sortie); None: all
+    # supports still being printed when it was given out (``assign(soon=...)``): the UAV may fly
+    # there but starts printing only once these are done
+    waits_for: tuple[int, ...] = ()
 
 
 Sortie = tuple[int, int, str]  # chunk_id, start_layer, uav name
 ConflictPredicate = Callable[[Sortie, Sequence[Sortie]], bool]
+EtaEstimate = Callable[[UavRecord, Job], float]
 
 
 @dataclass
@@ -97,6 +101,9 @@ class Allocator:
     history: list[Assignment] = field(default_factory=list)
     conflicts: ConflictPredicate | None = None
     partial: bool = False
+    # estimated time (s) until the UAV could start printing the job; with it, of the UAVs that
+    # can carry a job the soonest there takes it (ties: the fullest), else the fullest
+    eta: EtaEstimate | None = None
 
     def __post_init__(self) -> None:
         if self.policy not in ("sequential", "parallel"):
@@ -172,43 +179,94 @@ class Allocator:
         """Length (s) of the longest dependency chain starting at this chunk: its priority."""
         return self._chain[chunk_id]
 
+    def is_full(self, uav: UavRecord) -> bool:
+        """Full load and full battery: a service would add nothing."""
+        return uav.material_m3 >= uav.material_capacity_m3 - 1e-12 and uav.battery_fraction >= 1.0
+
+    def _queue(self, soon: Collection[int] = ()) -> list[Job]:
+        """Jobs that can start now, or once the chunks in ``soon`` are printed, best first."""
+        if self.policy == "sequential":
+            # the paper: strictly the next chunk in P_ord, once the current one is done
+            nxt = self.pending()[:1]
+            return [j for j in nxt if all(self.jobs[d].done or d in soon
+                                          for d in j.depends_on if d in self.jobs)]
+        soon = set(soon)
+        queue = [j for j in self.pending()
+                 if all(self.jobs[d].done or d in soon for d in j.depends_on if d in self.jobs)]
+        return sorted(queue, key=lambda j: (-self._chain[j.chunk_id], j.order))
+
+    def _taker(self, job: Job, free: Sequence[UavRecord], fleet: Sequence[UavRecord]
+               ) -> tuple[UavRecord, int | None] | None:
+        """Which of ``free`` takes ``job`` (and the partial sortie's end layer), if any."""
+        candidates = [u for u in free if self.can_carry(u, job)]
+        if candidates:
+            # the fullest UAV takes it: it keeps the others' loads for the chunks that follow;
+            # with an ETA estimate the one that can start soonest (critical chains wait least)
+            if self.eta is not None and len(candidates) > 1:
+                return min(candidates, key=lambda u: (self.eta(u, job), -u.material_m3,
+                                                      -u.battery_fraction)), None
+            return max(candidates, key=lambda u: (u.material_m3, u.battery_fraction)), None
+        if self.partial and job.layer_costs and not self._fresh_could_carry(fleet, job):
+            # too big for any full load: the UAV that reaches furthest prints what it can carry
+            reach = {u.name: self.carry_until(u, job) for u in free}
+            able = [u for u in free if reach[u.name] is not None]
+            if able:
+                best = max(able, key=lambda u: (reach[u.name], u.material_m3))
+                return best, reach[best.name]
+        return None
+
+    def needs_service(self, uav: UavRecord, fleet: Sequence[UavRecord] = (),
+                      soon: Collection[int] = ()) -> bool:
+        """Whether a UAV standing idle on its pad should be serviced now rather than wait.
+
+        It waits (False) while some job would come to it: the jobs that are ready now, or that
+        will be once the chunks in ``soon`` are printed (the caller's forecast of the busy chunks
+        that finish before a service started now would end), are handed out in priority order to
+        the idle UAVs of ``fleet`` plus this one, as :meth:`assign` would (conflicts ignored);
+        if this UAV receives one it waits. Otherwise it is serviced (True), unless a service
+        would add nothing (full load, full battery) or nothing is left to print. Call it for
+        every idle UAV on a pad whenever the situation changes, not only when it lands.
+        """
+        if self.is_full(uav) or not self.pending():
+            return False
+        free = [u for u in fleet if u.state is UavState.IDLE and u.name != uav.name] + [uav]
+        everyone = list(fleet) if any(u.name == uav.name for u in fleet) else [*fleet, uav]
+        for job in self._queue(soon):
+            taken = self._taker(job, free, everyone)
+            if taken is None:
+                continue
+            if taken[0].name == uav.name:
+                return False
+            free.remove(taken[0])
+        return True
+
     # -- decisions -------------------------------------------------------------------------------
-    def assign(self, fleet: Sequence[UavRecord]) -> list[Assignment]:
-        """New assignments for the current situation (possibly none)."""
+    def assign(self, fleet: Sequence[UavRecord], soon: Collection[int] = ()) -> list[Assignment]:
+        """New assignments for the current situation (possibly none).
+
+        ``soon`` (parallel mode): chunks being printed that are expected to end shortly. A job
+        whose unfinished supports are all among them may be given out ahead, so its UAV is there
+        when they end; such an assignment lists them in ``waits_for``, and the caller must not
+        start printing before they are complete. The conflict predicate sees it as any other
+        candidate (it can tell from ``jobs`` which supports the candidate still waits for).
+        """
         idle = [u for u in fleet if u.state is UavState.IDLE]
         printing = [u for u in fleet if u.state is UavState.PRINTING]
         out: list[Assignment] = []
-        if self.policy == "sequential":
-            if printing or not idle:
-                return out
-            queue = self.pending()[:1]  # the paper: strictly the next chunk in P_ord
-            queue = [j for j in queue if all(self.jobs[d].done for d in j.depends_on
-                                             if d in self.jobs)]
-        else:
-            queue = sorted(self.ready(), key=lambda j: (-self._chain[j.chunk_id], j.order))
+        if self.policy == "sequential" and (printing or not idle):
+            return out
         busy = self.busy()
-        for job in queue:
+        for job in self._queue(soon if self.policy == "parallel" else ()):
             if not idle:
                 break
             free = idle
             if self.policy == "parallel" and self.conflicts is not None and busy:
                 free = [u for u in idle
                         if not self.conflicts((job.chunk_id, job.next_layer, u.name), busy)]
-            candidates = [u for u in free if self.can_carry(u, job)]
-            end_layer = None
-            if not candidates and self.partial and job.layer_costs \
-                    and not self._fresh_could_carry(fleet, job):
-                # too big for any full load: the fullest UAV prints what it can carry
-                reach = {u.name: self.carry_until(u, job) for u in free}
-                candidates = [u for u in free if reach[u.name] is not None]
-                if candidates:
-                    best = max(candidates, key=lambda u: (reach[u.name], u.material_m3))
-                    end_layer = reach[best.name]
-                    candidates = [best]
-            if not candidates:
+            taken = self._taker(job, free, fleet)
+            if taken is None:
                 continue
-            # the fullest UAV takes it: it keeps the others' loads for the chunks that follow
-            uav = max(candidates, key=lambda u: (u.material_m3, u.battery_fraction))
+            uav, end_layer = taken
             idle.remove(uav)
             start = job.next_layer
             out.append(self._give(uav, job, end_layer))
@@ -232,11 +290,15 @@ class Allocator:
         job.duration_s = duration_s
 
     # -- internals -------------------------------------------------------------------------------
+    def waiting_for(self, job: Job) -> tuple[int, ...]:
+        """The job's supports not printed yet."""
+        return tuple(d for d in job.depends_on if d in self.jobs and not self.jobs[d].done)
+
     def _give(self, uav: UavRecord, job: Job, end_layer: int | None = None) -> Assignment:
         job.assigned_to = uav.name
         uav.state = UavState.PRINTING
         uav.current_chunk = job.chunk_id
-        a = Assignment(uav.name, job.chunk_id, job.next_layer, end_layer)
+        a = Assignment(uav.name, job.chunk_id, job.next_layer, end_layer, self.waiting_for(job))
         self.history.append(a)
         return a
 

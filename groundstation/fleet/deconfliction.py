@@ -14,9 +14,10 @@ Three uses, all pure numpy:
   print, transit out), sampled along its timed paths. Two sorties whose volumes keep the
   separation can run at the same time whatever their relative timing, so the allocator checks
   this before handing out a chunk (:func:`make_conflict_predicate`).
-* :func:`live_waits`: each control step, the next stretch of every UAV's reference is checked
-  against the others'; where two would come closer than the separation the lower-priority UAV
-  holds at its current point, so drift, slow-downs and delays cannot cause a conflict.
+* :func:`live_actions` (and :func:`live_waits`): each control step, the next stretch of every
+  UAV's reference is checked against the others'; where two would come closer than the
+  separation the lower-priority UAV holds at its current point or backs off along its own way,
+  so drift, slow-downs and delays cannot cause a conflict.
 """
 
 from __future__ import annotations
@@ -227,43 +228,63 @@ def live_waits(uavs: Sequence[LiveUav], separation: float, shape: UavShape = Uav
 
 
 def live_actions(uavs: Sequence[LiveUav], separation: float, shape: UavShape = UavShape(),
-                 margin: float = 0.05) -> dict[str, str]:
+                 margin: float = 0.05, back_off: str = "held") -> dict[str, str]:
     """What each UAV does this step: ``"go"`` on along its stretch, ``"hold"``, or ``"back"``.
 
     UAVs are taken in priority order. A UAV may move along ``ahead`` only if that stretch keeps
     ``separation + margin`` from where every UAV already decided goes (its stretch if it moves,
-    its current point if it holds). Otherwise it holds, which is safe because its current point
-    was cleared the step before. A higher-priority UAV that would run into a lower one standing
-    in its way also holds (the lower one then cannot block it for long: it moves on as soon as
-    its own stretch is clear). A held UAV given a ``behind`` stretch (the runner gives it one
-    after it has held for a while, on a transit leg) backs off along it when that is clear: two
-    UAVs held in each other's way would otherwise wait for ever.
+    its current point if it holds) and from where every lower-priority UAV stands now. Otherwise
+    it holds, which is safe because its current point was cleared the step before. A held UAV
+    given a ``behind`` stretch (a way back to a safe point) backs off along it when that is
+    clear in the same sense: with ``back_off="held"`` whenever it holds, with ``"in_way"`` only
+    when it stands in the way of a higher-priority UAV that could otherwise move (that UAV
+    waits for it, so one of the two must give way or both would wait for ever).
     """
+    if back_off not in ("held", "in_way"):
+        raise ValueError(f"unknown back-off rule {back_off!r}")
     need = separation + margin
     ordered = sorted(uavs, key=lambda u: (-u.priority, u.name))
+    standing = {o.name: WorkingVolume(np.asarray(o.position, float).reshape(1, 3), shape, 0.0)
+                for o in ordered}
     decided: list[WorkingVolume] = []
+    wanted: dict[str, list[WorkingVolume]] = {}  # stretches of higher UAVs a UAV stands in
     acts: dict[str, str] = {}
+
+    def free_way(stretch: WorkingVolume, lower: Sequence[LiveUav],
+                 also: Sequence[WorkingVolume] = ()) -> tuple[bool, set[str]]:
+        """Whether ``stretch`` clears the decided UAVs (and ``also``), and which lower UAVs
+        stand in it."""
+        if not all(volume_clearance(stretch, d, need) >= need for d in (*decided, *also)):
+            return False, set()
+        return True, {o.name for o in lower
+                      if volume_clearance(stretch, standing[o.name], need) < need}
+
     for idx, u in enumerate(ordered):
         here = np.asarray(u.position, dtype=float).reshape(1, 3)
         ahead = np.asarray(u.ahead, dtype=float).reshape(-1, 3)
-        moving = WorkingVolume.from_paths([np.vstack([here, ahead])], shape)
-        clear = all(volume_clearance(moving, d, need) >= need for d in decided)
-        # do not drive into a lower-priority UAV that stands in the way
-        standing = (WorkingVolume(np.asarray(o.position, float).reshape(1, 3), shape, 0.0)
-                    for o in ordered[idx + 1:])
-        blocked = any(volume_clearance(moving, o, need) < need for o in standing)
-        if len(ahead) and clear and not blocked:
-            acts[u.name] = "go"
-            decided.append(moving)
-            continue
-        if u.behind is not None and len(u.behind):
+        lower = ordered[idx + 1:]
+        # in a higher UAV's way, it may only move on where that UAV wants to go
+        blocking = wanted.get(u.name, [])
+        if len(ahead):
+            moving = WorkingVolume.from_paths([np.vstack([here, ahead])], shape)
+            clear, blockers = free_way(moving, lower, blocking)
+            if clear and not blockers:
+                acts[u.name] = "go"
+                decided.append(moving)
+                continue
+            for b in blockers:
+                wanted.setdefault(b, []).append(moving)
+        if u.behind is not None and len(u.behind) and (back_off == "held" or blocking):
             back = WorkingVolume.from_paths([np.vstack([here, u.behind])], shape)
-            if all(volume_clearance(back, d, need) >= need for d in decided):
+            clear, blockers = free_way(back, lower)
+            if clear and not blockers:
                 acts[u.name] = "back"
                 decided.append(back)
                 continue
+            for b in blockers:
+                wanted.setdefault(b, []).append(back)
         acts[u.name] = "hold"
-        decided.append(WorkingVolume(here, shape, 0.0))
+        decided.append(standing[u.name])
     return acts
 
 
@@ -288,4 +309,37 @@ def min_separation(tracks: Mapping[str, tuple[np.ndarray, np.ndarray]],
             qa = np.column_stack([np.interp(t, ta, pa[:, k]) for k in range(3)])
             qb = np.column_stack([np.interp(t, tb, pb[:, k]) for k in range(3)])
             best = min(best, float(uav_distance(qa, qb, shape).min()))
+    return best
+
+
+def tracks_clearance(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray],
+                     shape: UavShape = UavShape(), slack: float = 0.0,
+                     limit: float = math.inf) -> float:
+    """Smallest clearance between two forecast tracks when either may run ``slack`` s early
+    or late against the other (a check in space and time, with room for drift).
+
+    ``a`` and ``b`` are ``(t, p)``: increasing times (s) and body positions; ``a``'s times
+    should be evenly spaced, ``b`` is interpolated at them shifted by every multiple of that
+    spacing up to ``slack``. Only times where both tracks exist count. Pairs of samples farther
+    apart horizontally than ``limit`` plus the UAV's reach are skipped (``limit`` is returned
+    if nothing comes that close).
+    """
+    ta, pa = a
+    tb, pb = b
+    if len(ta) == 0 or len(tb) == 0:
+        return limit
+    dt = float(ta[1] - ta[0]) if len(ta) > 1 else max(slack, 1.0)
+    shifts = np.arange(-slack, slack + 1e-9, dt) if slack > 0 else np.zeros(1)
+    reach = limit + 2 * shape.reach
+    best = limit
+    for shift in shifts:
+        t = ta + shift
+        inside = (t >= tb[0]) & (t <= tb[-1])
+        if not inside.any():
+            continue
+        qb = np.column_stack([np.interp(t[inside], tb, pb[:, k]) for k in range(3)])
+        qa = pa[inside]
+        near = np.hypot(qa[:, 0] - qb[:, 0], qa[:, 1] - qb[:, 1]) < reach
+        if near.any():
+            best = min(best, float(uav_distance(qa[near], qb[near], shape).min()))
     return best

@@ -31,18 +31,18 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import FleetError
-from .allocation import Allocator, Assignment, Job, UavRecord, UavState
+from .allocation import Allocator, Assignment, Job, Sortie, UavRecord, UavState
 from .deconfliction import (
     LiveUav,
     UavShape,
-    WorkingVolume,
     live_actions,
-    make_conflict_predicate,
     min_separation,
+    tracks_clearance,
 )
 from .legs import PolylinePath
+from .sortie_space import ChunkPaths, SortieSpace, TransitModel
 
-BACK_OFF_AFTER = 5.0  # s held on a transit leg before backing off towards its safe altitude
+BACK_OFF_AFTER = 5.0  # s held on a transit leg before it gives way to everyone
 HOVER_POWER_W = 250.0  # the emulator's default hover power: battery endurance = energy / power
 
 
@@ -74,7 +74,7 @@ class ScheduleSettings:
     policy: str = "parallel"
     separation: float = 1.0
     battery_reserve: float = 0.25
-    service_time: float = 120.0  # battery swap and material refill at the base (s)
+    service_time: float = 30.0  # battery swap and material refill at the base (s)
     transit_speed: float = 0.6
     transit_accel: float = 0.4
     step: float = 0.5  # simulation step (s)
@@ -82,7 +82,15 @@ class ScheduleSettings:
     shape: UavShape = field(default_factory=UavShape)
     deconflict: bool = True  # live wait rule and working-volume check in parallel mode
     volume_check: bool = True  # the allocator's working-volume check (with deconflict)
-    max_time: float = 48 * 3600.0  # give up (a deadlock or a fleet that cannot finish)
+    max_time: float = 48 * 3600.0  # give up (a fleet that cannot finish)
+    live_margin: float = 0.05  # the live rule keeps separation + this (m)
+    # a chunk whose supports end within this may be given out ahead (s); 0: off, the default,
+    # because a UAV hovering above a chunk can block the climb-out of the one printing below
+    stage_ahead: float = 0.0
+    stall_limit: float = 600.0  # no UAV moved for this long: a deadlock, reported (s)
+    plan_slack: float = 5.0  # the forecast check allows this much drift either way (s)
+    forecast_step: float = 0.5  # time between forecast samples (s)
+    dispatch_period: float = 2.0  # the allocator is asked at least this often (s)
 
 
 @dataclass(frozen=True)
@@ -122,6 +130,7 @@ class Schedule:
     makespan: float
     uavs: list[str]
     shape: UavShape
+    stage_waits: dict[str, float] = field(default_factory=dict)  # s above a chunk, per UAV
 
     def table(self) -> list[dict]:
         """Rows chunk, UAV, start, end, layers (one per sortie, in start order)."""
@@ -142,7 +151,8 @@ class Schedule:
     def figures(self) -> dict:
         return {"makespan_s": round(self.makespan, 1), "sorties": len(self.sorties),
                 "services": len(self.services), "utilisation": round(self.utilisation(), 3),
-                "wait_s": round(sum(self.waits.values()), 1)}
+                "wait_s": round(sum(self.waits.values()), 1),
+                "stage_wait_s": round(sum(self.stage_waits.values()), 1)}
 
 
 # -- helpers over timed paths ---------------------------------------------------------------------
@@ -173,35 +183,24 @@ def stop_time(path: object, end_layer: int | None) -> float:
     return float(t[later[0]]) if len(later) else float(path.duration)
 
 
-class _Paths:
-    """Timed paths per chunk and start layer (a resumed chunk re-plans its approach)."""
-
-    def __init__(self, chunks: dict[int, ChunkWork]) -> None:
-        self.chunks = chunks
-        self._cache: dict[tuple[int, int], object] = {}
-
-    def get(self, chunk_id: int, start_layer: int) -> object:
-        path = self.chunks[chunk_id].path
-        if start_layer <= path.layers()[0]:
-            return path
-        key = (chunk_id, start_layer)
-        if key not in self._cache:
-            self._cache[key] = path.from_layer(start_layer)
-        return self._cache[key]
+TIER = 1e6  # live priorities: printing, then transits at their own altitude, then columns
 
 
 @dataclass
 class _Leg:
-    kind: str  # "out", "print", "home"
+    kind: str  # "out" (to the staging point), "stage", "descend", "print", "home"
     path: object
     end: float  # duration flown on this path (a partial print stops early)
     chunk_id: int | None = None
     assignment: Assignment | None = None
-    priority: float = 0.0
+    priority: float = 0.0  # the chunk's critical chain (-1 on the way home)
     s: float = 0.0  # progress along the path (s)
-    t0: float = 0.0
     held: float = 0.0  # s held in a row by the live rule
-    retreat: bool = False  # backing off to the transit altitude to clear another UAV's way
+    lift: float = 0.0  # m a printing UAV has climbed straight up from its path to give way
+
+    def position(self) -> np.ndarray:
+        p = self.path.sample(np.array([min(self.s, self.end)]))[0][0]
+        return p + [0.0, 0.0, self.lift] if self.lift else p
 
 
 @dataclass
@@ -210,21 +209,21 @@ class _Uav:
     record: UavRecord
     index: int
     legs: list[_Leg] = field(default_factory=list)
-    airborne: bool = False
     service_until: float | None = None
     sortie: SortieRecord | None = None
     t_log: list[float] = field(default_factory=list)
     p_log: list[np.ndarray] = field(default_factory=list)
 
     @property
+    def name(self) -> str:
+        return self.spec.name
+
+    @property
     def base(self) -> np.ndarray:
         return np.asarray(self.spec.base, dtype=float)
 
     def position(self) -> np.ndarray:
-        if not self.legs:
-            return self.base
-        leg = self.legs[0]
-        return leg.path.sample(np.array([min(leg.s, leg.end)]))[0][0]
+        return self.legs[0].position() if self.legs else self.base
 
 
 class ScheduleSimulation:
@@ -240,27 +239,34 @@ class ScheduleSimulation:
         self.settings = settings
         self.slowdowns = list(slowdowns)
         self.chunks = {c.chunk_id: c for c in chunks}
-        self.paths = _Paths(self.chunks)
+        self.paths = ChunkPaths({c.chunk_id: c.path for c in chunks})
+        self.space = SortieSpace(self.paths, [u.name for u in fleet], settings.shape,
+                                 settings.separation,
+                                 TransitModel(settings.transit_speed, settings.transit_accel))
         jobs = {c.chunk_id: Job(c.chunk_id, c.order, tuple(c.depends_on), c.material_m3,
                                 float(c.path.duration), len(c.path.layers()),
                                 next_layer=c.path.layers()[0],
                                 layer_costs=layer_costs(c.path, c.material_m3))
                 for c in chunks}
-        top = max(float(np.max(np.asarray(c.path.p)[:, 2])) for c in chunks)
-        sh = settings.shape
-        self.altitude_step = (sh.extruder_length + sh.body_radius + sh.rod_radius
-                              + settings.separation + 0.1)
-        self.transit_floor = top + self.altitude_step
         self.uavs = [_Uav(u, UavRecord(u.name, material_m3=u.material_m3,
                                        material_capacity_m3=u.material_m3,
                                        battery_drain_per_s=1.0 / u.endurance_s), i)
                      for i, u in enumerate(fleet)]
-        conflicts = None
-        if settings.deconflict and settings.volume_check and settings.policy == "parallel":
-            conflicts = make_conflict_predicate(self._sortie_volume, settings.separation)
+        self._by_name = {u.name: u for u in self.uavs}
+        parallel = settings.policy == "parallel"
+        self.checked = settings.deconflict and settings.volume_check and parallel
+        # the volume check keeps more than the live rule asks for, so two sorties it lets fly
+        # together never make each other wait (the sampling tolerance of both sides included)
+        # the forecast check keeps what the live rule asks for, so sorties it lets fly together
+        # do not make each other wait; each track's sampling error is added on top
+        self.check_distance = settings.separation + settings.live_margin
+        self._forecasts: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self._changed = True
+        self._last_dispatch = -math.inf
         self.allocator = Allocator(jobs, policy=settings.policy,
                                    battery_reserve=settings.battery_reserve,
-                                   conflicts=conflicts, partial=True)
+                                   conflicts=self._conflicts if self.checked else None,
+                                   partial=True, eta=self._eta if parallel else None)
         impossible = self.allocator.impossible([u.record for u in self.uavs])
         if impossible:
             ids = ", ".join(str(j.chunk_id) for j in impossible)
@@ -268,27 +274,146 @@ class ScheduleSimulation:
         self.t = 0.0
         self.sorties: list[SortieRecord] = []
         self.services: list[tuple[str, float, float]] = []
-        self.waits = {u.spec.name: 0.0 for u in self.uavs}
+        self.waits = {u.name: 0.0 for u in self.uavs}
+        self.stage_waits = {u.name: 0.0 for u in self.uavs}
+        self._still_since = 0.0
 
-    # -- geometry of a sortie -------------------------------------------------------------------
-    def _altitude(self, u: _Uav) -> float:
-        return self.transit_floor + u.index * self.altitude_step
+    # -- what the allocator asks -----------------------------------------------------------------
+    def _eta(self, record: UavRecord, job: Job) -> float:
+        u = self._by_name[record.name]
+        return self.space.eta(u.name, u.position(), job.chunk_id, job.next_layer)
 
-    def _corridor(self, u: _Uav, a: np.ndarray, b: np.ndarray) -> PolylinePath:
-        z = max(self._altitude(u), a[2], b[2])
-        pts = np.array([a, [a[0], a[1], z], [b[0], b[1], z], b])
-        return PolylinePath(pts, self.settings.transit_speed, self.settings.transit_accel)
+    def _conflicts(self, candidate: Sortie, busy: Sequence[Sortie]) -> bool:
+        """Whether the candidate sortie, flown from now at the planned pace, would come within
+        the check distance of any UAV in flight at its forecast pace, allowing either to run
+        ``plan_slack`` s early or late (a check in space and time: two sorties over the same
+        wall may overlap in time if they are never there together)."""
+        chunk_id, start_layer, name = candidate
+        mine = self._forecast(self._by_name[name], self._planned_legs(chunk_id, start_layer,
+                                                                      name), uniform=True)
+        st = self.settings
+        given = {o: (c, k) for c, k, o in busy}  # includes those given out in this same round
+        for other in self.uavs:
+            if other.name == name:
+                continue
+            theirs = self._forecasts.get(other.name)
+            if theirs is None:
+                legs = other.legs
+                if other.name in given and not any(
+                        leg.kind == "print" and leg.chunk_id == given[other.name][0]
+                        for leg in legs):
+                    legs = self._planned_legs(*given[other.name], other.name)
+                if not legs:
+                    continue
+                theirs = self._forecasts[other.name] = self._forecast(other, legs)
+            need = self.check_distance + _sampling_error(mine) + _sampling_error(theirs)
+            if tracks_clearance(mine, theirs, st.shape, st.plan_slack, need) < need:
+                return True
+        return False
 
-    def _sortie_volume(self, chunk_id: int, start_layer: int, uav: str) -> WorkingVolume:
-        """Transit out, print path, transit home: the space the sortie may occupy."""
-        u = next(x for x in self.uavs if x.spec.name == uav)
-        path = self.paths.get(chunk_id, start_layer)
-        p = np.asarray(path.p)
-        out = self._corridor(u, u.base, p[0]).points
-        home = self._corridor(u, p[-1], u.base).points
-        # a partial sortie climbs home from any layer: the column above its path is covered by
-        # the path's own approach and departure climbs plus the corridor samples
-        return WorkingVolume.from_paths([out, p, home], self.settings.shape)
+    def _planned_legs(self, chunk_id: int, start_layer: int, name: str) -> list[_Leg]:
+        """The legs ``name`` would fly for the chunk if it were given it now."""
+        u = self._by_name[name]
+        job = self.allocator.jobs[chunk_id]
+        end_layer = None if self.allocator.can_carry(u.record, job) else \
+            self.allocator.carry_until(u.record, job)
+        return self._sortie_legs(u, chunk_id, start_layer, end_layer,
+                                 self.allocator.chain(chunk_id))
+
+    def _clear_below(self, u: _Uav, chunk_id: int) -> bool:
+        """A staged UAV descends once the chunk's supports are printed and the UAVs that printed
+        them have climbed out to their altitudes (they leave the column it comes down)."""
+        if self.allocator.waiting_for(self.allocator.jobs[chunk_id]):
+            return False
+        supports = set(self.allocator.jobs[chunk_id].depends_on)
+        return not any(w is not u and w.legs and w.sortie is not None
+                       and w.sortie.chunk_id in supports and w.legs[0].kind == "home"
+                       and not self.space.at_altitude(w.name, w.position()) for w in self.uavs)
+
+    def _print_end(self, u: _Uav, chunk_id: int, depth: int = 0) -> float | None:
+        """Forecast time at which ``u`` ends printing the chunk (None: it is not flying it)."""
+        t = self.t
+        for leg in u.legs:
+            if leg.kind == "stage":
+                t = max(t, self._support_end(leg.chunk_id, depth + 1))
+            else:
+                t += max(0.0, leg.end - leg.s) + leg.lift / self.settings.transit_speed
+            if leg.kind == "print" and leg.chunk_id == chunk_id:
+                return t
+        return None
+
+    def _climb_out(self, w: _Uav) -> float:
+        """Time for ``w`` to climb from the structure top to its altitude (upper bound)."""
+        return self.space.transit.time(self.space.altitude(w.name) - self.paths.top() + 1.0)
+
+    def _support_end(self, chunk_id: int, depth: int = 0) -> float:
+        """Forecast time at which the chunk's unfinished supports are all printed."""
+        if depth > len(self.uavs):
+            return math.inf
+        end = self.t
+        for d in self.allocator.waiting_for(self.allocator.jobs[chunk_id]):
+            ends = [e + self._climb_out(w) for w in self.uavs
+                    if (e := self._print_end(w, d, depth)) is not None]
+            end = max(end, max(ends) if ends else math.inf)
+        return end
+
+    def _forecast(self, u: _Uav, legs: Sequence[_Leg], uniform: bool = False
+                  ) -> tuple[np.ndarray, np.ndarray]:
+        """Times and body positions of ``u`` flying ``legs`` from now at the planned pace, the
+        way home included (``uniform``: on an even time grid)."""
+        st = self.settings
+        dt = st.forecast_step
+        ts, ps = [], []
+        t = self.t
+        for leg in legs:
+            if leg.kind == "stage":
+                wait = max(0.0, self._support_end(leg.chunk_id) - t)
+                wait = wait if math.isfinite(wait) else st.stage_ahead
+                ts.append(np.array([t, t + wait]))
+                ps.append(np.repeat(leg.position()[None, :], 2, axis=0))
+                t += wait
+                continue
+            if leg.lift > 0:
+                here = leg.position()
+                drop = leg.lift / st.transit_speed
+                ts.append(np.array([t, t + drop]))
+                ps.append(np.array([here, here - [0, 0, leg.lift]]))
+                t += drop
+            tau = np.append(np.arange(leg.s, leg.end, dt), leg.end)
+            ts.append(t + tau - leg.s)
+            ps.append(leg.path.sample(tau)[0])
+            t += leg.end - leg.s
+        if legs and legs[-1].kind == "print":
+            last = legs[-1]
+            home = self.space.corridor(u.name, last.path.sample(np.array([last.end]))[0][0],
+                                       u.base)
+            tau = np.append(np.arange(0.0, home.duration, dt), home.duration)
+            ts.append(t + tau)
+            ps.append(home.sample(tau)[0])
+        if not ts:
+            return np.zeros(0), np.zeros((0, 3))
+        t_all, keep = np.unique(np.concatenate(ts), return_index=True)
+        p_all = np.vstack(ps)[keep]
+        if uniform:
+            grid = np.arange(t_all[0], t_all[-1] + 1e-9, dt)
+            p_all = np.column_stack([np.interp(grid, t_all, p_all[:, k]) for k in range(3)])
+            t_all = grid
+        return t_all, p_all
+
+    def _finishing_within(self, horizon: float) -> set[int]:
+        """Chunks being flown whose print is expected to end within ``horizon`` s."""
+        soon = set()
+        for u in self.uavs:
+            left = 0.0
+            for leg in u.legs:
+                if leg.kind == "stage":
+                    break  # waiting on others: no forecast
+                left += max(0.0, leg.end - leg.s)
+                if leg.kind == "print":
+                    if left <= horizon and leg.assignment.end_layer is None:
+                        soon.add(leg.chunk_id)
+                    break
+        return soon
 
     # -- the loop --------------------------------------------------------------------------------
     def run(self) -> Schedule:
@@ -298,13 +423,16 @@ class ScheduleSimulation:
                                                     for u in self.uavs)):
             if self.t > st.max_time:
                 raise FleetError(f"the schedule did not finish within {st.max_time:.0f} s "
-                                 "(deconfliction deadlock or a fleet that cannot finish)")
+                                 "(a fleet that cannot finish the print)")
+            if self.t - self._still_since > st.stall_limit:
+                raise FleetError(f"deconfliction deadlock: no UAV moved for {st.stall_limit:.0f} s"
+                                 f" at t = {self.t:.0f} s")
             self._step()
             self._dispatch()
         return Schedule(st.policy, self.sorties, self.services, self.waits,
-                        {u.spec.name: (np.asarray(u.t_log), np.asarray(u.p_log))
+                        {u.name: (np.asarray(u.t_log), np.asarray(u.p_log))
                          for u in self.uavs if u.t_log}, self.t,
-                        [u.spec.name for u in self.uavs], st.shape)
+                        [u.name for u in self.uavs], st.shape, self.stage_waits)
 
     def _rate(self, name: str) -> float:
         rate = 1.0
@@ -313,25 +441,52 @@ class ScheduleSimulation:
                 rate *= s.factor
         return rate
 
+    def _live_view(self, u: _Uav) -> LiveUav:
+        """The UAV as the live rule sees it: where it is, its next stretch, its way back."""
+        st = self.settings
+        leg = u.legs[0]
+        here = u.position()
+        if leg.kind == "stage":
+            return LiveUav(u.name, here, np.zeros((0, 3)), 2 * TIER + leg.priority)
+        if leg.kind == "print":
+            return self._printing_view(u, leg, here)
+        ahead = leg.path.sample(np.linspace(leg.s, min(leg.end, leg.s + st.lookahead), 6))[0]
+        behind = None
+        if leg.s > 0:
+            behind = leg.path.sample(np.linspace(leg.s, max(0.0, leg.s - st.step), 3))[0]
+        tier = 2 if self.space.at_altitude(u.name, here) else 1
+        priority = leg.priority
+        if leg.kind == "home" and tier == 1:
+            priority = TIER / 2  # leaving the structure first frees the way of those coming
+        if leg.held >= BACK_OFF_AFTER:
+            tier = 0  # held for long: give way to everyone (breaks a wait in a ring)
+        return LiveUav(u.name, here, ahead, tier * TIER + priority, behind)
+
+    def _printing_view(self, u: _Uav, leg: _Leg, here: np.ndarray) -> LiveUav:
+        """A printing UAV goes first; in another's way it lifts straight up (extruder off) and
+        comes back down to the same point once that is clear, then prints on."""
+        st = self.settings
+        reach = st.transit_speed * st.lookahead  # m of climb or descent over the look-ahead
+        parts = []
+        if leg.lift > 0:
+            parts.append(here - np.outer(np.linspace(0, min(leg.lift, reach), 4), [0, 0, 1]))
+        rest = st.lookahead - leg.lift / st.transit_speed
+        if rest > 0:
+            parts.append(leg.path.sample(np.linspace(leg.s, min(leg.end, leg.s + rest), 6))[0])
+        ahead = np.vstack(parts)
+        behind = None
+        climb = min(st.transit_speed * st.step, self.space.altitude(u.name) - here[2])
+        if climb > 1e-6:
+            behind = here + np.outer(np.linspace(0, climb, 3), [0, 0, 1])
+        return LiveUav(u.name, here, ahead, 3 * TIER + leg.priority, behind)
+
     def _step(self) -> None:
         st = self.settings
         flying = [u for u in self.uavs if u.legs]
         acts: dict[str, str] = {}
         if st.deconflict and len(flying) > 1:
-            live = []
-            for u in flying:
-                leg = u.legs[0]
-                ahead_t = np.linspace(leg.s, min(leg.end, leg.s + st.lookahead), 6)
-                behind = None
-                here = u.position()
-                if leg.retreat and (leg.s <= 0 or here[2] >= leg.path.points[1][2] - 1e-3):
-                    leg.retreat = False  # safe at its own transit altitude: wait there
-                if leg.kind != "print" and (leg.retreat or leg.held >= BACK_OFF_AFTER) \
-                        and leg.s > 0 and here[2] < leg.path.points[1][2] - 1e-3:
-                    behind = leg.path.sample(np.linspace(leg.s, max(0.0, leg.s - st.step), 3))[0]
-                ahead = np.zeros((0, 3)) if leg.retreat else leg.path.sample(ahead_t)[0]
-                live.append(LiveUav(u.spec.name, here, ahead, leg.priority, behind))
-            acts = live_actions(live, st.separation, st.shape)
+            acts = live_actions([self._live_view(u) for u in flying], st.separation, st.shape,
+                                st.live_margin, back_off="in_way")
         self.t += st.step
         for u in self.uavs:
             if u.service_until is not None and self.t >= u.service_until:
@@ -339,53 +494,87 @@ class ScheduleSimulation:
             if not u.legs:
                 continue
             leg = u.legs[0]
-            act = acts.get(u.spec.name, "go")
-            if act == "go":
+            act = acts.get(u.name, "go")
+            if leg.kind == "stage":
+                self.stage_waits[u.name] += st.step
+                self._still_since = self.t  # waiting on a print that goes on
+            elif act == "go":
                 leg.held = 0.0
-                leg.s = min(leg.end, leg.s + st.step * self._rate(u.spec.name))
+                if leg.lift > 0:  # back down to where it left its path
+                    leg.lift = max(0.0, leg.lift - st.transit_speed * st.step)
+                else:
+                    leg.s = min(leg.end, leg.s + st.step * self._rate(u.name))
+                self._still_since = self.t
             else:
-                self.waits[u.spec.name] += st.step
+                self.waits[u.name] += st.step
                 leg.held += st.step
-                if act == "back":
+                if act == "back" and leg.kind == "print":
+                    leg.lift += st.transit_speed * st.step
+                    self._still_since = self.t
+                elif act == "back":
                     leg.s = max(0.0, leg.s - st.step)
-                    leg.retreat = True
+                    self._still_since = self.t
             u.record.battery_fraction -= u.record.battery_drain_per_s * st.step
             u.t_log.append(self.t)
             u.p_log.append(u.position())
-            if leg.s >= leg.end - 1e-9:
+            if leg.kind == "stage":
+                if self._clear_below(u, leg.chunk_id):
+                    u.legs.pop(0)
+                    self._changed = True
+            elif leg.s >= leg.end - 1e-9:
                 self._leg_done(u, leg)
 
     # -- events ----------------------------------------------------------------------------------
     def _dispatch(self) -> None:
+        """Ask the allocator after every event, and every ``dispatch_period`` in between (the
+        forecasts move on: a sortie refused a moment ago may now fit)."""
+        if not self._changed and self.t - self._last_dispatch < self.settings.dispatch_period:
+            return
+        self._changed, self._last_dispatch = False, self.t
+        self._forecasts = {}
         records = [u.record for u in self.uavs]
-        for a in self.allocator.assign(records):
-            u = next(x for x in self.uavs if x.spec.name == a.uav)
-            self._start_sortie(u, a)
+        soon = self._finishing_within(self.settings.stage_ahead)
+        for a in self.allocator.assign(records, soon):
+            self._start_sortie(self._by_name[a.uav], a)
+        self._service_idle()
+
+    def _sortie_legs(self, u: _Uav, chunk_id: int, start_layer: int, end_layer: int | None,
+                     priority: float, assignment: Assignment | None = None) -> list[_Leg]:
+        """Out to the staging point, wait there for the supports, descend, print."""
+        path = self.paths.get(chunk_id, start_layer)
+        start = np.asarray(path.p)[0]
+        stage = self.space.staging_point(u.name, chunk_id, start_layer)
+        out = self.space.corridor(u.name, u.position(), stage)
+        down = PolylinePath(np.array([stage, start]), self.settings.transit_speed,
+                            self.settings.transit_accel)
+        hover = PolylinePath(np.array([stage, stage]), 1.0, 1.0)
+        return [_Leg("out", out, out.duration, chunk_id, assignment, priority),
+                _Leg("stage", hover, 0.0, chunk_id, assignment, priority),
+                _Leg("descend", down, down.duration, chunk_id, assignment, priority),
+                _Leg("print", path, stop_time(path, end_layer), chunk_id, assignment, priority)]
 
     def _start_sortie(self, u: _Uav, a: Assignment) -> None:
-        path = self.paths.get(a.chunk_id, a.start_layer)
-        priority = self.allocator.chain(a.chunk_id)
-        start = np.asarray(path.p)[0]
-        out = self._corridor(u, u.position(), start)
-        u.legs = [_Leg("out", out, out.duration, a.chunk_id, a, priority, t0=self.t),
-                  _Leg("print", path, stop_time(path, a.end_layer), a.chunk_id, a, priority)]
-        u.airborne = True
-        u.sortie = SortieRecord(a.chunk_id, u.spec.name, 0.0, 0.0, a.start_layer,
+        if u.sortie is not None:  # called back on its way home: that trip ends here
+            u.sortie.home = self.t
+        u.legs = self._sortie_legs(u, a.chunk_id, a.start_layer, a.end_layer,
+                                   self.allocator.chain(a.chunk_id), a)
+        u.sortie = SortieRecord(a.chunk_id, u.name, 0.0, 0.0, a.start_layer,
                                 a.start_layer, [], takeoff=self.t)
+        self._forecasts.pop(u.name, None)
+        self._changed = True
 
     def _leg_done(self, u: _Uav, leg: _Leg) -> None:
         u.legs.pop(0)
-        if leg.kind == "out":
-            u.legs[0].t0 = self.t
+        self._changed = True
+        if leg.kind == "descend":
             u.sortie.start = self.t
         elif leg.kind == "print":
             self._print_done(u, leg)
         elif leg.kind == "home":
-            u.airborne = False
             if u.sortie is not None:
                 u.sortie.home = self.t
                 u.sortie = None
-            self._at_base(u)
+            u.record.state = UavState.INACTIVE if self.allocator.finished else UavState.IDLE
 
     def _print_done(self, u: _Uav, leg: _Leg) -> None:
         a = leg.assignment
@@ -403,34 +592,40 @@ class ScheduleSimulation:
             s.end_layer = a.end_layer
             self.allocator.interrupt_at(a.chunk_id, a.end_layer)
         self.sorties.append(s)
-        u.record.state = UavState.RETURNING
-        u.record.current_chunk = None
         here = leg.path.sample(np.array([leg.end]))[0][0]
-        home = self._corridor(u, here, u.base)
-        u.legs.append(_Leg("home", home, home.duration, priority=-1.0, t0=self.t))
+        # on its way home it is free for the next chunk: it may be sent there straight away
+        u.record.state = UavState.IDLE
+        u.record.current_chunk = None
+        home = self.space.corridor(u.name, here, u.base)
+        u.legs.append(_Leg("home", home, home.duration, priority=-1.0))
 
-    def _at_base(self, u: _Uav) -> None:
-        """On the pad: serviced if it cannot carry what is left, else idle."""
-        pending = [j for j in self.allocator.jobs.values() if not j.done and j.assigned_to is None]
-        if not pending:
-            u.record.state = UavState.INACTIVE if self.allocator.finished else UavState.IDLE
-            return
-        needs = max(pending, key=lambda j: j.material_m3)
-        full = u.record.material_m3 >= min(needs.material_m3, u.record.material_capacity_m3)
-        charged = (u.record.battery_fraction - u.record.battery_drain_per_s * needs.duration_s
-                   >= self.settings.battery_reserve)
-        if full and charged:
-            u.record.state = UavState.IDLE
-            return
-        u.record.state = UavState.SERVICING
-        u.service_until = self.t + self.settings.service_time
-        self.services.append((u.spec.name, self.t, u.service_until))
+    def _service_idle(self) -> None:
+        """Every idle UAV on its pad that no job is coming to is serviced (the allocator's rule:
+        :meth:`Allocator.needs_service`, with the chunks that end before a service would)."""
+        records = [u.record for u in self.uavs]
+        soon = None
+        for u in self.uavs:
+            if u.legs or u.service_until is not None or u.record.state is not UavState.IDLE:
+                continue
+            if soon is None:
+                soon = self._finishing_within(self.settings.service_time)
+            if self.allocator.needs_service(u.record, records, soon):
+                u.record.state = UavState.SERVICING
+                u.service_until = self.t + self.settings.service_time
+                self.services.append((u.name, self.t, u.service_until))
 
     def _serviced(self, u: _Uav) -> None:
+        self._changed = True
         u.service_until = None
         u.record.material_m3 = u.record.material_capacity_m3
         u.record.battery_fraction = 1.0
         u.record.state = UavState.IDLE
+
+
+def _sampling_error(track: tuple[np.ndarray, np.ndarray]) -> float:
+    """Half the largest move between two samples of a track: how far it may be from them."""
+    p = track[1]
+    return 0.5 * float(np.linalg.norm(np.diff(p, axis=0), axis=1).max()) if len(p) > 1 else 0.0
 
 
 def fleet_from_mission(mission: object, hover_power_w: float = HOVER_POWER_W) -> list[FleetUav]:
@@ -445,7 +640,8 @@ def settings_from_mission(mission: object, **changes: object) -> ScheduleSetting
                      max_tilt=max(abs(x) for x in (*mission.nmpc.u_min[1:],
                                                    *mission.nmpc.u_max[1:])))
     base = {"policy": mission.run.allocation, "separation": mission.run.separation,
-            "battery_reserve": mission.run.battery_reserve, "shape": shape}
+            "battery_reserve": mission.run.battery_reserve,
+            "service_time": mission.run.service_time, "shape": shape}
     base.update(changes)
     return ScheduleSettings(**base)
 
