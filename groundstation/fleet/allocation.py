@@ -10,11 +10,20 @@ acts on the returned assignments.
   UAVs, longest remaining dependency chain first (the critical path bounds the makespan, so it
   is started as early as possible), ties broken by P_ord.
 
+Service (:meth:`Allocator.needs_service`): a UAV idle on its pad is serviced only when no job
+would come to it, counting the jobs that become ready before a service would end; the caller
+asks again for every idle UAV on a pad whenever something changes.
+
 A UAV is eligible only with enough material for the chunk's remaining layers and enough battery
 for its estimated duration above the reserve. A chunk no UAV could ever carry is reported at
 once, not retried forever.
 
-Two optional extensions (both off by default):
+Optional extensions (all off by default):
+
+* ``eta``: an estimate of when a UAV could start a job; of the UAVs that can carry it the
+  soonest takes it (a UAV flying home next to the chunk beats a full one on a far pad).
+* ``assign(fleet, soon=...)``: jobs whose last supports are about to finish are given out ahead
+  (``Assignment.waits_for``), so the UAV is there when they end.
 
 * ``conflicts``: a predicate ``(candidate, busy) -> bool`` where ``candidate`` is a sortie
   ``(chunk_id, start_layer, uav)`` and ``busy`` lists the sorties being flown in the same form.

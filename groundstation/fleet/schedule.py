@@ -12,12 +12,22 @@ stopped at a layer, UAV home, service over) after which the allocator is asked a
 ``Slowdown`` makes one UAV progress slower than planned for a while (a stand-in for drift,
 wind or a slow extruder) to show that the wait rule keeps the separation.
 
-Sorties (take-off or idle at the base, transit, print, return): a UAV climbs at its base to its
-own transit altitude (altitudes are stacked one UAV height plus the separation apart, above all
-print paths, so transits never meet), crosses, descends to the chunk's approach point, prints,
-climbs back and returns to its pad. It is serviced there (``service_time``: battery swap and
-material refill) when it cannot carry the remaining work. A chunk larger than a full load is
-printed in several sorties that hand over at a layer boundary.
+Sorties (see ``sortie_space.py``): climb at the pad to the UAV's own altitude, cross to above
+the chunk, descend, print, climb out, cross home. A UAV on its way home is idle for the
+allocator and may be sent straight to its next chunk. On the pad it is serviced
+(``service_time``: battery swap and material refill) only when no job is coming to it
+(:meth:`Allocator.needs_service`). A chunk larger than a full load is printed in several sorties
+that hand over at a layer boundary.
+
+Deconfliction, in parallel mode: before a chunk is given out, the candidate sortie and every UAV
+in flight are forecast at their planned pace and must keep ``separation + live_margin`` even if
+either runs ``plan_slack`` s early or late (:func:`deconfliction.tracks_clearance`); the
+allocator asks again every ``dispatch_period``, so a chunk refused now goes out once it fits.
+Each step the live rule keeps the separation whatever the drift: priority to printing UAVs,
+then UAVs at their own altitude, then those in a column; a lower UAV in a higher one's way backs
+off along its path (a printing one lifts straight up and comes back to the same point), and a
+UAV held for ``BACK_OFF_AFTER`` gives way to all. ``stall_limit`` s without any motion is
+reported as a deadlock (a :class:`FleetError`), never run out silently.
 
 Pure and deterministic: no clock, no randomness, no I/O.
 """

@@ -6,12 +6,9 @@ near them. A sortie climbs at the pad to that altitude, crosses to the *staging 
 above the chunk's approach point (where it may wait for the chunk's supports), descends that
 column, prints, climbs the column above where it stopped, crosses home and descends to the pad.
 
-What the allocator checks before giving a chunk out (:meth:`SortieSpace.print_volume`) is the
-part of the sortie near the structure: the print path plus the columns between it and the
-UAV's altitude (descent, the climb from its end, the climb from any layer a partial sortie may
-stop at). The transits at altitude cannot meet a print volume; the only places where two
-sorties can still meet are one UAV's column crossing a lower UAV's altitude, which the live
-rule resolves (the UAV in the column gives way).
+The schedule forecasts these paths in time to check a sortie before giving it out; the places
+where two sorties can still meet are near the structure (one UAV's column crossing a lower UAV's
+altitude, two prints on neighbouring walls), which the live rule resolves.
 """
 
 from __future__ import annotations
@@ -21,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .deconfliction import UavShape, WorkingVolume
+from .deconfliction import UavShape
 from .legs import PolylinePath
 
 ALTITUDE_MARGIN = 0.1  # m added to each altitude step over the bare separation (sampling slack)
@@ -75,7 +72,6 @@ class SortieSpace:
         self.altitude_step = (shape.extruder_length + shape.body_radius + shape.rod_radius
                               + separation + ALTITUDE_MARGIN)
         self.transit_floor = paths.top() + self.altitude_step
-        self._volumes: dict[tuple[int, int, str], WorkingVolume] = {}
 
     def altitude(self, uav: str) -> float:
         """The UAV's own transit altitude (m)."""
@@ -99,25 +95,6 @@ class SortieSpace:
         """Vertical segment from ``point`` up to the UAV's altitude."""
         p = np.asarray(point, dtype=float)
         return np.array([p, [p[0], p[1], max(self.altitude(uav), p[2])]])
-
-    def print_volume(self, chunk_id: int, start_layer: int, uav: str) -> WorkingVolume:
-        """The print path with its columns to the UAV's altitude (cached)."""
-        key = (chunk_id, start_layer, uav)
-        if key not in self._volumes:
-            path = self.paths.get(chunk_id, start_layer)
-            p = np.asarray(path.p)
-            layer = np.asarray(path.layer)
-            on = np.asarray(path.extrude)
-            # a partial sortie stops where a layer would start, and climbs from there
-            stops = [int(np.flatnonzero((layer == k) & on)[0])
-                     for k in path.layers()[1:] if np.any((layer == k) & on)]
-            columns = [self.column(uav, p[i]) for i in (0, *stops, len(p) - 1)]
-            self._volumes[key] = WorkingVolume.from_paths([p, *columns], self.shape)
-        return self._volumes[key]
-
-    def departure_volume(self, uav: str, point: np.ndarray) -> WorkingVolume:
-        """The column a UAV climbs after printing, from where it stopped."""
-        return WorkingVolume.from_paths([self.column(uav, point)], self.shape)
 
     def eta(self, uav: str, position: np.ndarray, chunk_id: int, start_layer: int) -> float:
         """Estimated flight time from ``position`` to the chunk's approach point (s)."""
