@@ -66,7 +66,8 @@ def test_summary_has_the_metrics(demo_run: RunSession) -> None:
     assert s["markers"] > 1000
     for u in s["uavs"].values():
         assert u["odometry_received"] > 1000
-        assert u["setpoints_logged"] == u["control_steps"]
+        # every setpoint that went out is in the log (control steps and the idle ones)
+        assert u["setpoints_logged"] == u["setpoints_sent"] >= u["control_steps"]
 
 
 def test_log_reads_back_with_the_expected_topics(demo_run: RunSession) -> None:

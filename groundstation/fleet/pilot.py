@@ -320,9 +320,15 @@ class Pilot:
         od = self.link.latest
         yaw = od.yaw if od is not None else 0.0
         self.yaw = yaw
-        self.link.send_attitude(self.mission.nmpc.u_min[0], 0.0, 0.0, yaw, self.gravity)
+        thrust = self.mission.nmpc.u_min[0]
+        self.link.send_attitude(thrust, 0.0, 0.0, yaw, self.gravity)
         self._last_setpoint_wall = time.monotonic()
         self._last_setpoint_t = od.t if od is not None else None
+        # every setpoint sent is in the log, the idle one before offboard included
+        self.log.setpoint(self.name, self._now(), float(thrust), 0.0, 0.0,
+                          frames.thrust_to_normalised(thrust, self.gravity,
+                                                      self.link.hover_thrust))
+        self.stats.setpoints_logged += 1
 
     # -- deposition ------------------------------------------------------------------------------
     def _deposit(self, od: Odometry, tip: np.ndarray, down: tuple[float, float, float]) -> None:
