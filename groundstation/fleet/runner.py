@@ -47,6 +47,7 @@ TRANSIT_SPEED = 0.6  # m/s, take-off, transit and return legs
 TRANSIT_ACCEL = 0.4  # m/s^2
 BASE_HOVER = 1.0  # m above the pad while idle in the air
 MAX_SORTIE_FAILURES = 3  # a UAV whose sorties keep failing leaves the print
+SERVICED = 0.95  # battery and material fractions of a serviced UAV (the crew's threshold too)
 IDLE_HOVER_MAX = 15.0  # s of vehicle time an idle UAV hovers for the next chunk before it lands
 MONITOR_PERIOD = 0.02  # s of wall time between link and geofence checks
 DECONFLICT_PERIOD = 0.05  # s of wall time between two live deconfliction checks
@@ -305,6 +306,7 @@ class MissionRunner:
                 u = self.uavs[a.uav]
                 u.task = asyncio.create_task(self._sortie(u, a), name=f"sortie-{u.name}")
             self._park_idle_hoverers()
+            self._service_idle_on_pads()
             busy = [u.task for u in self.uavs.values() if u.task and not u.task.done()]
             for u in self.uavs.values():
                 if u.task is not None and u.task.done():
@@ -346,7 +348,7 @@ class MissionRunner:
         await self._land(u)
         self._refresh_records()
         nxt = self.allocator.pending()
-        if nxt and not any(self.allocator.can_carry(u.record, j) for j in nxt):
+        if nxt and self._needs_service(u):
             u.record.state = UavState.SERVICING
             await self._service(u)
         else:
@@ -710,21 +712,42 @@ class MissionRunner:
                 name=f"recover-{u.name}")
 
     async def _after_sortie(self, u: UavRuntime) -> None:
-        """Hover above the base if the UAV can take the next chunk, otherwise land."""
+        """Hover above the base while a chunk may come to this UAV (the allocator's
+        ``needs_service`` rule), otherwise land and be serviced."""
         await u.pilot.fly(Leg("transit", self._transit(u, u.base + [0, 0, BASE_HOVER])))
         self._refresh_records()
         nxt = self.allocator.pending()
-        fit = bool(nxt) and self.allocator.can_carry(u.record, nxt[0])
-        if fit and not self._stop.is_set() and not u.recall:
+        service = self._needs_service(u)
+        if nxt and not service and not self._stop.is_set() and not u.recall:
             u.record.state = UavState.IDLE
             u.idle_since = self._t(u)
             return
         await self._land(u)
-        if self._stop.is_set() or not nxt:
+        if self._stop.is_set() or not nxt or u.recall:
             u.record.state = UavState.INACTIVE
             return
-        u.record.state = UavState.SERVICING
-        await self._service(u)
+        if service:
+            u.record.state = UavState.SERVICING
+            await self._service(u)
+        else:
+            u.record.state = UavState.IDLE
+
+    def _needs_service(self, u: UavRuntime) -> bool:
+        r = u.record
+        if r.battery_fraction >= SERVICED and r.material_m3 >= SERVICED * r.material_capacity_m3:
+            return False  # as good as fresh: the crew would not touch it
+        idle = [x.record for x in self.uavs.values()
+                if x is not u and x.record.state is UavState.IDLE]
+        return self.allocator.needs_service(r, fleet=idle)
+
+    def _service_idle_on_pads(self) -> None:
+        """An idle UAV on its pad that no coming chunk will go to is serviced now (re-checked
+        whenever something changes, not only when it lands)."""
+        for u in self.uavs.values():
+            if (not u.airborne and u.record.state is UavState.IDLE and not u.link_lost
+                    and (u.task is None or u.task.done()) and self._needs_service(u)):
+                u.record.state = UavState.SERVICING
+                u.task = asyncio.create_task(self._service(u), name=f"service-{u.name}")
 
     async def _service(self, u: UavRuntime) -> None:
         """Wait on the pad until battery and material are renewed (the emulator's crew)."""
@@ -733,8 +756,8 @@ class MissionRunner:
         deadline = time.monotonic() + 30.0 + 3.0 * self.mission.run.service_time / speed
         while time.monotonic() < deadline and not self._stop.is_set():
             st = u.link.status
-            if st.battery_fraction > 0.95 and (not np.isfinite(st.material_fraction)
-                                               or st.material_fraction > 0.95):
+            if st.battery_fraction > SERVICED and (not np.isfinite(st.material_fraction)
+                                                   or st.material_fraction > SERVICED):
                 self._refresh_records()
                 u.record.state = UavState.IDLE if not u.recall else UavState.INACTIVE
                 self._event("info", f"{u.name}: serviced, ready")
