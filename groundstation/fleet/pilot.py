@@ -170,6 +170,10 @@ class Pilot:
     async def stop(self) -> None:
         """Extruder off, setpoints and offboard off; the caller lands or holds the vehicle."""
         await self.set_extruder(False)
+        await self._stop_streaming()
+
+    async def _stop_streaming(self) -> None:
+        """No more setpoints, the watchdog ended, the markers so far flushed to the log."""
         self.offboard_active = False
         self.streaming = False
         if self._watchdog is not None:
@@ -383,16 +387,9 @@ class Pilot:
     async def halt(self) -> None:
         """Stop streaming setpoints without commanding anything (the link is down): the
         vehicle's own failsafe takes over. Markers so far are flushed."""
-        self.offboard_active = False
-        self.streaming = False
         self.extruder_confirmed = None  # unknown until the vehicle reports again
         self.emitter.reset()
-        if self._watchdog is not None:
-            self._watchdog.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._watchdog
-            self._watchdog = None
-        self._flush_markers(force=True)
+        await self._stop_streaming()
 
     async def _watch(self) -> None:
         """Keep-alive, staleness and mode watchdog.
