@@ -752,8 +752,7 @@ class MissionRunner:
     async def _service(self, u: UavRuntime) -> None:
         """Wait on the pad until battery and material are renewed (the emulator's crew)."""
         self._event("info", f"{u.name}: on the pad for battery and material service")
-        speed = self.mission.sitl.speed if self.mission.sitl.enabled else 1.0
-        deadline = time.monotonic() + 30.0 + 3.0 * self.mission.run.service_time / speed
+        deadline = time.monotonic() + 30.0 + 3.0 * self.mission.run.service_time / self.speed
         while time.monotonic() < deadline and not self._stop.is_set():
             st = u.link.status
             if st.battery_fraction > SERVICED and (not np.isfinite(st.material_fraction)
