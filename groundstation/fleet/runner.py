@@ -213,7 +213,9 @@ class MissionRunner:
             await self._connect()
             await self._preflight()
             self._monitor_task = asyncio.create_task(self._monitor(), name="link-monitor")
-            if len(self.uavs) > 1:
+            # the live rule is for UAVs printing together; in sequential mode one prints at a
+            # time and transits are kept apart by their stacked altitudes
+            if len(self.uavs) > 1 and self.mission.run.allocation == "parallel":
                 self._deconflict_task = asyncio.create_task(self._deconflict(),
                                                             name="deconfliction")
             self.state.phase = "printing"
@@ -587,11 +589,27 @@ class MissionRunner:
             live = [LiveUav(u.name, pos[u.name], self._ahead(u), self._priority(u))
                     for u in flying]
             acts = live_actions(live, sep, self.shape)
+            if all(a != "go" for a in acts.values()):
+                self._break_deadlock(live, acts, sep)
             for u in flying:
                 held = acts.get(u.name, "go") != "go"
                 if held and not u.pilot.held:
                     self.deconflict_holds += 1
                 u.pilot.set_held(held)
+
+    def _break_deadlock(self, live: list[LiveUav], acts: dict[str, str], sep: float) -> None:
+        """Every flying UAV holds, each in the other's way: nobody would ever move again. The
+        first (by priority) whose next stretch keeps at least the clearance it has now (or the
+        separation) from where the others stand goes on: moving it can only make room."""
+        for u in sorted(live, key=lambda x: (-x.priority, x.name)):
+            others = [o.position for o in live if o is not u]
+            if not others:
+                return
+            here = min(float(uav_distance(u.position, p, self.shape)[0]) for p in others)
+            along = min(float(uav_distance(u.ahead, p, self.shape).min()) for p in others)
+            if along >= min(here, sep) - 1e-6:
+                acts[u.name] = "go"
+                return
 
     def _ahead(self, u: UavRuntime) -> np.ndarray:
         leg, od = u.pilot.leg, u.link.latest
