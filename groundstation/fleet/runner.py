@@ -320,8 +320,7 @@ class MissionRunner:
                         self.errors.append(f"{u.name}: recovery failed: {exc}")
                     elif exc is not None:  # recover in the background: others keep printing
                         u.record.state = UavState.RETURNING
-                        u.task = asyncio.create_task(self._sortie_failed(u, exc),
-                                                     name=f"recover-{u.name}")
+                        self._start_recovery(u, exc)
             if not busy and not self.allocator.finished and self._stuck():
                 raise FleetError("no UAV can take the next chunk (battery or material too "
                                  "low and no service possible)")
@@ -489,6 +488,11 @@ class MissionRunner:
             self._changed.set()
             await self._service(u)
         self._changed.set()
+
+    def _start_recovery(self, u: UavRuntime, exc: BaseException) -> None:
+        """Bring ``u`` out of the print in the background (a task named ``recover-...``: if the
+        recovery itself fails, the allocation loop takes the UAV out for good)."""
+        u.task = asyncio.create_task(self._sortie_failed(u, exc), name=f"recover-{u.name}")
 
     def _give_back(self, u: UavRuntime, hold: bool = False) -> int | None:
         """Hand the UAV's unfinished chunk back at the layer in progress; with ``hold`` it stays
@@ -691,8 +695,7 @@ class MissionRunner:
             if not u.pilot.abort_leg(reason, LinkLost) and u.record.state is UavState.IDLE:
                 u.parked_lost = True
         elif u.airborne:
-            u.task = asyncio.create_task(self._sortie_failed(u, LinkLost(f"{u.name}: {reason}")),
-                                         name=f"recover-{u.name}")
+            self._start_recovery(u, LinkLost(f"{u.name}: {reason}"))
         else:
             u.parked_lost = True
         if u.parked_lost:
@@ -725,9 +728,7 @@ class MissionRunner:
                              "to base")
         reason = "left the geofence"
         if not u.pilot.abort_leg(reason, GeofenceBreach) and (u.task is None or u.task.done()):
-            u.task = asyncio.create_task(
-                self._sortie_failed(u, GeofenceBreach(f"{u.name}: {reason}")),
-                name=f"recover-{u.name}")
+            self._start_recovery(u, GeofenceBreach(f"{u.name}: {reason}"))
 
     async def _after_sortie(self, u: UavRuntime) -> None:
         """Hover above the base while a chunk may come to this UAV (the allocator's

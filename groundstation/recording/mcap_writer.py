@@ -68,12 +68,8 @@ class McapRecorder:
     def write_json(self, topic: str, schema_name: str, payload: dict, log_time_ns: int,
                    json_schema: dict | None = None) -> None:
         """Write a JSON object on ``topic`` under a named JSON schema."""
-        with self._lock:
-            channel = self._channel(
-                topic, schema_name, MessageEncoding.JSON,
-                lambda: self._json_schema(schema_name, json_schema or {"type": "object"}))
-            data = json.dumps(payload, separators=(",", ":"), default=_json_default).encode()
-            self._add(topic, channel, data, log_time_ns)
+        text = json.dumps(payload, separators=(",", ":"), default=_json_default)
+        self.write_json_text(topic, schema_name, text, log_time_ns, json_schema)
 
     def write_json_text(self, topic: str, schema_name: str, text: str, log_time_ns: int,
                         json_schema: dict | None = None) -> None:
