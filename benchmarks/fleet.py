@@ -24,7 +24,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from groundstation.fleet.schedule import (  # noqa: E402
+from groundstation.fleet.scheduling.forecast import (  # noqa: E402
     ScheduleSimulation,
     chunks_from_slices,
     fleet_from_mission,

@@ -22,10 +22,10 @@ sys.path[0] = str(ROOT)  # never let this folder shadow a standard module
 import numpy as np  # noqa: E402
 
 from groundstation.control import NmpcController  # noqa: E402
-from groundstation.fleet import frames  # noqa: E402
-from groundstation.fleet.legs import Leg, PolylinePath  # noqa: E402
-from groundstation.fleet.pilot import Pilot  # noqa: E402
-from groundstation.fleet.vehicle_state import Odometry, VehicleStatus  # noqa: E402
+from groundstation.fleet.flight.legs import Leg, PolylinePath  # noqa: E402
+from groundstation.fleet.flight.pilot import Pilot  # noqa: E402
+from groundstation.fleet.link import frames  # noqa: E402
+from groundstation.fleet.link.vehicle_state import Odometry, VehicleStatus  # noqa: E402
 from groundstation.mission import load_mission  # noqa: E402
 from groundstation.recording.run_log import RunLog  # noqa: E402
 

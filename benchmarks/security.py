@@ -19,10 +19,10 @@ import time
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from groundstation.fleet.live_run import LiveVehicle
-from groundstation.fleet.mavlink_estop import stop_vehicles
-from groundstation.fleet.signing import FrameSigner
-from groundstation.fleet.vehicle_link import VehicleLink
+from groundstation.fleet.link.estop_marker import LiveVehicle
+from groundstation.fleet.link.mavlink_estop import stop_vehicles
+from groundstation.fleet.link.signing import FrameSigner
+from groundstation.fleet.link.vehicle_link import VehicleLink
 from sitl_emulator import EmulatedFleet, FleetConfig, VehicleConfig
 from sitl_emulator.ports import free_udp_port_block
 

@@ -88,10 +88,10 @@ class RunSession:
     async def run(self) -> dict:
         """Plan, slice, fly and record; returns the summary (also in summary.json)."""
         from .control import NmpcController
-        from .fleet import live_run
-        from .fleet.emulator_process import EmulatorProcess
-        from .fleet.resume import resume_point
-        from .fleet.runner import MissionRunner, PreparedChunk, write_summary
+        from .fleet.link import estop_marker
+        from .fleet.link.emulator_process import EmulatorProcess
+        from .fleet.run.resume import resume_point
+        from .fleet.run.runner import MissionRunner, PreparedChunk, write_summary
 
         mission = self.mission
         resume = None
@@ -136,10 +136,10 @@ class RunSession:
             # 50-100 ms: long enough to starve a sped-up vehicle of setpoints. Freeze it.
             gc.collect()
             gc.freeze()
-            live_run.write_live(self.run_dir, mission, addresses)  # for groundstation estop
+            estop_marker.write_live(self.run_dir, mission, addresses)  # for groundstation estop
             summary = await self.runner.run()
         finally:
-            live_run.remove_live(self.run_dir)
+            estop_marker.remove_live(self.run_dir)
             run_log.close()
             if emulator is not None:
                 emulator.stop()

@@ -21,9 +21,9 @@ import numpy as np
 import pytest
 from rich.console import Console
 
-from groundstation.fleet.run_state import RunState
 from groundstation.mission import load_mission
 from groundstation.recording.replay import open_replay
+from groundstation.run_state import RunState
 from groundstation.session import RunSession
 from groundstation.tui.app import ConsoleApp
 from groundstation.tui.feeds import LiveFeed

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from groundstation.fleet.allocation import Allocator, Job, UavRecord
-from groundstation.fleet.deconfliction import (
+from groundstation.fleet.scheduling.allocation import Allocator, Job, UavRecord
+from groundstation.fleet.scheduling.deconfliction import (
     LiveUav,
     UavShape,
     WorkingVolume,
@@ -106,7 +106,7 @@ def test_partial_sorties_end_before_the_first_layer_that_does_not_fit() -> None:
 
 
 def test_tracks_clearance_in_space_and_time() -> None:
-    from groundstation.fleet.deconfliction import tracks_clearance
+    from groundstation.fleet.scheduling.deconfliction import tracks_clearance
 
     t = np.arange(0.0, 20.0, 0.5)
     # a crosses x = 0 at t = 10, b stands at x = 0, 2 m to the side, from t = 12 on

@@ -17,8 +17,8 @@ from pathlib import Path
 import pytest
 from test_security_support import mission_text, signed_mission, write_mission
 
-from groundstation.fleet.emulator_process import EmulatorProcess
-from groundstation.fleet.live_run import (
+from groundstation.fleet.link.emulator_process import EmulatorProcess
+from groundstation.fleet.link.estop_marker import (
     LIVE_FILE,
     NoLiveRunError,
     StaleLiveRunError,
@@ -27,7 +27,7 @@ from groundstation.fleet.live_run import (
     remove_live,
     write_live,
 )
-from groundstation.fleet.vehicle_link import VehicleLink
+from groundstation.fleet.link.vehicle_link import VehicleLink
 
 GROUNDSTATION = Path(sys.executable).parent / "groundstation"
 # stands in for `groundstation run`: notes the emergency-stop signal in a file

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from groundstation.fleet.allocation import Allocator, Job, UavRecord, UavState
-from groundstation.fleet.deposition import MarkerEmitter, extruder_tip, rotation_matrix
-from groundstation.fleet.tracking import AxisErrors
+from groundstation.fleet.flight.deposition import MarkerEmitter, extruder_tip, rotation_matrix
+from groundstation.fleet.flight.tracking import AxisErrors
+from groundstation.fleet.scheduling.allocation import Allocator, Job, UavRecord, UavState
 
 
 def jobs_chain() -> dict[int, Job]:
@@ -117,7 +117,7 @@ def test_axis_errors() -> None:
 
 
 def test_marker_store_grows_and_keeps_order() -> None:
-    from groundstation.fleet.deposition import MarkerStore
+    from groundstation.fleet.flight.deposition import MarkerStore
 
     store = MarkerStore(capacity=2)
     batches = [np.full((k, 3), float(k)) for k in (1, 3, 0, 5)]

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from groundstation.fleet import frames as fr
+from groundstation.fleet.link import frames as fr
 
 
 def test_positions_swap_axes() -> None:

@@ -14,7 +14,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 from test_faults_support import Gcs
 
-from groundstation.fleet.vehicle_link import VehicleLink
+from groundstation.fleet.link.vehicle_link import VehicleLink
 from sitl_emulator import EmulatedFleet, FleetConfig
 from sitl_emulator.ports import free_udp_port_block
 

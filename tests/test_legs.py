@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from groundstation.fleet.legs import PolylinePath
+from groundstation.fleet.flight.legs import PolylinePath
 
 
 def test_polyline_path_limits_and_ends() -> None:

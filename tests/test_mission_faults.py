@@ -7,7 +7,7 @@ from test_faults_support import Gcs
 from test_security_support import mission_text, write_mission
 
 from groundstation.errors import MissionError
-from groundstation.fleet.emulator_process import emulator_config
+from groundstation.fleet.link.emulator_process import emulator_config
 from groundstation.mission.docs import render
 from groundstation.mission.schema import VehicleFaultSettings
 from sitl_emulator import EmulatedFleet

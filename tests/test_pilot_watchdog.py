@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 from groundstation.errors import FleetError
-from groundstation.fleet.legs import Leg, PolylinePath
-from groundstation.fleet.pilot import Pilot
-from groundstation.fleet.vehicle_state import Odometry, VehicleStatus
+from groundstation.fleet.flight.legs import Leg, PolylinePath
+from groundstation.fleet.flight.pilot import Pilot
+from groundstation.fleet.link.vehicle_state import Odometry, VehicleStatus
 from groundstation.mission import load_mission
 from groundstation.recording.run_log import RunLog
 

@@ -9,7 +9,7 @@ import pytest
 import trimesh
 
 from groundstation.errors import FleetError
-from groundstation.fleet.schedule import (
+from groundstation.fleet.scheduling.forecast import (
     ChunkWork,
     FleetUav,
     ScheduleSettings,
@@ -17,7 +17,7 @@ from groundstation.fleet.schedule import (
     check_dependencies,
     simulate,
 )
-from groundstation.fleet.schedule_output import forecast_schedule, schedule_text
+from groundstation.fleet.scheduling.forecast_output import forecast_schedule, schedule_text
 from groundstation.mission import load_mission
 from groundstation.slicing import slice_chunk
 

@@ -13,7 +13,7 @@ from mavsdk.component_type import ComponentType
 from pymavlink.dialects.v20 import common as mavlink
 
 from groundstation.errors import FleetError
-from groundstation.fleet.signing import FrameSigner, connect_signed, parse_key, split_frames
+from groundstation.fleet.link.signing import FrameSigner, connect_signed, parse_key, split_frames
 from sitl_emulator import EmulatedFleet, FleetConfig
 from sitl_emulator.ports import free_udp_port_block
 

@@ -19,9 +19,9 @@ from test_security_support import (
 )
 
 from groundstation.errors import FleetError, MissionError
-from groundstation.fleet.emulator_process import EmulatorProcess, emulator_config
-from groundstation.fleet.live_run import write_live
-from groundstation.fleet.vehicle_link import VehicleLink
+from groundstation.fleet.link.emulator_process import EmulatorProcess, emulator_config
+from groundstation.fleet.link.estop_marker import write_live
+from groundstation.fleet.link.vehicle_link import VehicleLink
 from groundstation.mission.schema import SIGNING_KEY_ENV
 from sitl_emulator import EmulatedFleet
 from sitl_emulator.config import config_from_dict

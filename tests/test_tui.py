@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 from test_replay_support import write_fixture_log
 
-from groundstation.fleet.run_state import ChunkView, RunState, UavView
 from groundstation.recording.replay import open_replay
+from groundstation.run_state import ChunkView, RunState, UavView
 from groundstation.tui.app import ConsoleApp
 from groundstation.tui.feeds import LiveFeed, ReplayFeed
 from groundstation.tui.screens import ConfirmStopScreen, SeekScreen, parse_time

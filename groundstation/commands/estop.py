@@ -15,8 +15,8 @@ import sys
 from pathlib import Path
 
 from ..errors import UserError
-from ..fleet.live_run import LiveRun, find_live, read_live, stale_error
-from ..fleet.mavlink_estop import stop_vehicles
+from ..fleet.link.estop_marker import LiveRun, find_live, read_live, stale_error
+from ..fleet.link.mavlink_estop import stop_vehicles
 from ..mission import load_mission
 from ..mission.schema import SecuritySettings
 

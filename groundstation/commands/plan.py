@@ -8,7 +8,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from ..fleet.schedule_output import forecast_schedule, schedule_text
+from ..fleet.scheduling.forecast_output import forecast_schedule, schedule_text
 from ..mission import load_mission
 from ..planning import SearchProgress, plan_mission, write_plan_outputs
 

@@ -3,7 +3,7 @@
 The console's replay mode and ``groundstation report`` both read a log through this model, so a
 seek shows exactly what the live console showed at that moment: UAV rows, chunk statuses (from
 ``/chunks/lifecycle``), events, and the deposition markers laid down up to t. The state at t is a
-:class:`~groundstation.fleet.run_state.RunState`, the same object a live run exposes, so a front
+:class:`~groundstation.run_state.RunState`, the same object a live run exposes, so a front
 end cannot tell a replay from a live run.
 
 Times are vehicle seconds (the log's time minus the run's epoch, recovered from the JSON messages
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LogError
-from ..fleet.run_state import ChunkView, RunState, UavView
+from ..run_state import ChunkView, RunState, UavView
 from .reader import LogContents, read_log
 
 LINK_TIMEOUT = 1.0  # s without odometry: the console shows the link as lost

@@ -11,7 +11,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from rich.text import Text
 
-from ..fleet.run_state import ChunkView
+from ..run_state import ChunkView
 from .canvas import BrailleCanvas, View, triangles_mask
 
 STATUS_COLOURS = {"pending": "grey50", "printing": "yellow", "interrupted": "dark_orange",

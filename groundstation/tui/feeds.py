@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UserError
-from ..fleet.run_state import ChunkView, RunState
 from ..recording.replay import ReplayModel, preflight_from_events
+from ..run_state import ChunkView, RunState
 from .library_log import LibraryLog
 
 HISTORY_SECONDS = 30.0

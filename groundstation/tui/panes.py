@@ -15,7 +15,7 @@ from textual.containers import Horizontal, Vertical
 from textual.widgets import DataTable, RichLog, Static, Tree
 from textual.widgets.tree import TreeNode
 
-from ..fleet.run_state import RunState, UavView
+from ..run_state import RunState, UavView
 from .drawing import (
     MEASURED_COLOUR,
     ON_TRACK_COLOUR,

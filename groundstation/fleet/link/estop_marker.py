@@ -18,8 +18,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import FleetError
-from ..mission import Mission
+from ...errors import FleetError
+from ...mission import Mission
 
 LIVE_FILE = "live.json"
 FORMAT = "aerial-print live run 1"

@@ -40,7 +40,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import FleetError
+from ...errors import FleetError
+from ..flight.legs import PolylinePath
 from .allocation import Allocator, Assignment, Job, Sortie, UavRecord, UavState
 from .deconfliction import (
     LiveUav,
@@ -49,7 +50,6 @@ from .deconfliction import (
     min_separation,
     tracks_clearance,
 )
-from .legs import PolylinePath
 from .sortie_space import ChunkPaths, SortieSpace, TransitModel
 
 BACK_OFF_AFTER = 5.0  # s held on a transit leg before it gives way to everyone

@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..flight.legs import PolylinePath
 from .deconfliction import UavShape
-from .legs import PolylinePath
 
 ALTITUDE_MARGIN = 0.1  # m added to each altitude step over the bare separation (sampling slack)
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .frames import quat_to_matrix
+from ..link.frames import quat_to_matrix
 
 
 def rotation_matrix(q_wxyz: np.ndarray) -> np.ndarray:

@@ -19,9 +19,9 @@ import sys
 import time
 from pathlib import Path
 
-from ..errors import FleetError
-from ..mission import Mission
-from ..mission.schema import SIGNING_KEY_ENV, VehicleFaultSettings
+from ...errors import FleetError
+from ...mission import Mission
+from ...mission.schema import SIGNING_KEY_ENV, VehicleFaultSettings
 
 
 def _block_free(base: int, count: int) -> bool:

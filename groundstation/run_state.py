@@ -1,7 +1,9 @@
 """A live, read-only picture of a run for front ends (progress bars, the Textual console).
 
 The runner updates it; front ends poll it at their own redraw rate. It holds plain values only,
-so a front end never reaches into links, pilots or the allocator.
+so a front end never reaches into links, pilots or the allocator. It sits at the top of the
+package, outside ``fleet`` and ``recording``, because both build it (the runner live, the replay
+from a log) and neither may import the other's side of it.
 """
 
 from __future__ import annotations

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import all as dialect
 
-from ..errors import FleetError
+from ...errors import FleetError
 
 STX_V2, STX_V1 = 0xFD, 0xFE
 HEADER_V2 = 10

@@ -21,16 +21,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..control.disturbance import DisturbanceObserver
-from ..control.model import ModelParameters
-from ..errors import FleetError
-from ..mission import Mission
-from . import frames
+from ...control.disturbance import DisturbanceObserver
+from ...control.model import ModelParameters
+from ...errors import FleetError
+from ...mission import Mission
+from ..link import frames
+from ..link.vehicle_link import VehicleLink
+from ..link.vehicle_state import Odometry
 from .deposition import MarkerEmitter
 from .legs import Leg, PolylinePath
 from .tracking import AxisErrors
-from .vehicle_link import VehicleLink
-from .vehicle_state import Odometry
 
 log = logging.getLogger(__name__)
 

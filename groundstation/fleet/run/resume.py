@@ -18,10 +18,10 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import MissionError
-from ..mission import Mission
-from ..planning import plan_settings_hash, read_plan
-from ..recording import read_log
+from ...errors import MissionError
+from ...mission import Mission
+from ...planning import plan_settings_hash, read_plan
+from ...recording import read_log
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from .live_run import LiveVehicle
+from .estop_marker import LiveVehicle
 from .signing import parse_udpin, signing_timestamp
 from .vehicle_link import EXTRUDER_ACTUATOR_INDEX
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
-from ..errors import FleetError
-from .schedule import (
+from ...errors import FleetError
+from .forecast import (
     Schedule,
     chunks_from_slices,
     fleet_from_mission,
@@ -79,7 +79,7 @@ def plot_gantt(schedule: Schedule, path: Path) -> Path:
 
 def forecast_schedule(plan: object, mission: object, out_dir: Path | str) -> Schedule:
     """Slice the plan, simulate the print, write ``schedule.csv`` and ``schedule.png``."""
-    from ..slicing import slice_plan
+    from ...slicing import slice_plan
 
     out = Path(out_dir)
     slices = slice_plan(plan, mission)

@@ -23,10 +23,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FleetError
-from ..mission import Mission
-from .allocation import Allocator, Assignment, Job, UavRecord, UavState
-from .deconfliction import (
+from ...errors import FleetError
+from ...mission import Mission
+from ...run_state import ChunkView, RunState, UavView
+from ..flight.deposition import MarkerStore
+from ..flight.legs import Leg, PolylinePath
+from ..flight.pilot import Pilot
+from ..link.vehicle_link import VehicleLink
+from ..scheduling.allocation import Allocator, Assignment, Job, UavRecord, UavState
+from ..scheduling.deconfliction import (
     LiveUav,
     UavShape,
     WorkingVolume,
@@ -34,12 +39,7 @@ from .deconfliction import (
     make_conflict_predicate,
     uav_distance,
 )
-from .deposition import MarkerStore
-from .legs import Leg, PolylinePath
-from .pilot import Pilot
 from .resume import ResumePoint
-from .run_state import ChunkView, RunState, UavView
-from .vehicle_link import VehicleLink
 
 log = logging.getLogger(__name__)
 
@@ -914,7 +914,7 @@ class MissionRunner:
 
     def summary(self) -> dict:
         """The run's metrics (summary.json)."""
-        from .tracking import AxisErrors
+        from ..flight.tracking import AxisErrors
 
         body, tip = AxisErrors(), AxisErrors()
         solve: list[float] = []

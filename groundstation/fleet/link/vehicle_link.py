@@ -27,8 +27,8 @@ from mavsdk.asyncio.plugins.offboard import OffboardAsync
 from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.plugins.offboard import Attitude
 
-from ..errors import FleetError
-from ..mission import Mission
+from ...errors import FleetError
+from ...mission import Mission
 from . import frames
 from .signing import SigningBridge, connect_signed
 from .vehicle_state import Odometry, VehicleStatus
@@ -45,8 +45,8 @@ class VehicleLink:
     """A connection to one vehicle; create, ``await connect()``, use, ``await close()``.
 
     With ``signing_key`` (32 bytes) the link speaks signed MAVLink 2 through a
-    :class:`~groundstation.fleet.signing.SigningBridge`: unsigned or wrongly signed telemetry is
-    dropped before MAVSDK sees it, and every command and setpoint is signed.
+    :class:`~groundstation.fleet.link.signing.SigningBridge`: unsigned or wrongly signed
+    telemetry is dropped before MAVSDK sees it, and every command and setpoint is signed.
     """
 
     def __init__(self, name: str, address: str, signing_key: bytes | None = None) -> None:
