@@ -1,12 +1,14 @@
 # Every target sets itself up on a fresh machine: a virtualenv in .venv with the project and its
-# test extra, plus the optional system slicer (CuraEngine) when we can install it.
+# test extra, plus the optional system slicer (CuraEngine) when we can install it, and OpEn's
+# Rust NMPC solver for the bundled missions (cargo, release mode; built once per problem into
+# the git-ignored .cache/open, a no-op afterwards; without cargo one line says so).
 VENV ?= .venv
 PY := $(VENV)/bin/python
 BIN := $(VENV)/bin
 
-.PHONY: setup demo paper plan test lint bench clean
+.PHONY: setup open-solver demo paper plan test lint bench clean
 
-setup: $(VENV)/.installed
+setup: $(VENV)/.installed open-solver
 
 $(VENV)/.installed: pyproject.toml scripts/install-system-deps.sh
 	bash scripts/install-system-deps.sh
@@ -14,6 +16,9 @@ $(VENV)/.installed: pyproject.toml scripts/install-system-deps.sh
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[test]'
 	touch $@
+
+open-solver: $(VENV)/.installed
+	$(PY) -m groundstation.control.open_build missions/*.toml
 
 demo: setup
 	$(BIN)/groundstation run missions/quick_demo.toml

@@ -37,7 +37,7 @@ def make_solver(settings: NmpcSettings, problem: NmpcProblem) -> NmpcSolver:
         from .embedded import EmbeddedPanocSolver
 
         return EmbeddedPanocSolver(settings, problem)
-    if settings.backend == "open-rust":
+    if settings.backend == "open":
         from .open_rust import OpenRustSolver
 
         return OpenRustSolver(settings, problem)

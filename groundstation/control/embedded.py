@@ -1,11 +1,7 @@
 """The embedded backend: OpEn's ALM + PANOC compiled with numba (see ``panoc.py``).
 
-Why a feasibility clip after the solve: the ALM meets the rate limits only to its tolerance, and
-not at all when it is stopped by the time budget. The returned sequence is clipped forward in
-time onto the box and rate windows (``kernels.make_feasible``), so the inputs handed out always
-satisfy every bound and rate limit exactly; when the solver did not converge we also compare
-with the (clipped) warm start and keep whichever has the lower true cost: the best feasible
-iterate.
+The answer goes through ``feasible.finish`` (the clip onto the box and rate windows, and the
+best feasible iterate when the solver stopped early), as the OpEn backend's does.
 """
 
 from __future__ import annotations
@@ -16,7 +12,8 @@ import numpy as np
 
 from ..mission.schema import NmpcSettings
 from . import panoc
-from .kernels import make_feasible, objective
+from .feasible import finish, initial_guess
+from .kernels import objective
 from .problem import NmpcProblem
 from .solution import ExitStatus, NmpcSolution, SolverStats
 
@@ -84,16 +81,13 @@ class EmbeddedPanocSolver:
         u_prev = np.ascontiguousarray(u_prev, dtype=float)
         x_ref = np.ascontiguousarray(x_ref, dtype=float).reshape(n, 8)
         u_ref = np.ascontiguousarray(u_ref, dtype=float)
-        if u_init is None:
-            u_init = np.tile(u_ref, n)
-        guess = np.clip(np.asarray(u_init, dtype=float).reshape(n, 3), p.u_min, p.u_max)
-        guess = np.ascontiguousarray(guess.reshape(-1))
+        guess = initial_guess(p, u_init, u_ref)
         u = guess.copy()
         y = (np.zeros(p.n_rate_constraints) if y_init is None
              else np.array(y_init, dtype=float).reshape(-1))
         c0 = self.settings.initial_penalty if penalty_init is None else float(penalty_init)
 
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.thread_time()
         c = panoc.alm_solve(u, y, c0, x0, u_prev, x_ref, u_ref, self._model, self._weights,
                             p.rate_max, p.u_min, p.u_max, self._options,
                             self.settings.time_budget, self._stats)
@@ -102,15 +96,9 @@ class EmbeddedPanocSolver:
         if status == ExitStatus.NOT_FINITE or not np.all(np.isfinite(u)):
             u = guess.copy()
             y = np.zeros(p.n_rate_constraints)
-        make_feasible(u, u_prev, p.u_min, p.u_max, p.rate_max)
-        cost = self.true_cost(u, x0, u_prev, x_ref, u_ref)
-        if status != ExitStatus.CONVERGED:
-            make_feasible(guess, u_prev, p.u_min, p.u_max, p.rate_max)
-            guess_cost = self.true_cost(guess, x0, u_prev, x_ref, u_ref)
-            if guess_cost < cost or not np.isfinite(cost):
-                u, cost = guess, guess_cost
-        objective(u, x0, u_prev, x_ref, u_ref, self._model, self._weights, self._xs)
-        elapsed = time.perf_counter() - start
+        u, cost = finish(p, self._model, u, guess, status == ExitStatus.CONVERGED, x0, u_prev,
+                         x_ref, u_ref, self._xs)
+        elapsed, cpu = time.perf_counter() - start, time.thread_time() - cpu_start
         stats = SolverStats(
             exit_status=status,
             iterations=int(st[panoc.ST_INNER]),
@@ -121,6 +109,8 @@ class EmbeddedPanocSolver:
             penalty=float(c),
             solve_time=elapsed,
             cost=cost,
+            cpu_time=cpu,
+            time_budget=self.settings.time_budget,
         )
         return NmpcSolution(inputs=u.reshape(n, 3).copy(), states=self._xs.copy(),
                             multipliers=y, stats=stats)

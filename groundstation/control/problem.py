@@ -3,7 +3,9 @@
 One description serves three solvers: the embedded PANOC reads :class:`NmpcProblem`'s arrays,
 OpEn builds :func:`opengen_problem`, and the IPOPT reference uses the same CasADi cost and the
 rate limits as hard constraints. The opengen parameter vector is
-``p = [x0 (8), u_prev (3), x_ref (8 N, step after step), u_ref (3)]``.
+``p = [x0 (8), u_prev (3), x_ref (8 N, step after step), u_ref (3), d (3)]``, with ``d`` the
+estimated additive acceleration disturbance (ENU, m/s^2; zero in the paper's model), so a
+solver built once serves offset-free tracking too.
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ import numpy as np
 from ..mission.schema import NmpcSettings
 from .errors import ControlError
 from .model import INPUT_SIZE, STATE_SIZE, ModelParameters
+
+DISTURBANCE_SIZE = 3
 
 
 @dataclass(frozen=True)
@@ -65,7 +69,7 @@ class NmpcProblem:
 
     @property
     def n_parameters(self) -> int:
-        return STATE_SIZE + INPUT_SIZE + STATE_SIZE * self.horizon + INPUT_SIZE
+        return STATE_SIZE + INPUT_SIZE + STATE_SIZE * self.horizon + INPUT_SIZE + DISTURBANCE_SIZE
 
     @property
     def weights(self) -> np.ndarray:
@@ -77,9 +81,12 @@ class NmpcProblem:
         return self.model.hover_input
 
     def pack_parameters(self, x0: np.ndarray, u_prev: np.ndarray, x_ref: np.ndarray,
-                        u_ref: np.ndarray) -> np.ndarray:
-        """The opengen parameter vector p for one solve."""
-        return np.concatenate([x0, u_prev, np.asarray(x_ref, dtype=float).reshape(-1), u_ref])
+                        u_ref: np.ndarray, disturbance: np.ndarray | None = None) -> np.ndarray:
+        """The opengen parameter vector p for one solve (no disturbance: zero)."""
+        d = np.zeros(DISTURBANCE_SIZE) if disturbance is None else disturbance
+        return np.concatenate([np.asarray(x0, dtype=float), np.asarray(u_prev, dtype=float),
+                               np.asarray(x_ref, dtype=float).reshape(-1),
+                               np.asarray(u_ref, dtype=float), np.asarray(d, dtype=float)])
 
 
 def casadi_cost(problem: NmpcProblem, u: Any, p: Any) -> Any:
@@ -90,15 +97,16 @@ def casadi_cost(problem: NmpcProblem, u: Any, p: Any) -> Any:
     u_prev = p[STATE_SIZE:STATE_SIZE + INPUT_SIZE]
     ref0 = STATE_SIZE + INPUT_SIZE
     u_ref = p[ref0 + STATE_SIZE * n:ref0 + STATE_SIZE * n + INPUT_SIZE]
+    d = p[ref0 + STATE_SIZE * n + INPUT_SIZE:ref0 + STATE_SIZE * n + INPUT_SIZE + DISTURBANCE_SIZE]
     cost = 0
     for k in range(n):
         uk = u[INPUT_SIZE * k:INPUT_SIZE * (k + 1)]
         roll, pitch = x[6], x[7]
         thrust = uk[0]
         accel = cs.vertcat(
-            thrust * cs.sin(pitch) * cs.cos(roll) - m.drag[0] * x[3],
-            -thrust * cs.sin(roll) - m.drag[1] * x[4],
-            thrust * cs.cos(pitch) * cs.cos(roll) - m.gravity - m.drag[2] * x[5],
+            thrust * cs.sin(pitch) * cs.cos(roll) - m.drag[0] * x[3] + d[0],
+            -thrust * cs.sin(roll) - m.drag[1] * x[4] + d[1],
+            thrust * cs.cos(pitch) * cs.cos(roll) - m.gravity - m.drag[2] * x[5] + d[2],
         )
         xdot = cs.vertcat(
             x[3:6],

@@ -23,7 +23,12 @@ class ExitStatus:
 class SolverStats:
     """How a solve went. Residuals: ``fpr`` = ||u - u_bar|| of the last inner problem,
     ``delta_y`` = ||y+ - y|| of the last multiplier update, ``rate_violation`` = largest rate-limit
-    excess of the solver's own iterate (rad) before the feasibility clip."""
+    excess of the solver's own iterate (rad) before the feasibility clip.
+
+    Times: ``solve_time`` is wall time, ``cpu_time`` the solving thread's CPU time
+    (``time.thread_time``) over the same span, ``time_budget`` the wall budget it had (s). Their
+    difference tells a solve that lost the core (``preempted``: over budget in wall time, within
+    it in CPU time) from one that needed the work (``slow``: over budget in CPU time too)."""
 
     exit_status: str
     iterations: int
@@ -34,10 +39,22 @@ class SolverStats:
     penalty: float
     solve_time: float
     cost: float
+    cpu_time: float = float("nan")
+    time_budget: float = float("nan")
 
     @property
     def converged(self) -> bool:
         return self.exit_status == ExitStatus.CONVERGED
+
+    @property
+    def preempted(self) -> bool:
+        """Over the budget in wall time only: the thread waited for the CPU."""
+        return self.solve_time > self.time_budget and not self.cpu_time > self.time_budget
+
+    @property
+    def slow(self) -> bool:
+        """Over the budget in CPU time: the solve itself took too much work."""
+        return self.cpu_time > self.time_budget
 
 
 @dataclass(frozen=True)

@@ -162,8 +162,9 @@ class NmpcSettings:
     k_roll: float = setting(1.0, gt=0, doc="roll gain")
     k_pitch: float = setting(1.0, gt=0, doc="pitch gain")
     gravity: float = setting(9.81, gt=0, doc="g (m/s^2)")
-    backend: Literal["embedded", "open-rust"] = setting("embedded",
-                                                        doc="PANOC implementation")
+    backend: Literal["embedded", "open"] = setting(
+        "embedded", doc="NMPC solver: embedded (numba PANOC) or open (OpEn's Rust, built by "
+                        "make setup; see docs/nmpc.md)")
     max_iterations: int = setting(500, ge=1, doc="inner PANOC iterations per solve")
     tolerance: float = setting(1e-5, gt=0, doc="PANOC fixed-point residual tolerance")
     time_budget: float = setting(0.02, gt=0, doc="wall-time budget per solve (s)")
@@ -183,8 +184,8 @@ class NmpcSettings:
         0.1, gt=0, lt=1, doc="keep the penalty when ||y+ - y|| shrank below this fraction")
     max_penalty: float = setting(1e8, ge=1, doc="cap of the ALM penalty")
     lbfgs_memory: int = setting(10, ge=1, le=100, doc="L-BFGS memory of PANOC")
-    open_rust_dir: str = setting("", doc="folder of the built OpEn Rust solver (backend "
-                                         "open-rust); empty: build/nmpc_open next to the cwd")
+    open_rust_dir: str = setting("", doc="cache folder of OpEn's built solvers (backend open); "
+                                         "empty: .cache/open of the checkout")
 
     def _check(self, path: str) -> list[str]:
         return [
