@@ -15,14 +15,20 @@ from collections import defaultdict
 
 import numpy as np
 import shapely
-from scipy.spatial import Voronoi, cKDTree
+from scipy.spatial import QhullError, Voronoi, cKDTree
 from shapely.geometry import LineString, Polygon
+from shapely.geometry.base import BaseGeometry
+
+from .polygons import polygons_of
 
 
 def _outline_points(poly: Polygon, spacing: float) -> np.ndarray:
+    """Outline samples at most ``spacing`` apart, every ring of the polygon (no closing point)."""
     dense = shapely.segmentize(poly, spacing)
-    rings = [dense.exterior, *dense.interiors]
-    return np.concatenate([np.asarray(r.coords)[:-1, :2] for r in rings])
+    rings = [np.asarray(r.coords)[:-1, :2] for p in polygons_of(dense)
+             for r in (p.exterior, *p.interiors)]
+    rings = [r for r in rings if len(r)]
+    return np.concatenate(rings) if rings else np.zeros((0, 2))
 
 
 def _walk(adj: dict[int, set[int]], start: int, nxt: int) -> list[int]:
@@ -140,18 +146,31 @@ def _extend_to_outline(coords: np.ndarray, poly: Polygon, bead_width: float) -> 
     return _extend_end(coords[::-1], boundary, 0.5 * bead_width)[::-1]
 
 
-def centrelines(poly: Polygon, bead_width: float, min_width_fraction: float = 0.5
+def centrelines(region: BaseGeometry, bead_width: float, min_width_fraction: float = 0.5
                 ) -> list[tuple[np.ndarray, bool]]:
-    """Centre lines of a thin polygon as ``(points (k, 2), closed)`` pairs.
+    """Centre lines of a thin region as ``(points (k, 2), closed)`` pairs.
 
-    Parts narrower than ``min_width_fraction * bead_width`` are not printed (slivers where an
-    inclined face meets a layer).
+    Any shapely geometry is accepted (a Polygon, MultiPolygon, GeometryCollection or an empty
+    one): each of its polygons is treated on its own. Parts narrower than
+    ``min_width_fraction * bead_width`` are not printed (slivers where an inclined face meets a
+    layer).
     """
+    return [line for poly in polygons_of(region)
+            for line in _polygon_centrelines(poly, bead_width, min_width_fraction)]
+
+
+def _polygon_centrelines(poly: Polygon, bead_width: float, min_width_fraction: float
+                         ) -> list[tuple[np.ndarray, bool]]:
     spacing = bead_width / 5.0
     pts = _outline_points(poly, spacing)
-    if len(pts) < 4:
+    _, first = np.unique(pts, axis=0, return_index=True)
+    pts = pts[np.sort(first)]  # Qhull refuses repeated points (rings touching at a vertex)
+    if len(pts) < 4 or np.linalg.matrix_rank(pts - pts.mean(axis=0)) < 2:
         return []
-    vor = Voronoi(pts)
+    try:
+        vor = Voronoi(pts)
+    except QhullError:  # degenerate input (all points nearly collinear): nothing to print
+        return []
     verts = vor.vertices
     inside = shapely.contains_xy(poly, verts[:, 0], verts[:, 1])
     radius = cKDTree(pts).query(verts)[0]

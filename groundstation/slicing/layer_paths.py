@@ -18,6 +18,7 @@ from shapely.geometry import LineString, MultiLineString, MultiPolygon, Polygon
 from shapely.geometry.base import BaseGeometry
 
 from .centreline import centrelines
+from .polygons import as_multipolygon, lines_of, polygons_of
 
 _MITRE = {"join_style": "mitre", "mitre_limit": 4.0}
 THICK_MARGIN = 0.1     # a region must be this fraction wider than a bead to get inset perimeters
@@ -49,14 +50,6 @@ class LayerPathSettings:
     infill_overlap: float = 0.15
 
 
-def _polygons(geom: BaseGeometry) -> list[Polygon]:
-    if geom.is_empty:
-        return []
-    if isinstance(geom, Polygon):
-        return [geom]
-    return [g for g in getattr(geom, "geoms", []) if isinstance(g, Polygon) and not g.is_empty]
-
-
 def _rings(poly: Polygon) -> list[np.ndarray]:
     out = []
     for ring in [poly.exterior, *poly.interiors]:
@@ -77,7 +70,7 @@ def perimeter_loops(region: MultiPolygon | Polygon, s: LayerPathSettings) -> lis
             break
         inset = inset.buffer(margin, **_MITRE)
         feature = "WALL-OUTER" if i == 0 else "WALL-INNER"
-        for poly in _polygons(inset):
+        for poly in polygons_of(inset):
             loops.extend(BeadPath(xy, True, feature) for xy in _rings(poly))
     return loops
 
@@ -89,7 +82,7 @@ def thin_wall_paths(region: MultiPolygon | Polygon, s: LayerPathSettings) -> lis
     opened = region.buffer(-half, **_MITRE).buffer(half, **_MITRE)
     thin = region.difference(opened) if not opened.is_empty else region
     paths: list[BeadPath] = []
-    for poly in _polygons(thin):
+    for poly in polygons_of(thin):
         if poly.area < 0.5 * w * w:
             continue
         for xy, closed in centrelines(poly, w):
@@ -122,8 +115,7 @@ def infill_paths(region: MultiPolygon | Polygon, s: LayerPathSettings, layer: in
     if not lines:
         return []
     clipped = MultiLineString(lines).intersection(inner)
-    segments = [np.asarray(g.coords)[:, :2] for g in getattr(clipped, "geoms", [clipped])
-                if isinstance(g, LineString) and g.length >= 0.5 * w]
+    segments = [np.asarray(g.coords)[:, :2] for g in lines_of(clipped) if g.length >= 0.5 * w]
     segments.sort(key=lambda xy: (round(float(xy[0] @ n) / spacing), float(xy[0] @ d)))
     paths = []
     for k, xy in enumerate(segments):
@@ -133,9 +125,13 @@ def infill_paths(region: MultiPolygon | Polygon, s: LayerPathSettings, layer: in
     return paths
 
 
-def layer_bead_paths(region: MultiPolygon | Polygon, s: LayerPathSettings, layer: int
+def layer_bead_paths(region: BaseGeometry, s: LayerPathSettings, layer: int
                      ) -> list[BeadPath]:
-    """Every bead of a layer: walls (perimeters and thin-wall centre lines), then infill."""
+    """Every bead of a layer: walls (perimeters and thin-wall centre lines), then infill.
+
+    ``region`` may be any shapely geometry; only its valid polygons are printed.
+    """
+    region = as_multipolygon(region)
     if region.is_empty:
         return []
     return [*perimeter_loops(region, s), *thin_wall_paths(region, s),

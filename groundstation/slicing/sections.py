@@ -10,11 +10,11 @@ from pathlib import Path
 
 import manifold3d
 import numpy as np
-import shapely
 import trimesh
 from shapely.geometry import MultiPolygon, Polygon
 
 from ..errors import SlicingError
+from .polygons import as_multipolygon, polygons_of
 
 
 def load_chunk_mesh(path: Path | str) -> trimesh.Trimesh:
@@ -57,11 +57,7 @@ def section_at(solid: manifold3d.Manifold, z: float) -> MultiPolygon:
         areas = [_ring_area(r) for r in rings]
         outer = int(np.argmax(areas))
         holes = [r for i, r in enumerate(rings) if i != outer and areas[i] < 0]
-        poly = Polygon(rings[outer], holes)
-        if not poly.is_valid:
-            poly = shapely.make_valid(poly)
-        if isinstance(poly, Polygon):
-            polygons.append(poly)
-        else:
-            polygons.extend(g for g in getattr(poly, "geoms", []) if isinstance(g, Polygon))
-    return MultiPolygon([p for p in polygons if p.area > 0])
+        polygons.extend(polygons_of(Polygon(rings[outer], holes)))
+    # Components of one section never overlap, but repaired ones may touch: as_multipolygon
+    # merges them so the buffers that follow get a valid MultiPolygon.
+    return as_multipolygon(MultiPolygon(polygons))
