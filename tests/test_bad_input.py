@@ -54,6 +54,11 @@ def _meshes(d: Path) -> dict[str, Path]:
     faces = np.asarray(m.faces).copy()
     faces[0] = faces[0][::-1]
     save("mixed_winding", trimesh.Trimesh(vertices=m.vertices, faces=faces, process=False))
+    for name, value in (("nan_vertex", np.nan), ("inf_vertex", np.inf)):
+        m = _box()
+        vertices = np.asarray(m.vertices).copy()
+        vertices[3, 1] = value
+        save(name, trimesh.Trimesh(vertices=vertices, faces=m.faces, process=False))
     out["empty"] = d / "empty.stl"
     out["empty"].write_bytes(b"")
     out["garbage"] = d / "garbage.stl"
@@ -118,6 +123,8 @@ MESH_CASES = {
     "below_floor": (MESH, r"below the floor"),
     "mixed_winding": (MESH, r"winding|not watertight"),
     "empty": (MESH, r"holds no triangles|cannot read"),
+    "nan_vertex": (MESH, r"\d+ vertices have NaN or infinite coordinates \(\d+ of them used"),
+    "inf_vertex": (MESH, r"vertices have NaN or infinite coordinates.*re-export or repair"),
     "garbage": (MESH, r"cannot read the mesh \(neither a binary nor a text mesh"),
     "wrong_format": (MESH, r"unsupported mesh format '\.step'"),
     "missing": (MESH, r"mesh file not found"),

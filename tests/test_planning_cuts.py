@@ -4,6 +4,7 @@ kernel checked against exact manifold3d cuts."""
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 
 import manifold3d as m3d
@@ -11,12 +12,14 @@ import numpy as np
 import pytest
 
 from groundstation.planning.beam_search import BeamSearch, BeamSettings
-from groundstation.planning.chunk import ScoreWeights, make_chunk
+from groundstation.planning.chunk import ScoreWeights, cut_pieces, make_chunk
 from groundstation.planning.heuristic import Weights, tree_score, volume_dispersion
 from groundstation.planning.mesh_io import load_mesh, to_manifold
 from groundstation.planning.sampling import CandidatePlanes, plane_families, sample_normals
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
+sys.path.insert(0, str(MISSIONS / "meshes"))
+from generate import dome_shell, ring, tank  # noqa: E402
 
 TOL = 1e-9
 W = Weights(g_disp=200.0, g_part=10.0, g_faces=20.0, max_load=10.0)
@@ -179,3 +182,60 @@ def test_planes_that_miss_a_chunk_are_skipped(paper_solid) -> None:
     planes = explicit_planes([((0, 0, 1), 0.25), ((0, 0, 1), 0.75), ((0, 0, 1), -0.1)])
     stats = make_chunk(solid, planes, (), (), 1e-9).stats(planes, ScoreWeights(10, 20, 1e-9))
     assert stats["touched"].tolist() == [True, False, False]
+
+
+SHELLS = {
+    "dome": lambda: dome_shell(1.0, 0.1, 24),
+    "tank": lambda: tank(1.5, 1.0, 0.1, 24),
+    "ring": lambda: ring(1.0, 0.1, 0.5, 6),
+}
+
+
+@pytest.mark.parametrize("name", sorted(SHELLS))
+def test_kernel_matches_exact_cuts_on_shells(name) -> None:
+    """Pieces whose inner and outer surfaces join only through the new cap (the top of a dome,
+    a tank's wall cut above its floor) are one piece with its true volume: every candidate of
+    the root and of a first cut's pieces scores, and is accepted, as the real cut says."""
+    mesh = SHELLS[name]()
+    solid = to_manifold(mesh)
+    planes = plane_families(mesh.vertices, sample_normals(12, math.radians(45), 2), 0.1)
+    weights = ScoreWeights(10.0, 20.0, 1e-9)
+    min_volume = 0.002
+    root = make_chunk(solid, planes, (), (), 1e-9)
+    touched = np.flatnonzero(root.stats(planes, weights)["touched"])
+    chunks = [root] + [c for _, c in cut_pieces(root, planes, int(touched[len(touched) // 2]),
+                                                1e-9)]
+    checked = holes = 0
+    rng = np.random.default_rng(1)
+    for chunk in chunks:
+        stats = chunk.stats(planes, weights)
+        touched = np.flatnonzero(stats["touched"])
+        for j in rng.choice(touched, size=min(60, touched.size), replace=False):
+            pieces = [c for _, c in cut_pieces(chunk, planes, int(j), 1e-9)]
+            volumes = np.array([p.volume for p in pieces])
+            holes += any(joined_only_by_cap(p, int(j)) for p in pieces)
+            assert stats["n_pieces"][j] == len(pieces), (name, j)
+            assert stats["sum_v"][j] == pytest.approx(volumes.sum(), abs=1e-9)
+            assert stats["sum_v2"][j] == pytest.approx(np.sum(volumes**2), abs=1e-9)
+            assert stats["min_v"][j] == pytest.approx(volumes.min(), abs=1e-9)
+            assert (stats["min_v"][j] >= min_volume) == (volumes.min() >= min_volume)
+            assert stats["sum_g"][j] == pytest.approx(sum(p.score(weights) for p in pieces))
+            checked += 1
+    assert checked > 50
+    if name != "ring":
+        assert holes > 0, "no candidate where surfaces join only through the cap was checked"
+
+
+def joined_only_by_cap(piece, j) -> bool:
+    """Whether the piece's surface, without its face on plane ``j``, falls apart."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    bit = piece.plane_ids.index(j)
+    off = ((piece.tri_masks >> np.uint64(bit)) & np.uint64(1)) == 0
+    _, faces = piece.edges()
+    keep = off[faces[:, 0]] & off[faces[:, 1]]
+    n = len(piece.triangles)
+    graph = coo_matrix((np.ones(int(keep.sum())), (faces[keep, 0], faces[keep, 1])), (n, n))
+    labels = connected_components(graph, directed=False)[1]
+    return len(np.unique(labels[off])) > 1

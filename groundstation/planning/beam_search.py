@@ -18,8 +18,9 @@ import manifold3d as m3d
 import numpy as np
 
 from ..errors import PlanningError
-from .chunk import Chunk, ScoreWeights, make_chunk
+from .chunk import Chunk, ScoreWeights, cut_pieces, make_chunk
 from .heuristic import Weights, is_terminal, tree_score, volume_dispersion
+from .mesh_io import solid_bodies
 from .sampling import CandidatePlanes
 
 
@@ -94,7 +95,7 @@ class BeamSearch:
         self._alive: list[Chunk] = []
         self.chunks_evaluated = 0
         self.candidates_evaluated = 0
-        bodies = [b for b in solid.decompose() if b.volume() > 0]
+        bodies = solid_bodies(solid)
         if not bodies:
             raise PlanningError("the mesh has no volume to decompose")
         root_chunks = tuple(make_chunk(b, planes, (), (), settings.tolerance) for b in bodies)
@@ -150,23 +151,10 @@ class BeamSearch:
     def _cut_chunk(self, chunk: Chunk, plane_id: int) -> tuple[Chunk, ...] | None:
         key = (id(chunk), plane_id)
         if key not in self._cuts:
-            n = self.planes.normal(plane_id)
-            t = float(self.planes.offsets[plane_id])
-            positive, negative = chunk.solid.split_by_plane(n.tolist(), t)
-            sides = tuple(chunk.side_of(p) for p in chunk.plane_ids)
-            pieces: list[Chunk] | None = []
-            for side, part in ((-1, negative), (1, positive)):
-                for body in part.decompose():
-                    volume = body.volume()
-                    if volume <= 0.0:
-                        continue
-                    if volume < self.settings.min_chunk_volume:
-                        pieces = None
-                        break
-                    pieces.append(make_chunk(body, self.planes, chunk.plane_ids + (plane_id,),
-                                             sides + (side,), self.settings.tolerance))
-                if pieces is None:
-                    break
+            pieces: list[Chunk] | None = [
+                c for _, c in cut_pieces(chunk, self.planes, plane_id, self.settings.tolerance)]
+            if any(c.volume < self.settings.min_chunk_volume for c in pieces):
+                pieces = None
             self._cuts[key] = tuple(pieces) if pieces is not None else None
             # The cache is keyed by id(); holding the chunk keeps its id from being reused.
             self._alive.append(chunk)

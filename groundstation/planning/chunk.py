@@ -13,7 +13,7 @@ import manifold3d as m3d
 import numpy as np
 
 from .cut_kernel import evaluate_chunk, new_stats
-from .mesh_io import manifold_arrays
+from .mesh_io import manifold_arrays, solid_bodies
 from .sampling import CandidatePlanes
 
 MAX_FACE_PLANES = 64  # cut faces are tracked in a 64-bit mask per triangle
@@ -92,7 +92,11 @@ class Chunk:
                            np.uint64(self.side_bits), planes.normals, planes.offsets,
                            planes.starts, weights.g_part, weights.g_faces, weights.eps,
                            stats["touched"], stats["n_pieces"], stats["sum_v"], stats["sum_v2"],
-                           stats["sum_g"], stats["max_v"], stats["min_v"])
+                           stats["sum_g"], stats["max_v"], stats["min_v"], stats["uncertain"])
+            for k in np.flatnonzero(stats["uncertain"]):
+                exact = exact_cut_stats(self, planes, int(k), weights)
+                for name, value in exact.items():
+                    stats[name][k] = value
             self._stats = stats
         return self._stats
 
@@ -101,6 +105,32 @@ class Chunk:
         if self._edges is None:
             self._edges = triangle_edges(self.triangles, self.vertices.shape[0])
         return self._edges
+
+
+def cut_pieces(chunk: Chunk, planes: CandidatePlanes, plane_id: int, tolerance: float
+               ) -> list[tuple[int, Chunk]]:
+    """The exact pieces of ``chunk`` cut by candidate ``plane_id`` with manifold3d, each with
+    its side (-1 below, +1 above), below first; pieces of no volume are dropped."""
+    n = planes.normal(plane_id)
+    positive, negative = chunk.solid.split_by_plane(n.tolist(), float(planes.offsets[plane_id]))
+    sides = tuple(chunk.side_of(p) for p in chunk.plane_ids)
+    out = []
+    for side, part in ((-1, negative), (1, positive)):
+        for body in solid_bodies(part):
+            out.append((side, make_chunk(body, planes, chunk.plane_ids + (plane_id,),
+                                         sides + (side,), tolerance)))
+    return out
+
+
+def exact_cut_stats(chunk: Chunk, planes: CandidatePlanes, plane_id: int,
+                    weights: ScoreWeights) -> dict[str, float | int | bool]:
+    """The kernel's figures for one candidate, from a real cut (the fallback of the kernel)."""
+    pieces = [c for _, c in cut_pieces(chunk, planes, plane_id, weights.eps)]
+    volumes = np.array([c.volume for c in pieces]) if pieces else np.zeros(1)
+    return {"n_pieces": len(pieces), "sum_v": float(volumes.sum()),
+            "sum_v2": float(np.sum(volumes**2)), "max_v": float(volumes.max()),
+            "min_v": float(volumes.min()), "sum_g": float(sum(c.score(weights) for c in pieces)),
+            "uncertain": False}
 
 
 def triangle_edges(triangles: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:

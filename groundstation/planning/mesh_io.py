@@ -59,7 +59,9 @@ def _read(path: Path) -> trimesh.Trimesh:
         raise MeshError(f"{path}: unsupported mesh format {path.suffix!r} "
                         f"(use one of {', '.join(SUPPORTED_SUFFIXES)})")
     try:
-        loaded = trimesh.load(path, force="mesh", process=True)
+        # unprocessed first: trimesh's processing silently drops NaN/inf vertices and their
+        # triangles, which would then be reported as holes instead of as what they are
+        loaded = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many unrelated types for corrupt files
         # an ImportError means trimesh fell back to guessing a text encoding it cannot load:
         # the bytes are neither a binary nor a text mesh, say so instead of naming a module
@@ -68,14 +70,26 @@ def _read(path: Path) -> trimesh.Trimesh:
         raise MeshError(f"{path}: cannot read the mesh ({reason})") from None
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise MeshError(f"{path}: the file holds no triangles")
+    _check_finite(loaded, str(path))
+    loaded.process()
     return loaded
+
+
+def _check_finite(mesh: trimesh.Trimesh, label: str) -> None:
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    bad = ~np.isfinite(vertices).all(axis=1)
+    if bad.any():
+        used = np.isin(np.flatnonzero(bad), np.asarray(mesh.faces).reshape(-1))
+        first = int(np.flatnonzero(bad)[0])
+        raise MeshError(
+            f"{label}: {int(bad.sum())} vertices have NaN or infinite coordinates "
+            f"({int(used.sum())} of them used by triangles; the first is vertex {first}); the "
+            "file is corrupt or was exported from a broken model: re-export or repair it")
 
 
 def check_mesh(mesh: trimesh.Trimesh, label: str = "mesh", units: str = "m") -> None:
     """Raise :class:`MeshError` unless ``mesh`` (in metres) is a closed, outward solid."""
-    vertices = np.asarray(mesh.vertices)
-    if not np.all(np.isfinite(vertices)):
-        raise MeshError(f"{label}: the mesh has NaN or infinite vertex coordinates")
+    _check_finite(mesh, label)
     mesh.update_faces(mesh.nondegenerate_faces())
     mesh.remove_unreferenced_vertices()
     if len(mesh.faces) < 4:
@@ -124,6 +138,51 @@ def to_manifold(mesh: trimesh.Trimesh) -> m3d.Manifold:
         raise MeshError(f"the mesh is not a valid 2-manifold solid ({status}); repair it "
                         "(for example merge duplicate vertices) before planning")
     return solid
+
+
+def _flipped(solid: m3d.Manifold) -> m3d.Manifold:
+    """The same surface with every triangle reversed (a void's surface as a solid)."""
+    vertices, triangles = manifold_arrays(solid)
+    return m3d.Manifold(m3d.Mesh64(vert_properties=vertices,
+                                   tri_verts=triangles[:, ::-1].astype(np.uint64).copy()))
+
+
+def resolve_overlaps(solid: m3d.Manifold) -> tuple[m3d.Manifold, str | None]:
+    """The solid with overlapping bodies merged, and a note saying so (None when none overlap).
+
+    Why: a file of several closed bodies that interpenetrate is a valid 2-manifold to
+    manifold3d, but cut as it is the overlap would be printed once per body. The union is what
+    such a file means; voids (inward surfaces) are subtracted again afterwards.
+    """
+    parts = solid.decompose()
+    bodies = [p for p in parts if p.volume() > 0]
+    voids = [p for p in parts if p.volume() < 0]
+    if len(bodies) < 2:
+        return solid, None
+    total = sum(b.volume() for b in bodies)
+    union = m3d.Manifold.batch_boolean(bodies, m3d.OpType.Add)
+    overlap = total - union.volume()
+    if overlap <= 1e-9 * max(total, 1e-9):
+        return solid, None
+    if voids:
+        union = union - m3d.Manifold.batch_boolean([_flipped(v) for v in voids], m3d.OpType.Add)
+    note = (f"{len(bodies)} closed bodies of the mesh overlap ({overlap:.4g} m^3 counted twice "
+            f"or more); planned their union, {union.volume():.4g} m^3")
+    return union, note
+
+
+def solid_bodies(solid: m3d.Manifold) -> list[m3d.Manifold]:
+    """The separate solids of ``solid``, each with the voids inside it.
+
+    ``decompose`` splits by surface, so a void's inward surface comes out as a body of negative
+    volume; dropping it would fill the void. Intersecting the whole solid with each outer body
+    keeps each body's voids.
+    """
+    parts = solid.decompose()
+    bodies = [p for p in parts if p.volume() > 0]
+    if len(bodies) == len(parts):
+        return bodies
+    return [b for b in (solid ^ p for p in bodies) if b.volume() > 0]
 
 
 def manifold_arrays(solid: m3d.Manifold) -> tuple[np.ndarray, np.ndarray]:

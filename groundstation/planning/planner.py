@@ -25,7 +25,7 @@ from .bsp import OrderedPlane, build_bsp, in_order_chunks, order_planes_by_origi
 from .chunk import Chunk
 from .dependencies import CutFace, dependency_graph, respecting_order, violations
 from .heuristic import Weights
-from .mesh_io import load_mesh, to_manifold, to_trimesh
+from .mesh_io import load_mesh, resolve_overlaps, to_manifold, to_trimesh
 from .plan_file import (
     PLAN_FILE_NAME,
     PLAN_FORMAT_VERSION,
@@ -120,7 +120,9 @@ def plan_mission(mission: Mission, mesh_path: Path | str | None = None, seed: in
     """Decompose the mission's mesh (or ``mesh_path``) into chunks and a print order."""
     path, unit = resolve_mesh(mission, mesh_path, units)
     mesh = load_mesh(path, unit, mission.mesh.offset, mission.mesh.on_floor)
-    solid = to_manifold(mesh)
+    solid, overlap_note = resolve_overlaps(to_manifold(mesh))
+    if overlap_note is not None:
+        mesh = to_trimesh(solid)
     search = mission.search
     if not mission.fleet.uavs:
         raise PlanningError("the fleet has no UAV to print with")
@@ -139,6 +141,8 @@ def plan_mission(mission: Mission, mesh_path: Path | str | None = None, seed: in
     _set_threads(search.workers)
     result = BeamSearch(solid, planes, weights, beam, progress).run()
     plan, meshes, repaired, notes = _assemble(mission, result, planes)
+    if overlap_note is not None:
+        notes.insert(0, overlap_note)
     plan = dataclasses.replace(plan, settings_hash=plan_settings_hash(mission, path, use_seed,
                                                                       unit))
     return PlanResult(plan=plan, chunk_meshes=meshes, mesh=mesh, search=result,

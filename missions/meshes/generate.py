@@ -39,6 +39,13 @@ def dome_shell(radius: float, wall: float, segments: int = 320) -> trimesh.Trime
     return _to_trimesh((outer - inner).trim_by_plane([0.0, 0.0, 1.0], 0.0))
 
 
+def tank(radius: float, height: float, wall: float, segments: int = 96) -> trimesh.Trimesh:
+    """An open-topped cylindrical tank: a round wall on a floor as thick as the wall."""
+    outer = m3d.Manifold.cylinder(height, radius, radius, segments)
+    inner = m3d.Manifold.cylinder(height, radius - wall, radius - wall, segments)
+    return _to_trimesh(outer - inner.translate([0.0, 0.0, wall]))
+
+
 def _to_trimesh(solid: m3d.Manifold) -> trimesh.Trimesh:
     mesh = solid.to_mesh()
     verts = np.asarray(mesh.vert_properties)[:, :3].astype(np.float64)
