@@ -142,3 +142,17 @@ def test_cli_reports_errors_without_traceback(tmp_path: Path, capsys) -> None:
 
 def test_mission_format_doc_is_up_to_date() -> None:
     assert (ROOT / "docs/mission-format.md").read_text() == render()
+
+
+def test_control_rate_must_match_the_nmpc_step(tmp_path: Path, capsys) -> None:
+    """At another rate each NMPC input is held longer than its model assumes (and its per-step
+    rate limit becomes another slew rate): refused at validation, with both keys named."""
+    bad = tmp_path / "bad.toml"
+    bad.write_text(minimal(tmp_path, "[nmpc]\ndt = 0.05\n[run]\ncontrol_rate = 5.0\n"))
+    assert main(["check", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "run.control_rate: 5 Hz does not match nmpc.dt = 0.05 s" in err
+    assert "Traceback" not in err
+    ok = tmp_path / "ok.toml"
+    ok.write_text(minimal(tmp_path, "[nmpc]\ndt = 0.1\n[run]\ncontrol_rate = 10.0\n"))
+    assert load_mission(ok).run.control_rate == 10.0

@@ -148,6 +148,7 @@ class Pilot:
         offboard unless setpoints are already arriving)."""
         self.hold_here()
         self._send_hover_setpoint()
+        self.observer.reset()  # a new flight (mass, battery, material changed on the pad)
         self.streaming = True
         await self._wait_vehicle_time(3 * self.dt)
 
@@ -271,7 +272,7 @@ class Pilot:
         self.log.setpoint(self.name, od.t, float(u[0]), float(u[1]), float(u[2]), thrust_norm)
         st.setpoints_logged += 1
         self.log.nmpc(self.name, od.t, stats.iterations, stats.exit_status,
-                      float(stats.solve_time), float(stats.fpr), float(stats.cost))
+                      float(stats.solve_time), float(stats.fpr), float(stats.cost), d)
         self.log.reference(self.name, od.t, p_ref, v_ref, tip_ref, extrude, layer, leg.chunk_id,
                            leg.kind)
         self.log.transform(self.name, od.t, od.position, od.q_enu_flu)

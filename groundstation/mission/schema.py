@@ -167,8 +167,9 @@ class NmpcSettings:
     max_iterations: int = setting(500, ge=1, doc="inner PANOC iterations per solve")
     tolerance: float = setting(1e-5, gt=0, doc="PANOC fixed-point residual tolerance")
     time_budget: float = setting(0.02, gt=0, doc="wall-time budget per solve (s)")
-    disturbance_gain: float = setting(0.05, ge=0, le=1, doc="offset-free tracking: observer "
-                                      "gain per control step, 0 = the paper's plain NMPC")
+    disturbance_gain: float = setting(1.0, ge=0, le=20, doc="offset-free tracking: observer "
+                                      "bandwidth (1/s, independent of the control rate; 1.0 "
+                                      "is 0.05 per step at 20 Hz), 0 = the paper's plain NMPC")
     disturbance_limit: float = setting(6.0, ge=0, doc="largest estimated disturbance (m/s^2)")
     max_outer_iterations: int = setting(10, ge=1, le=100, doc="ALM outer iterations per solve")
     initial_tolerance: float = setting(1e-4, gt=0,
@@ -434,6 +435,15 @@ class Mission:
         if self.faults.active and not self.sitl.enabled:
             problems.append(f"{faults}: only the bundled emulator injects faults, and "
                             "sitl.enabled is false")
+        # the NMPC predicts with steps of nmpc.dt and limits the input change per step: run at
+        # another rate, each input is held longer (or shorter) than it assumes and its rate
+        # limit becomes a different slew rate; at a quarter of the rate the loop is unstable
+        rate_dt = 1.0 / self.run.control_rate
+        if not math.isclose(rate_dt, self.nmpc.dt, rel_tol=1e-6):
+            problems.append(
+                f"{_join_key(path, 'run.control_rate')}: {self.run.control_rate:g} Hz does not "
+                f"match {_join_key(path, 'nmpc.dt')} = {self.nmpc.dt:g} s (the NMPC's step); "
+                f"set run.control_rate = {1.0 / self.nmpc.dt:g} or nmpc.dt = {rate_dt:g}")
         return problems
 
     @property
