@@ -18,8 +18,10 @@ $(VENV)/.installed: pyproject.toml scripts/install-system-deps.sh
 demo: setup
 	$(BIN)/groundstation run missions/quick_demo.toml
 
+# the paper's mission as a benchmark: one JSON line (chunks, tip p95, markers outside their
+# chunk, real-time factor, errors); exit 0 only when issue 21's targets are met
 paper: setup
-	$(BIN)/groundstation run missions/paper_rectangle.toml
+	$(PY) benchmarks/paper.py missions/paper_rectangle.toml --timeout 900
 
 plan: setup
 	$(BIN)/groundstation plan missions/paper_rectangle.toml --out out/paper_rectangle

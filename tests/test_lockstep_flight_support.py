@@ -104,7 +104,7 @@ def paper_settings(**changes: object) -> NmpcSettings:
 
 def fly(path: object, duration: float, *, settings: NmpcSettings | None = None,
         vehicle: PaperVehicle | None = None, delay: float = 0.0, delay_jitter: float = 0.0,
-        extrude: Callable[[float], bool] | None = None, disturbance_gain: float | None = None,
+        extrude: Callable[[float], bool] | None = None, bandwidth: float | None = None,
         sample_filter: Callable[[float], str] | None = None, seed: int = 0,
         observer: bool = True, control_period: float | None = None) -> FlightRecord:
     """Fly ``path`` (a ReferencePath: sample(t) -> p, v) for ``duration`` s of vehicle time.
@@ -118,7 +118,7 @@ def fly(path: object, duration: float, *, settings: NmpcSettings | None = None,
     rng = random.Random(seed)
     controller = NmpcController(settings)
     model = ModelParameters.from_settings(settings)
-    gain = settings.disturbance_gain if disturbance_gain is None else disturbance_gain
+    gain = settings.disturbance_bandwidth if bandwidth is None else bandwidth
     obs = DisturbanceObserver(model, gain, settings.disturbance_limit)
     p0, _ = path.sample(np.array([0.0]))
     p0 = np.asarray(p0[0], dtype=float)

@@ -21,9 +21,10 @@ acts on it. Such samples only move the anchor forward; the estimate is kept as i
 acceleration is averaged over both ends of the interval (trapezoid), so a roll or pitch that
 changed during the interval is not mistaken for a disturbance.
 
-Gains and limits are mission settings (``[nmpc] disturbance_gain`` in 1/s,
-``disturbance_limit``, ``disturbance_max_interval``). The interface (``estimate``, ``applied``,
-``reset``) is all the pilot uses, so another estimator (a Kalman filter) can take its place.
+The gain and limit are mission settings (``[nmpc] disturbance_bandwidth`` in 1/s,
+``disturbance_limit``); the longest usable interval is two NMPC steps. The interface
+(``estimate``, ``applied``, ``reset``) is all the pilot uses, so another estimator (a Kalman
+filter) can take its place.
 """
 
 from __future__ import annotations

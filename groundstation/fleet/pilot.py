@@ -71,7 +71,7 @@ class Pilot:
         self.gravity = mission.nmpc.gravity
         self.emitter = MarkerEmitter(mission.extruder.marker_radius, mission.extruder.spray_offset)
         self.observer = DisturbanceObserver(ModelParameters.from_settings(mission.nmpc),
-                                            mission.nmpc.disturbance_gain,
+                                            mission.nmpc.disturbance_bandwidth,
                                             mission.nmpc.disturbance_limit)
         self.leg: Leg | None = None
         self.layer = -1

@@ -167,7 +167,7 @@ class NmpcSettings:
     max_iterations: int = setting(500, ge=1, doc="inner PANOC iterations per solve")
     tolerance: float = setting(1e-5, gt=0, doc="PANOC fixed-point residual tolerance")
     time_budget: float = setting(0.02, gt=0, doc="wall-time budget per solve (s)")
-    disturbance_gain: float = setting(1.0, ge=0, le=20, doc="offset-free tracking: observer "
+    disturbance_bandwidth: float = setting(1.0, ge=0, le=20, doc="offset-free tracking: observer "
                                       "bandwidth (1/s, independent of the control rate; 1.0 "
                                       "is 0.05 per step at 20 Hz), 0 = the paper's plain NMPC")
     disturbance_limit: float = setting(6.0, ge=0, doc="largest estimated disturbance (m/s^2)")
