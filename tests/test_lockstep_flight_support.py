@@ -28,7 +28,7 @@ import numpy as np
 from groundstation.control.controller import NmpcController
 from groundstation.control.disturbance import DisturbanceObserver
 from groundstation.control.model import ModelParameters
-from groundstation.fleet import frames
+from groundstation.fleet.link import frames
 from groundstation.mission.schema import NmpcSettings
 from sitl_emulator.autopilot import Result
 from sitl_emulator.config import DisturbanceConfig, FleetConfig, MocapConfig, VehicleConfig
