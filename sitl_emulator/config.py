@@ -1,10 +1,11 @@
 """The emulator's configuration: what the vehicles are and how the world disturbs them.
 
 Why a schema of its own: the emulator must not import ``groundstation``, yet the ground station
-writes a file for it (TOML or JSON, same keys). Every key has a default, bounds and a doc string
-in its field's metadata; :func:`config_from_dict` reports *every* problem at once, names its key
-path, and rejects unknown keys so that a typo never silently falls back to a default. Angles are
-written in degrees (``*_deg`` keys) and held in radians.
+writes a file for it (TOML or JSON, same keys). The sections are pydantic dataclasses declared
+with :func:`~sitl_emulator.settings.setting` (default, bounds and doc string in one line);
+:func:`config_from_dict` reports *every* problem at once, names its key path, and rejects
+unknown keys so that a typo never silently falls back to a default. Angles are written in
+degrees (``*_deg`` keys) and held in radians.
 """
 
 from __future__ import annotations
@@ -13,29 +14,72 @@ import dataclasses
 import json
 import math
 import tomllib
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from .errors import SitlConfigError
+from .settings import (
+    Messages,
+    Problem,
+    Section,
+    describe,
+    file_key,
+    rules,
+    section,
+    setting,
+    validate_file,
+)
 
 Vec3 = tuple[float, float, float]
 VEHICLE_SPACING = 2.0  # m, east spacing of vehicles whose start is not given
 
 
-def _opt(default: Any = dataclasses.MISSING, *, doc: str, angle: bool = False,
-         gt: float | None = None, ge: float | None = None, lt: float | None = None,
-         le: float | None = None, default_factory: Any = dataclasses.MISSING,
-         secret: bool = False) -> Any:
-    meta = {"doc": doc, "angle": angle, "gt": gt, "ge": ge, "lt": lt, "le": le,
-            "secret": secret}
-    if default_factory is not dataclasses.MISSING:
-        return field(default_factory=default_factory, metadata=meta)
-    return field(default=default, metadata=meta, repr=not secret)
+class _Words(Messages):
+    """How the emulator has always worded its problems."""
+
+    top = "<top>"
+    non_empty_strings = True
+
+    def bound(self, op: str, bound: float, value: float) -> str:
+        return f"must be {op} {bound:g}, got {value:g}"
+
+    def angle_bound(self, bound: float) -> float:
+        return math.degrees(bound)
+
+    def number(self, raw: Any) -> str:
+        return f"must be a finite number, got {raw!r}"
+
+    not_finite = number
+
+    def boolean(self, raw: Any) -> str:
+        return "must be true or false"
+
+    def string(self, raw: Any) -> str:
+        return "must be a non-empty string"
+
+    def tables(self, raw: Any) -> str:
+        return "must be an array of tables"
+
+    def vector(self, tp: Any, raw: Any, length: int | None, meta: dict) -> list[Problem]:
+        ok = (isinstance(raw, list) and len(raw) == 3
+              and all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                      for v in raw))
+        if not ok:
+            return [("", f"must be an array of 3 finite numbers, got {raw!r}")]
+        if meta.get("gt") == 0 and any(v <= 0 for v in raw):
+            return [("", "every component must be > 0")]
+        return []
 
 
-@dataclass(frozen=True)
-class MocapConfig:
+class _Section(Section):
+    MESSAGES: ClassVar[Messages] = _Words()
+
+
+_opt = setting
+
+
+@section
+class MocapConfig(_Section):
     """The emulated motion-capture system (Vicon-like) that sends ODOMETRY."""
 
     rate: float = _opt(100.0, gt=0, le=1000, doc="ODOMETRY rate (Hz, simulation time)")
@@ -50,8 +94,8 @@ class MocapConfig:
                                    doc="mean length of one dropout burst (s)")
 
 
-@dataclass(frozen=True)
-class DisturbanceConfig:
+@section
+class DisturbanceConfig(_Section):
     """How the true vehicles and the air differ from what a controller assumes."""
 
     mass_factor: float = _opt(1.0, gt=0.2, le=5, doc="true dry mass / nominal mass")
@@ -65,8 +109,8 @@ class DisturbanceConfig:
                                  doc="correlation time of the gusts (s)")
 
 
-@dataclass(frozen=True)
-class FaultConfig:
+@section
+class FaultConfig(_Section):
     """Faults of the radio link and the air, the same for every vehicle (all off by default).
 
     Times are simulation seconds. Loss and delay apply to whole UDP datagrams, as a radio or a
@@ -85,8 +129,8 @@ class FaultConfig:
                                   "(above 1: stronger than nominal)")
 
 
-@dataclass(frozen=True)
-class VehicleConfig:
+@section
+class VehicleConfig(_Section):
     """One emulated vehicle; vehicle i gets system id i + 1 and UDP port base_port + i."""
 
     start: Vec3 | None = _opt(None, doc="start (base pad) position, ENU (m); default: "
@@ -99,7 +143,7 @@ class VehicleConfig:
     hover_mass_kg: float = _opt(0.0, ge=0, le=200,
                                 doc="mass (kg) that hover_thrust hovers, e.g. dry mass plus a "
                                     "full material load; 0: mass_kg")
-    inertia: Vec3 = _opt((0.029, 0.029, 0.055), doc="nominal principal inertia, FLU (kg m^2)")
+    inertia: Vec3 = _opt((0.029, 0.029, 0.055), gt=0, doc="nominal principal inertia, FLU (kg m^2)")
     battery_wh: float = _opt(100.0, gt=0, le=10000, doc="battery capacity (Wh)")
     battery_cells: int = _opt(4, ge=1, le=14, doc="LiPo cells in series")
     battery_start: float = _opt(1.0, ge=0, le=1, doc="state of charge at start (0..1)")
@@ -128,8 +172,8 @@ class VehicleConfig:
                                   doc="silence while rebooting (s): no MAVLink, motors off")
 
 
-@dataclass(frozen=True)
-class FleetConfig:
+@section
+class FleetConfig(_Section):
     """Everything one emulator process runs."""
 
     vehicles: list[VehicleConfig] = _opt(default_factory=lambda: [VehicleConfig()],
@@ -156,6 +200,34 @@ class FleetConfig:
                             doc="MAVLink 2 signing secret, 64 hex digits (32 bytes); empty: "
                                 "no signing. With a key, unsigned or wrongly signed commands "
                                 "and setpoints are rejected and everything sent is signed")
+
+    def cross_check(self) -> list[Problem]:
+        n = len(self.vehicles)
+        problems = []
+        if n == 0:
+            problems.append(("vehicles", "at least one vehicle is needed"))
+        if n > 250:
+            problems.append(("vehicles", "at most 250 vehicles (system ids 1..250)"))
+        if self.base_port + n - 1 > 65535:
+            problems.append(("base_port", f"{self.base_port} + {n} vehicles runs past port "
+                             "65535"))
+        return problems
+
+    @classmethod
+    def read_signing_key(cls, raw: Any) -> list[str]:
+        """Check a hex key without ever echoing it: error messages end up in logs."""
+        if not isinstance(raw, str):
+            return ["must be a string of 64 hex digits"]
+        if raw == "":
+            return []
+        try:
+            key = bytes.fromhex(raw)
+        except ValueError:
+            return ["must be 64 hex digits (0-9, a-f); the value is not shown"]
+        if len(key) != 32:
+            return [f"must be 32 bytes (64 hex digits), got {len(key)} bytes; the value is "
+                    "not shown"]
+        return []
 
     def start_of(self, index: int) -> Vec3:
         """Start position of vehicle ``index`` (ENU), filling in the default row."""
@@ -208,10 +280,7 @@ def load_config(path: str | Path) -> FleetConfig:
 
 def config_from_dict(data: dict[str, Any], source: str = "config") -> FleetConfig:
     """Build and validate a config, raising :class:`SitlConfigError` with every problem."""
-    problems: list[str] = []
-    config = _build(FleetConfig, data, "", problems)
-    if config is not None:
-        _cross_checks(config, problems)
+    config, problems = validate_file(FleetConfig, data)
     if problems:
         raise SitlConfigError(problems, source)
     return config
@@ -220,12 +289,11 @@ def config_from_dict(data: dict[str, Any], source: str = "config") -> FleetConfi
 def config_to_dict(config: Any) -> dict[str, Any]:
     """The inverse of :func:`config_from_dict` (angles back in degrees, None left out)."""
     out: dict[str, Any] = {}
-    for f in dataclasses.fields(config):
-        value = getattr(config, f.name)
+    for name, info in type(config).__pydantic_fields__.items():
+        value = getattr(config, name)
         if value is None:
             continue
-        key = f.name + "_deg" if f.metadata.get("angle") else f.name
-        if f.metadata.get("angle"):
+        if rules(info).get("angle"):
             value = math.degrees(value)
         if dataclasses.is_dataclass(value):
             value = config_to_dict(value)
@@ -233,162 +301,21 @@ def config_to_dict(config: Any) -> dict[str, Any]:
             value = [config_to_dict(v) for v in value]
         elif isinstance(value, tuple):
             value = list(value)
-        out[key] = value
+        out[file_key(name, info)] = value
     return out
-
-
-def _cross_checks(config: FleetConfig, problems: list[str]) -> None:
-    n = len(config.vehicles)
-    if n == 0:
-        problems.append("vehicles: at least one vehicle is needed")
-    if n > 250:
-        problems.append("vehicles: at most 250 vehicles (system ids 1..250)")
-    if config.base_port + n - 1 > 65535:
-        problems.append(f"base_port: {config.base_port} + {n} vehicles runs past port 65535")
-
-
-def _build(cls: type, data: Any, path: str, problems: list[str]) -> Any:
-    if not isinstance(data, dict):
-        problems.append(f"{path or '<top>'}: must be a table, got {type(data).__name__}")
-        return None
-    fields = {(f.name + "_deg" if f.metadata.get("angle") else f.name): f
-              for f in dataclasses.fields(cls)}
-    for key in data:
-        if key not in fields:
-            known = ", ".join(sorted(fields))
-            problems.append(f"{_join(path, key)}: unknown key (known keys: {known})")
-    kwargs: dict[str, Any] = {}
-    for key, f in fields.items():
-        if key not in data:
-            continue
-        value = _convert(cls, f, data[key], _join(path, key), problems)
-        if value is not _BAD:
-            kwargs[f.name] = value
-    try:
-        return cls(**kwargs)
-    except TypeError as exc:  # pragma: no cover - all fields have defaults
-        problems.append(f"{path or '<top>'}: {exc}")
-        return None
-
-
-_BAD = object()
-
-
-def _convert(cls: type, f: dataclasses.Field, value: Any, path: str,
-             problems: list[str]) -> Any:
-    sub = {"mocap": MocapConfig, "disturbances": DisturbanceConfig, "faults": FaultConfig}
-    if cls is FleetConfig and f.name in sub:
-        built = _build(sub[f.name], value, path, problems)
-        return built if built is not None else _BAD
-    if cls is FleetConfig and f.name == "vehicles":
-        if not isinstance(value, list):
-            problems.append(f"{path}: must be an array of tables")
-            return _BAD
-        items = [_build(VehicleConfig, v, f"{path}[{i}]", problems) for i, v in enumerate(value)]
-        return items if all(i is not None for i in items) else _BAD
-    default = f.default
-    if f.name in ("start", "wind_mean", "inertia"):
-        return _vector(value, path, problems, positive=f.name == "inertia")
-    if isinstance(default, bool):
-        if not isinstance(value, bool):
-            problems.append(f"{path}: must be true or false")
-            return _BAD
-        return value
-    if isinstance(default, int):
-        if isinstance(value, bool) or not isinstance(value, int):
-            problems.append(f"{path}: must be an integer, got {value!r}")
-            return _BAD
-        return value if _bounds(f, value, path, problems) else _BAD
-    if isinstance(default, float):
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(
-                value):
-            problems.append(f"{path}: must be a finite number, got {value!r}")
-            return _BAD
-        value = float(value)
-        if f.metadata.get("angle"):
-            value = math.radians(value)
-        return value if _bounds(f, value, path, problems) else _BAD
-    if f.name == "signing_key":
-        return _signing_key(value, path, problems)
-    if isinstance(default, str):
-        if not isinstance(value, str) or not value:
-            problems.append(f"{path}: must be a non-empty string")
-            return _BAD
-        return value
-    problems.append(f"{path}: unsupported value")  # pragma: no cover
-    return _BAD
-
-
-def _signing_key(value: Any, path: str, problems: list[str]) -> Any:
-    """Check a hex key without ever echoing it: error messages end up in logs."""
-    if not isinstance(value, str):
-        problems.append(f"{path}: must be a string of 64 hex digits")
-        return _BAD
-    if value == "":
-        return value
-    try:
-        raw = bytes.fromhex(value)
-    except ValueError:
-        problems.append(f"{path}: must be 64 hex digits (0-9, a-f); the value is not shown")
-        return _BAD
-    if len(raw) != 32:
-        problems.append(f"{path}: must be 32 bytes (64 hex digits), got {len(raw)} bytes; "
-                        "the value is not shown")
-        return _BAD
-    return value
-
-
-def _vector(value: Any, path: str, problems: list[str], positive: bool) -> Any:
-    ok = (isinstance(value, list) and len(value) == 3
-          and all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-                  for v in value))
-    if not ok:
-        problems.append(f"{path}: must be an array of 3 finite numbers, got {value!r}")
-        return _BAD
-    if positive and any(v <= 0 for v in value):
-        problems.append(f"{path}: every component must be > 0")
-        return _BAD
-    return tuple(float(v) for v in value)
-
-
-def _bounds(f: dataclasses.Field, value: float, path: str, problems: list[str]) -> bool:
-    m = f.metadata
-    shown = math.degrees(value) if m.get("angle") else value
-    unit = lambda b: math.degrees(b) if m.get("angle") else b  # noqa: E731
-    for name, test, text in (("gt", lambda b: value > b, ">"), ("ge", lambda b: value >= b, ">="),
-                             ("lt", lambda b: value < b, "<"), ("le", lambda b: value <= b, "<=")):
-        bound = m.get(name)
-        if bound is not None and not test(bound):
-            problems.append(f"{path}: must be {text} {unit(bound):g}, got {shown:g}")
-            return False
-    return True
-
-
-def _join(path: str, key: str) -> str:
-    return f"{path}.{key}" if path else key
 
 
 def reference_rows() -> list[tuple[str, str, str]]:
     """(key, default, doc) of every key, for the documentation and its test."""
-    rows: list[tuple[str, str, str]] = []
-
-    def walk(cls: type, prefix: str) -> None:
-        for f in dataclasses.fields(cls):
-            key = f.name + "_deg" if f.metadata.get("angle") else f.name
-            sections = {"mocap": MocapConfig, "disturbances": DisturbanceConfig,
-                        "faults": FaultConfig}
-            if f.name in sections:
-                walk(sections[f.name], f"{f.name}.")
-                continue
-            if f.name == "vehicles":
-                walk(VehicleConfig, "vehicles[].")
-                continue
-            default = f.default
-            if f.metadata.get("angle"):
-                default = round(math.degrees(default), 6)
-            if isinstance(default, tuple):
-                default = list(default)
-            rows.append((prefix + key, json.dumps(default), f.metadata["doc"]))
-
-    walk(FleetConfig, "")
+    rows = []
+    for key, _tp, default, doc in describe(FleetConfig):
+        if key == "vehicles":
+            rows.extend((f"vehicles[].{k}", json.dumps(_plain(d)), dd)
+                        for k, _t, d, dd in describe(VehicleConfig))
+            continue
+        rows.append((key, json.dumps(_plain(default)), doc))
     return rows
+
+
+def _plain(value: Any) -> Any:
+    return list(value) if isinstance(value, tuple) else value

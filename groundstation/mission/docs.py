@@ -1,4 +1,4 @@
-"""Render the mission format reference (docs/mission-format.md) from the schema itself.
+"""Render the mission format reference (docs/mission-format.md) from the pydantic models.
 
 The document is generated so that it can never drift from the code; a test compares the file in
 the repository with a fresh rendering.
@@ -9,8 +9,9 @@ from __future__ import annotations
 import dataclasses
 from typing import get_type_hints
 
+from sitl_emulator.settings import describe, file_key, internal
+
 from .schema import Mission, UavSettings
-from .typed_toml import describe, toml_key
 
 INTRO = """# Mission file format
 
@@ -21,7 +22,8 @@ mission file. Units are SI: metres, seconds, kilograms, cubic metres; angles are
 degrees with a `_deg` suffix and used in radians inside the code. The world frame is ENU (x east,
 y north, z up), the mesh's own frame.
 
-Regenerate this file with `groundstation mission-doc > docs/mission-format.md`.
+The sections are pydantic dataclasses in `groundstation/mission/schema.py`; this page is
+generated from them. Regenerate it with `groundstation mission-doc > docs/mission-format.md`.
 
 Bundled examples: `missions/paper_rectangle.toml` (the paper's experiment) and
 `missions/quick_demo.toml`.
@@ -31,26 +33,27 @@ Bundled examples: `missions/paper_rectangle.toml` (the paper's experiment) and
 def render() -> str:
     """The whole mission format reference as Markdown."""
     out = [INTRO]
-    hints = get_type_hints(Mission)
-    top = [f for f in dataclasses.fields(Mission) if f.init and f.name != "source"]
     out.append("## Top level\n")
-    out.append(_table([r for r in describe(Mission) if "." not in r[0]]))
-    for f in top:
-        tp = hints[f.name]
-        if not dataclasses.is_dataclass(tp):
+    out.append(_table([r for r in describe(Mission, flatten=False)
+                       if not r[1].endswith("Settings")]))
+    hints = get_type_hints(Mission)
+    for name, info in Mission.__pydantic_fields__.items():
+        section = hints[name]
+        if internal(info) or not dataclasses.is_dataclass(section):
             continue
-        out.append(f"## [{toml_key(f)}]\n")
-        out.append(f"{(tp.__doc__ or '').strip()}\n")
-        out.append(_table(describe(tp, toml_key(f))))
-        if f.name == "fleet":
+        key = file_key(name, info)
+        out.append(f"## [{key}]\n")
+        out.append(f"{(section.__doc__ or '').strip()}\n")
+        out.append(_table(describe(section, key)))
+        if name == "fleet":
             out.append("### [[fleet.uavs]] (one table per UAV)\n")
             out.append(f"{(UavSettings.__doc__ or '').strip()}\n")
             out.append(_table(describe(UavSettings, "fleet.uavs[i]")))
     return "\n".join(out)
 
 
-def _table(rows: list[tuple[str, str, str, str]]) -> str:
+def _table(rows: list[tuple[str, str, object, str]]) -> str:
     lines = ["| key | type | default | meaning |", "| --- | --- | --- | --- |"]
     for key, tp, default, doc in rows:
-        lines.append(f"| `{key}` | {tp} | `{default}` | {doc} |".replace("\n", " "))
+        lines.append(f"| `{key}` | {tp} | `{default!r}` | {doc} |".replace("\n", " "))
     return "\n".join(lines) + "\n"

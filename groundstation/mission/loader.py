@@ -6,9 +6,10 @@ import dataclasses
 import tomllib
 from pathlib import Path
 
+from sitl_emulator.settings import validate_file
+
 from ..errors import MissionError
 from .schema import Mission
-from .typed_toml import read_typed
 
 
 def load_mission(path: str | Path) -> Mission:
@@ -32,7 +33,7 @@ def parse_mission(text: str, base_dir: Path, source: Path | None = None) -> Miss
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise MissionError([f"not valid TOML: {exc}"], source=label) from None
-    mission, problems = read_typed(Mission, raw, base_dir)
+    mission, problems = validate_file(Mission, raw, base_dir)
     if problems:
         raise MissionError(problems, source=label)
     return dataclasses.replace(mission, source=source.resolve() if source else None)

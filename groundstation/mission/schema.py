@@ -9,21 +9,24 @@ Decomposition for Enabling Aerial 3D Printing") wherever the paper gives one.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
+
+from pydantic import Field
+
+from sitl_emulator.settings import Problem, Section, section, setting
 
 from ..errors import MissionError
-from .typed_toml import setting
 
 Vec3 = tuple[float, float, float]
 
 
-@dataclass(frozen=True)
-class MeshSettings:
+@section
+class MeshSettings(Section):
     """The structure to print."""
 
     path: Path = setting(doc="STL, OBJ, PLY or 3MF file, relative to the mission file")
@@ -32,14 +35,14 @@ class MeshSettings:
     on_floor: bool = setting(False, doc="first drop the mesh so its lowest point is at z = 0, "
                                         "then apply offset")
 
-    def _check(self, path: str) -> list[str]:
+    def cross_check(self) -> list[Problem]:
         if not self.path.is_file():
-            return [f"{path}.path: file not found: {self.path}"]
+            return [("path", f"file not found: {self.path}")]
         return []
 
 
-@dataclass(frozen=True)
-class ExtruderSettings:
+@section
+class ExtruderSettings(Section):
     """The extruder arm below each UAV and the emulated deposition."""
 
     length: float = setting(0.5, gt=0, le=5, doc="l_ex: tip straight below the body (m)")
@@ -49,8 +52,8 @@ class ExtruderSettings:
     spray_offset: float = setting(0.1, ge=0, doc="markers sit this far below the tip (m)")
 
 
-@dataclass(frozen=True)
-class UavSettings:
+@section
+class UavSettings(Section):
     """One vehicle of the fleet."""
 
     name: str = setting(doc="unique name shown in logs and the console")
@@ -64,31 +67,31 @@ class UavSettings:
                                     "empty: the bundled emulator provides it")
 
 
-@dataclass(frozen=True)
-class FleetSettings:
+@section
+class FleetSettings(Section):
     """The UAVs that share the print."""
 
     uavs: list[UavSettings] = setting(default_factory=list, doc="array of [[fleet.uavs]] tables")
     material_density: float = setting(30.0, gt=0, doc="deposited material density (kg/m^3)")
 
-    def _check(self, path: str) -> list[str]:
+    def cross_check(self) -> list[Problem]:
         problems = []
         if not self.uavs:
-            problems.append(f"{path}.uavs: the fleet needs at least one UAV")
+            problems.append(("uavs", "the fleet needs at least one UAV"))
         for i, u in enumerate(self.uavs):
             load = u.material_m3 * self.material_density
             if load >= 0.8 * u.mass_kg:
-                problems.append(f"{path}.uavs[{i}].mass_kg: {u.mass_kg} kg cannot carry "
-                                f"{load:.2f} kg of material (material_m3 x material_density)")
+                problems.append((f"uavs[{i}].mass_kg", f"{u.mass_kg} kg cannot carry "
+                                 f"{load:.2f} kg of material (material_m3 x material_density)"))
         names = [u.name for u in self.uavs]
         for i, name in enumerate(names):
             if names.index(name) != i:
-                problems.append(f"{path}.uavs[{i}].name: {name!r} is used twice")
+                problems.append((f"uavs[{i}].name", f"{name!r} is used twice"))
         return problems
 
 
-@dataclass(frozen=True)
-class SearchSettings:
+@section
+class SearchSettings(Section):
     """Beam search for the planar cuts (paper Sec. 'Chunks Generation')."""
 
     normals: int = setting(64, ge=1, le=4096, doc="normals sampled on the sphere cap")
@@ -106,8 +109,8 @@ class SearchSettings:
     workers: int = setting(0, ge=0, doc="parallel workers for candidate evaluation, 0 = auto")
 
 
-@dataclass(frozen=True)
-class SlicerSettings:
+@section
+class SlicerSettings(Section):
     """Chunks to G-code to timed paths (paper Sec. 'UAV Execution')."""
 
     backend: Literal["builtin", "cura", "prusa"] = setting("builtin", doc="which slicer")
@@ -138,8 +141,8 @@ class SlicerSettings:
     external_timeout: float = setting(300.0, gt=0, doc="time limit of an external slicer run (s)")
 
 
-@dataclass(frozen=True)
-class NmpcSettings:
+@section
+class NmpcSettings(Section):
     """The NMPC of the paper (Sec. 'UAV Motion Planning Framework'); radians, SI."""
 
     dt: float = setting(0.05, gt=0, doc="sampling time (s)")
@@ -186,16 +189,16 @@ class NmpcSettings:
     open_rust_dir: str = setting("", doc="folder of the built OpEn Rust solver (backend "
                                          "open-rust); empty: build/nmpc_open next to the cwd")
 
-    def _check(self, path: str) -> list[str]:
+    def cross_check(self) -> list[Problem]:
         return [
-            f"{path}.u_min[{i}]: must be < u_max[{i}] ({lo} >= {hi})"
+            (f"u_min[{i}]", f"must be < u_max[{i}] ({lo} >= {hi})")
             for i, (lo, hi) in enumerate(zip(self.u_min, self.u_max))
             if lo >= hi
         ]
 
 
-@dataclass(frozen=True)
-class SitlSettings:
+@section
+class SitlSettings(Section):
     """The bundled emulator and the disturbances it applies (ignored for real vehicles)."""
 
     enabled: bool = setting(True, doc="start the bundled sitl_emulator for the fleet")
@@ -214,8 +217,8 @@ class SitlSettings:
     wind_gust_std: float = setting(0.5, ge=0, doc="std of wind gusts (m/s)")
 
 
-@dataclass(frozen=True)
-class RunSettings:
+@section
+class RunSettings(Section):
     """How the fleet prints: allocation, safety margins, timing."""
 
     allocation: Literal["sequential", "parallel"] = setting("sequential",
@@ -243,17 +246,17 @@ class RunSettings:
     out_dir: Path = setting(Path("runs"), doc="where run folders go (relative to the cwd "
                                               "when left at the default)")
 
-    def _check(self, path: str) -> list[str]:
+    def cross_check(self) -> list[Problem]:
         lo, hi = self.geofence_min, self.geofence_max
         if (lo is None) != (hi is None):
-            return [f"{path}.geofence_min/geofence_max: give both corners or neither"]
+            return [("geofence_min/geofence_max", "give both corners or neither")]
         if lo is not None and not all(a < b for a, b in zip(lo, hi, strict=True)):
-            return [f"{path}.geofence_max: every coordinate must be above geofence_min's"]
+            return [("geofence_max", "every coordinate must be above geofence_min's")]
         return []
 
 
-@dataclass(frozen=True)
-class LoggingSettings:
+@section
+class LoggingSettings(Section):
     """The MCAP recorder."""
 
     flush_interval: float = setting(1.0, gt=0, le=10, doc="flush the log at least this often (s)")
@@ -267,8 +270,8 @@ SIGNING_KEY_ENV = "AERIAL_PRINT_SIGNING_KEY"
 SIGNING_KEY_BYTES = 32
 
 
-@dataclass(frozen=True)
-class VehicleFaultSettings:
+@section
+class VehicleFaultSettings(Section):
     """Faults of one emulated UAV, chosen by name; times are the emulator's clock (s)."""
 
     uav: str = setting(doc="name of the UAV, as in [[fleet.uavs]]")
@@ -289,8 +292,8 @@ class VehicleFaultSettings:
                                      doc="silence while rebooting (s): no MAVLink, motors off")
 
 
-@dataclass(frozen=True)
-class FaultSettings:
+@section
+class FaultSettings(Section):
     """Faults the emulator injects, all off by default (docs/sitl.md); see [sitl] for wind."""
 
     loss_to_vehicle_percent: float = setting(0.0, ge=0, le=100,
@@ -315,9 +318,9 @@ class FaultSettings:
             "and `reboot_duration` (times on the emulator's clock, s; meanings in docs/sitl.md, "
             "'Faults from the mission')")
 
-    def _check(self, path: str) -> list[str]:
+    def cross_check(self) -> list[Problem]:
         names = [v.uav for v in self.vehicle]
-        return [f"{path}.vehicle[{i}].uav: {name!r} has faults listed twice"
+        return [(f"vehicle[{i}].uav", f"{name!r} has faults listed twice")
                 for i, name in enumerate(names) if names.index(name) != i]
 
     @property
@@ -329,15 +332,15 @@ class FaultSettings:
         """The faults listed for UAV ``name``, if any."""
         return next((v for v in self.vehicle if v.uav == name), None)
 
-    def unknown_uavs(self, fleet_names: list[str], path: str) -> list[str]:
+    def unknown_uavs(self, fleet_names: list[str]) -> list[Problem]:
         """Problems for [[faults.vehicle]] tables naming a UAV the fleet does not have."""
         known = ", ".join(fleet_names)
-        return [f"{path}.vehicle[{i}].uav: no UAV named {v.uav!r} in the fleet (known: {known})"
+        return [(f"vehicle[{i}].uav", f"no UAV named {v.uav!r} in the fleet (known: {known})")
                 for i, v in enumerate(self.vehicle) if v.uav not in fleet_names]
 
 
-@dataclass(frozen=True)
-class SecuritySettings:
+@section
+class SecuritySettings(Section):
     """MAVLink 2 message signing (docs/security.md); the key never goes in the mission file."""
 
     signing_key_file: Path | None = setting(None, doc="file holding the 64-hex-digit signing "
@@ -348,8 +351,10 @@ class SecuritySettings:
     require_signing: bool = setting(False, doc="refuse the mission unless a key is given "
                                                "(file or environment)")
 
-    def _check(self, path: str) -> list[str]:
-        return self._resolve(path, os.environ)[1]
+    def cross_check(self) -> list[Problem]:
+        # "/": the key path is given whole (the environment variable is not under [security])
+        problems = self._resolve("security", os.environ)[1]
+        return [("/" + key, message) for key, message in (p.split(": ", 1) for p in problems)]
 
     def signing_key(self, env: Mapping[str, str] | None = None) -> bytes | None:
         """The 32-byte key (file or environment), or None: signing off. MissionError if bad."""
@@ -408,8 +413,8 @@ def _read_key_file(path: Path, where: str, problems: list[str]) -> bytes | None:
     return _parse_key(text, where, problems)
 
 
-@dataclass(frozen=True)
-class Mission:
+@section
+class Mission(Section):
     """A whole mission file, validated."""
 
     name: str = setting(doc="short name of the mission")
@@ -425,15 +430,17 @@ class Mission:
     logging: LoggingSettings = setting(default_factory=LoggingSettings)
     faults: FaultSettings = setting(default_factory=FaultSettings)
     security: SecuritySettings = setting(default_factory=SecuritySettings)
-    source: Path | None = field(default=None, compare=False)
+    # set by the loader, never by the file (the alias cannot be written by accident)
+    source: Annotated[Path | None, Field(validation_alias="__source__")] = dataclasses.field(
+        default=None, compare=False)
 
-    def _check(self, path: str) -> list[str]:
+    def cross_check(self) -> list[Problem]:
         """Rules across sections: faults name UAVs of the fleet and need the emulator."""
-        faults = _join_key(path, "faults")
-        problems = self.faults.unknown_uavs([u.name for u in self.fleet.uavs], faults)
+        problems = [(f"faults.{key}", message) for key, message
+                    in self.faults.unknown_uavs([u.name for u in self.fleet.uavs])]
         if self.faults.active and not self.sitl.enabled:
-            problems.append(f"{faults}: only the bundled emulator injects faults, and "
-                            "sitl.enabled is false")
+            problems.append(("faults", "only the bundled emulator injects faults, and "
+                             "sitl.enabled is false"))
         return problems
 
     @property
@@ -445,7 +452,3 @@ class Mission:
     def phi_max(self) -> float:
         """The paper's unified cut-slope bound: max(phi_conn_max, phi_extr_max) (radians)."""
         return max(self.search.phi_conn_max, self.phi_extr_max)
-
-
-def _join_key(path: str, key: str) -> str:
-    return f"{path}.{key}" if path else key

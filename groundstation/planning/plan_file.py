@@ -12,7 +12,9 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
+
+from sitl_emulator.settings import Messages, Problem, Section, section, setting, validate_file
 
 from ..errors import PlanningError
 
@@ -129,49 +131,113 @@ def write_plan(plan: Plan, out_dir: Path | str) -> Path:
     return path
 
 
-class _Reader:
-    """Collects every problem of a plan document so the user sees them all at once."""
+class _Words(Messages):
+    """How plan.json problems have always been worded."""
 
-    def __init__(self, source: Path) -> None:
-        self.source = source
-        self.problems: list[str] = []
+    def required(self) -> str:
+        return "missing"
 
-    def fail(self, key: str, msg: str) -> None:
-        self.problems.append(f"{key}: {msg}")
+    def integer(self, raw: Any) -> str:
+        return "expected an integer"
 
-    def get(self, obj: Any, key: str, path: str, kind: type | tuple[type, ...]) -> Any:
-        if not isinstance(obj, dict) or key not in obj:
-            self.fail(f"{path}.{key}" if path else key, "missing")
-            return None
-        value = obj[key]
-        bad_bool = isinstance(value, bool) and bool not in (
-            kind if isinstance(kind, tuple) else (kind,))
-        if not isinstance(value, kind) or bad_bool:
-            self.fail(f"{path}.{key}" if path else key, f"expected {_kind_name(kind)}")
-            return None
-        return value
+    def number(self, raw: Any) -> str:
+        return "expected an integer or a number"
 
-    def vec3(self, obj: Any, key: str, path: str) -> Vec3 | None:
-        value = self.get(obj, key, path, list)
-        if value is None:
-            return None
-        return self.as_vec3(value, f"{path}.{key}")
+    def string(self, raw: Any) -> str:
+        return "expected a string"
 
-    def as_vec3(self, value: Any, path: str) -> Vec3 | None:
-        ok = (isinstance(value, list) and len(value) == 3
-              and all(isinstance(x, int | float) and not isinstance(x, bool) for x in value)
-              and all(math.isfinite(x) for x in value))
-        if not ok:
-            self.fail(path, "expected 3 finite numbers")
-            return None
-        return (float(value[0]), float(value[1]), float(value[2]))
+    def boolean(self, raw: Any) -> str:
+        return "expected true or false"
+
+    def array(self, raw: Any) -> str:
+        return "expected a list"
+
+    tables = array
+
+    def table(self, raw: Any) -> str:
+        return "expected a table"
+
+    def bound(self, op: str, bound: float, value: float) -> str:
+        return f"must be {op} {bound:g}"
+
+    def vector(self, tp: Any, raw: Any, length: int | None, meta: dict) -> list[Problem]:
+        return [] if _is_vec3(raw) else [("", "expected 3 finite numbers")]
 
 
-def _kind_name(kind: type | tuple[type, ...]) -> str:
-    kinds = kind if isinstance(kind, tuple) else (kind,)
-    names = {int: "an integer", float: "a number", str: "a string", list: "a list",
-             dict: "a table", bool: "true or false"}
-    return " or ".join(names.get(k, k.__name__) for k in kinds)
+def _is_vec3(value: Any) -> bool:
+    return (isinstance(value, list) and len(value) == 3
+            and all(isinstance(x, int | float) and not isinstance(x, bool) for x in value)
+            and all(math.isfinite(x) for x in value))
+
+
+def _ids(raw: Any) -> list[str]:
+    if not isinstance(raw, list):
+        return ["expected a list"]
+    if not all(isinstance(d, int) and not isinstance(d, bool) for d in raw):
+        return ["expected a list of chunk ids"]
+    return []
+
+
+class _Doc(Section):
+    MESSAGES: ClassVar[Messages] = _Words()
+
+
+@section(unknown_keys="ignore")
+class _PlaneDoc(_Doc):
+    id: int = setting()
+    normal: Vec3 = setting()
+    origin: Vec3 = setting()
+
+    @classmethod
+    def read_normal(cls, raw: Any) -> list[str]:
+        if not _is_vec3(raw):
+            return ["expected 3 finite numbers"]
+        return [] if abs(math.hypot(*raw) - 1.0) <= 1e-6 else ["must be a unit vector"]
+
+
+@section(unknown_keys="ignore")
+class _ChunkDoc(_Doc):
+    id: int = setting()
+    mesh: str = setting()
+    volume_m3: float = setting(gt=0)
+    seed: bool = setting()
+    positive_faces: int = setting()
+    order: int = setting()
+    depends_on: list[int] = setting()
+    bounds: list[Vec3] = setting()
+
+    read_depends_on = classmethod(lambda cls, raw: _ids(raw))
+
+    @classmethod
+    def read_bounds(cls, raw: Any) -> list[str | Problem]:
+        if not isinstance(raw, list):
+            return ["expected a list"]
+        if len(raw) != 2:
+            return ["expected [[xmin, ymin, zmin], [xmax, ymax, zmax]]"]
+        return [(f"[{i}]", "expected 3 finite numbers") for i, v in enumerate(raw)
+                if not _is_vec3(v)]
+
+
+@section(unknown_keys="ignore")
+class _PlanDoc(_Doc):
+    """The top level; planes and chunks are read one by one (:func:`read_plan`) so that the
+    consistency rules still run over the valid ones when another is broken."""
+
+    version: int = setting()
+    mission: str = setting()
+    planes: list[Any] = setting()
+    chunks: list[Any] = setting()
+    order: list[int] = setting()
+    tree: dict[str, Any] = setting()
+    settings_hash: str = setting("")
+
+    read_order = classmethod(lambda cls, raw: _ids(raw))
+    read_planes = classmethod(lambda cls, raw: [] if isinstance(raw, list) else ["expected a list"])
+    read_chunks = read_planes
+
+    @classmethod
+    def read_tree(cls, raw: Any) -> list[str]:
+        return [] if isinstance(raw, dict) else ["expected a table"]
 
 
 def _locate(path_or_dir: Path | str) -> Path:
@@ -196,122 +262,100 @@ def read_plan(path_or_dir: Path | str) -> Plan:
         raise PlanningError(f"{path}: not a readable JSON plan file ({exc})") from exc
     if not isinstance(doc, dict):
         raise PlanningError(f"{path}: a plan file must hold a JSON object")
-    r = _Reader(path)
-    version = r.get(doc, "version", "", int)
-    if version is not None and version != PLAN_FORMAT_VERSION:
+    version = doc.get("version")
+    if isinstance(version, int) and not isinstance(version, bool) \
+            and version != PLAN_FORMAT_VERSION:
         raise PlanningError(f"{path}: plan format version {version} is not supported "
                             f"(this ground station reads version {PLAN_FORMAT_VERSION}); "
                             "plan the mission again")
-    mission = r.get(doc, "mission", "", str)
-    settings_hash = doc.get("settings_hash", "")
-    if not isinstance(settings_hash, str):
-        r.fail("settings_hash", "expected a string")
-        settings_hash = ""
-    planes = _read_planes(r, doc)
-    chunks = _read_chunks(r, doc, path.parent)
-    order_raw = r.get(doc, "order", "", list) or []
-    order = tuple(o for o in order_raw if isinstance(o, int) and not isinstance(o, bool))
-    if len(order) != len(order_raw):
-        r.fail("order", "expected a list of chunk ids")
-    tree = r.get(doc, "tree", "", dict)
-    _check_consistency(r, planes, chunks, order, tree)
-    if r.problems:
-        lines = "\n".join(f"  - {p}" for p in r.problems)
-        raise PlanningError(f"{path}: {len(r.problems)} problem(s):\n{lines}")
-    return Plan(mission_name=mission, planes=tuple(planes), chunks=tuple(chunks), order=order,
-                tree=tree, settings_hash=settings_hash)
-
-
-def _read_planes(r: _Reader, doc: dict) -> list[PlanPlane]:
+    top, problems = validate_file(_PlanDoc, doc, path.parent)
     planes = []
-    for i, p in enumerate(r.get(doc, "planes", "", list) or []):
-        key = f"planes[{i}]"
-        pid = r.get(p, "id", key, int)
-        normal = r.vec3(p, "normal", key)
-        origin = r.vec3(p, "origin", key)
-        if normal is not None and abs(math.hypot(*normal) - 1.0) > 1e-6:
-            r.fail(f"{key}.normal", "must be a unit vector")
-        if pid is not None and normal is not None and origin is not None:
-            planes.append(PlanPlane(pid, normal, origin))
-    return planes
-
-
-def _read_chunks(r: _Reader, doc: dict, base: Path) -> list[PlanChunk]:
+    for i, raw in enumerate(_list(doc.get("planes"))):
+        plane, found = validate_file(_PlaneDoc, raw, path.parent, ("planes", i))
+        problems += found
+        if plane is not None:
+            planes.append(PlanPlane(plane.id, plane.normal, plane.origin))
     chunks = []
-    for i, c in enumerate(r.get(doc, "chunks", "", list) or []):
-        key = f"chunks[{i}]"
-        cid = r.get(c, "id", key, int)
-        mesh = r.get(c, "mesh", key, str)
-        volume = r.get(c, "volume_m3", key, (int, float))
-        seed = r.get(c, "seed", key, bool)
-        faces = r.get(c, "positive_faces", key, int)
-        order = r.get(c, "order", key, int)
-        deps = r.get(c, "depends_on", key, list)
-        bounds_raw = r.get(c, "bounds", key, list)
-        mesh_path = None
-        if mesh is not None:
-            mesh_path = (base / mesh).resolve()
-            if not mesh_path.is_file():
-                r.fail(f"{key}.mesh", f"chunk mesh not found: {mesh_path}")
-        if volume is not None and not volume > 0:
-            r.fail(f"{key}.volume_m3", "must be > 0")
-        if deps is not None and not all(isinstance(d, int) and not isinstance(d, bool)
-                                        for d in deps):
-            r.fail(f"{key}.depends_on", "expected a list of chunk ids")
-            deps = None
-        bounds = None
-        if bounds_raw is not None:
-            if len(bounds_raw) != 2:
-                r.fail(f"{key}.bounds", "expected [[xmin, ymin, zmin], [xmax, ymax, zmax]]")
-            else:
-                lo = r.as_vec3(bounds_raw[0], f"{key}.bounds[0]")
-                hi = r.as_vec3(bounds_raw[1], f"{key}.bounds[1]")
-                if lo is not None and hi is not None:
-                    bounds = (lo, hi)
-        values = (cid, mesh_path, volume, seed, faces, order, deps, bounds)
-        if all(v is not None for v in values):
-            chunks.append(PlanChunk(cid, mesh_path, float(volume), seed, faces, order,
-                                    tuple(deps), bounds))
-    return chunks
+    for i, raw in enumerate(_list(doc.get("chunks"))):
+        chunk, found = validate_file(_ChunkDoc, raw, path.parent, ("chunks", i))
+        mesh = raw.get("mesh") if isinstance(raw, dict) else None
+        mesh_path = (path.parent / mesh).resolve() if isinstance(mesh, str) else None
+        if mesh_path is not None and not mesh_path.is_file():
+            found.append(f"chunks[{i}].mesh: chunk mesh not found: {mesh_path}")
+        problems += sorted(found, key=_chunk_key_order)
+        if chunk is not None and mesh_path is not None:
+            chunks.append(PlanChunk(chunk.id, mesh_path, chunk.volume_m3, chunk.seed,
+                                    chunk.positive_faces, chunk.order, tuple(chunk.depends_on),
+                                    (chunk.bounds[0], chunk.bounds[1])))
+    order = tuple(o for o in _list(doc.get("order"))
+                  if isinstance(o, int) and not isinstance(o, bool))
+    tree = doc.get("tree") if isinstance(doc.get("tree"), dict) else None
+    consistency: list[Problem] = []
+    _check_consistency(consistency, planes, chunks, order, tree)
+    problems += [f"{key}: {message}" for key, message in consistency]
+    if problems:
+        lines = "\n".join(f"  - {p}" for p in problems)
+        raise PlanningError(f"{path}: {len(problems)} problem(s):\n{lines}")
+    return Plan(mission_name=top.mission, planes=tuple(planes), chunks=tuple(chunks),
+                order=order, tree=tree, settings_hash=top.settings_hash)
 
 
-def _check_consistency(r: _Reader, planes: list[PlanPlane], chunks: list[PlanChunk],
-                       order: tuple[int, ...], tree: dict | None) -> None:
+def _list(value: Any) -> list:
+    return value if isinstance(value, list) else []
+
+
+_CHUNK_KEYS = list(_ChunkDoc.__pydantic_fields__)
+
+
+def _chunk_key_order(line: str) -> int:
+    """Problems of one chunk in the order of its keys, as the file reads."""
+    key = line.split(": ", 1)[0].split("].", 1)[-1].split("[", 1)[0]
+    return _CHUNK_KEYS.index(key) if key in _CHUNK_KEYS else len(_CHUNK_KEYS)
+
+
+def _check_consistency(problems: list[Problem], planes: list[PlanPlane],
+                       chunks: list[PlanChunk], order: tuple[int, ...],
+                       tree: dict | None) -> None:
     chunk_ids = [c.id for c in chunks]
     if len(set(chunk_ids)) != len(chunk_ids):
-        r.fail("chunks", "chunk ids must be unique")
+        problems.append(("chunks", "chunk ids must be unique"))
     plane_ids = [p.id for p in planes]
     if len(set(plane_ids)) != len(plane_ids):
-        r.fail("planes", "plane ids must be unique")
+        problems.append(("planes", "plane ids must be unique"))
     if sorted(order) != sorted(chunk_ids):
-        r.fail("order", "must list every chunk id exactly once")
+        problems.append(("order", "must list every chunk id exactly once"))
     for i, c in enumerate(chunks):
         if c.order < len(order) and order[c.order] != c.id:
-            r.fail(f"chunks[{i}].order", f"position {c.order} in 'order' holds another chunk")
+            problems.append((f"chunks[{i}].order",
+                             f"position {c.order} in 'order' holds another chunk"))
         for d in c.depends_on:
             if d not in chunk_ids:
-                r.fail(f"chunks[{i}].depends_on", f"unknown chunk id {d}")
+                problems.append((f"chunks[{i}].depends_on", f"unknown chunk id {d}"))
     if tree is not None:
-        _check_tree(r, tree, "tree", set(plane_ids), set(chunk_ids))
+        _check_tree(problems, tree, "tree", set(plane_ids), set(chunk_ids))
 
 
-def _check_tree(r: _Reader, node: Any, key: str, planes: set[int], chunks: set[int]) -> None:
+def _check_tree(problems: list[Problem], node: Any, key: str, planes: set[int],
+                chunks: set[int]) -> None:
+    def fail(where: str, message: str) -> None:
+        problems.append((where, message))
+
     if not isinstance(node, dict):
-        r.fail(key, "expected a table")
+        fail(key, "expected a table")
     elif "chunk" in node:
         if node["chunk"] not in chunks:
-            r.fail(f"{key}.chunk", f"unknown chunk id {node['chunk']}")
+            fail(f"{key}.chunk", f"unknown chunk id {node['chunk']}")
     elif "parts" in node:
         parts = node["parts"]
         if not isinstance(parts, list) or not parts:
-            r.fail(f"{key}.parts", "expected a non-empty list of nodes")
+            fail(f"{key}.parts", "expected a non-empty list of nodes")
         else:
             for i, part in enumerate(parts):
-                _check_tree(r, part, f"{key}.parts[{i}]", planes, chunks)
+                _check_tree(problems, part, f"{key}.parts[{i}]", planes, chunks)
     elif {"plane", "left", "right"} <= node.keys():
         if node["plane"] not in planes:
-            r.fail(f"{key}.plane", f"unknown plane id {node['plane']}")
-        _check_tree(r, node["left"], f"{key}.left", planes, chunks)
-        _check_tree(r, node["right"], f"{key}.right", planes, chunks)
+            fail(f"{key}.plane", f"unknown plane id {node['plane']}")
+        _check_tree(problems, node["left"], f"{key}.left", planes, chunks)
+        _check_tree(problems, node["right"], f"{key}.right", planes, chunks)
     else:
-        r.fail(key, "a node is {chunk}, {parts} or {plane, left, right}")
+        fail(key, "a node is {chunk}, {parts} or {plane, left, right}")
