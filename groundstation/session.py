@@ -41,8 +41,10 @@ class Prepared:
     cached: bool
 
 
-def prepare(mission: Mission, out_root: Path, on_phase: Phase | None = None) -> Prepared:
-    """Plan (or reuse the cached plan) and slice every chunk."""
+def prepare(mission: Mission, out_root: Path, on_phase: Phase | None = None,
+            search_progress: Callable[[object], None] | None = None) -> Prepared:
+    """Plan (or reuse the cached plan) and slice every chunk; ``search_progress`` hears the
+    beam search after every iteration (the console's status line)."""
     say = on_phase or (lambda _msg: None)
     digest = plan_settings_hash(mission)
     plan_dir = out_root / "plans" / digest[:16]
@@ -50,7 +52,7 @@ def prepare(mission: Mission, out_root: Path, on_phase: Phase | None = None) -> 
     cached = plan is not None
     if plan is None:
         say("planning: beam search for the cuts")
-        plan = write_plan_outputs(plan_mission(mission), plan_dir)
+        plan = write_plan_outputs(plan_mission(mission, progress=search_progress), plan_dir)
     else:
         say(f"planning: reusing the cached plan {plan_dir}")
     say(f"slicing {len(plan.chunks)} chunks")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..mission import load_mission
+from ..mission import Mission, load_mission
 
 NAME = "console"
 HELP = "operator console: plan, start, watch and command a print (Textual)"
@@ -19,16 +19,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--start", action="store_true", help="start the run at once")
 
 
+def build_feed(mission: Mission, out_root: Path) -> object:
+    """The console's live feed: it plans ahead on open (plan, slices, expected schedule), shows
+    the mission's fleet before it connects, and flies a :class:`RunSession` on Start."""
+    from ..session import RunSession
+    from ..tui.feeds import LiveFeed
+    from ..tui.preview import preview
+
+    fleet = [(u.name, u.base, u.address) for u in mission.fleet.uavs]
+    return LiveFeed(mission.name,
+                    session_factory=lambda on_phase: RunSession(mission, out_root, on_phase),
+                    plan_factory=lambda on_phase: preview(mission, out_root, on_phase),
+                    fleet=fleet)
+
+
 def run(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission or DEFAULT_MISSION)
-    from ..session import RunSession, prepare
     from ..tui.app import ConsoleApp
-    from ..tui.feeds import LiveFeed
 
-    out_root = args.out or mission.run.out_dir
-    feed = LiveFeed(mission.name,
-                    session_factory=lambda on_phase: RunSession(mission, out_root, on_phase),
-                    plan_factory=lambda: prepare(mission, Path(out_root)))
+    feed = build_feed(mission, Path(args.out or mission.run.out_dir))
     app = ConsoleApp(feed, initial_tab="plan")
     if args.start:
         app.call_later(app.action_start)

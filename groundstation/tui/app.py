@@ -104,6 +104,8 @@ class ConsoleApp(App[None]):
                                      if isinstance(self.feed, LiveFeed) else None)
         self.redraw()
         self.set_interval(1.0 / REDRAW_HZ, self.redraw)
+        if isinstance(self.feed, LiveFeed) and self.feed.can_plan:
+            self.action_plan()  # the mission shows before it flies: plan, slice, forecast
 
     def on_unmount(self) -> None:
         if self._release_library_log is not None:
@@ -246,9 +248,14 @@ class ConsoleApp(App[None]):
     async def _plan_live(self, feed: LiveFeed) -> None:
         try:
             await feed.plan()
-            self.tell("plan ready: see the Plan view (1)")
         except UserError as exc:
             self.tell(exc.message, "error")
+            return
+        except Exception as exc:  # noqa: BLE001 - the console stays up; Start still works
+            self.tell(f"planning failed: {type(exc).__name__}: {exc}", "error")
+            return
+        self.redraw()
+        self.tell("plan ready: chunks, schedule and preflight shown; s flies the mission")
 
     def _uav_state(self, name: str | None) -> bool:
         st = self.feed.state().uavs.get(name or "")

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UserError
-from ..fleet.run_state import ChunkView, RunState
+from ..fleet.run_state import ChunkView, RunState, UavView
 from ..recording.replay import ReplayModel, preflight_from_events
 from .library_log import LibraryLog
 
@@ -59,6 +59,10 @@ class Feed:
 
     def chunk_meshes(self) -> dict[int, tuple[np.ndarray, np.ndarray]]:
         return {}
+
+    def schedule_lines(self) -> list[str]:
+        """The expected schedule (figures, then each UAV's chunks); empty when unknown."""
+        return []
 
     def history(self, uav: str, seconds: float = HISTORY_SECONDS) -> History:
         raise NotImplementedError
@@ -166,7 +170,8 @@ class LiveFeed(Feed):
     COMMAND_TIMEOUT = 5.0  # s to wait for the run's loop to carry out a command
 
     def __init__(self, title: str, session_factory: Callable[[Callable[[str], None]], object],
-                 plan_factory: Callable[[], object] | None = None) -> None:
+                 plan_factory: Callable[[Callable[[str], None]], object] | None = None,
+                 fleet: list[tuple[str, tuple[float, float, float], str]] = ()) -> None:
         self.title = f"LIVE {title}"
         self._session_factory = session_factory
         self._plan_factory = plan_factory
@@ -180,6 +185,10 @@ class LiveFeed(Feed):
         self.library_log = LibraryLog()
         self.summary: dict | None = None
         self.running = False
+        self.schedule: list[str] = []  # the expected schedule, once planned
+        for name, base, address in fleet:  # the mission's fleet, before anything connects
+            self._idle.uavs[name] = UavView(name, link="not connected",
+                                            mode=address or "emulator", position=tuple(base))
 
     # the run
     def _phase(self, message: str) -> None:
@@ -187,14 +196,34 @@ class LiveFeed(Feed):
         self._idle.phase = message.split(":")[0].split(" (")[0]
         self._idle.add_event(self._idle.vehicle_time, "info", message)
 
+    def _progress(self, message: str) -> None:
+        """Progress of planning ahead: the whole line goes to the status line; steps, not the
+        beam search's every iteration, go to the event log."""
+        self._idle.phase = message
+        if not message.startswith("planning: cut "):
+            self._idle.add_event(self._idle.vehicle_time, "info", message)
+
+    @property
+    def can_plan(self) -> bool:
+        return self._plan_factory is not None
+
     async def plan(self) -> None:
-        """Plan and slice (cached plans are reused) so the plan view fills before the start."""
+        """Plan, slice and forecast (cached plans are reused) so that the plan view, the
+        chunks and the expected schedule fill before the start."""
         if self._plan_factory is None:
             raise CommandRefused("this console cannot plan ahead; start the run")
         self._idle.phase = "planning"
-        prepared = await asyncio.to_thread(self._plan_factory)
+        try:
+            prepared = await asyncio.to_thread(self._plan_factory, self._progress)
+        except UserError as exc:
+            self._idle.phase = "planning failed"
+            self._idle.error = exc.message
+            self._idle.add_event(self._idle.vehicle_time, "error", exc.message)
+            raise
         self._set_plan(getattr(prepared, "plan", prepared))
-        self._idle.phase = "planned"
+        self.schedule = list(getattr(prepared, "schedule_lines", []))
+        if not self.running:
+            self._idle.phase = "ready: s flies the mission"
 
     async def run(self) -> dict | None:
         """Run the whole session (plan, slice, emulator, flight) on its own thread and loop;
@@ -296,6 +325,9 @@ class LiveFeed(Feed):
 
     def chunk_meshes(self) -> dict[int, tuple[np.ndarray, np.ndarray]]:
         return self._meshes
+
+    def schedule_lines(self) -> list[str]:
+        return self.schedule
 
     def tick(self, wall_dt: float) -> None:
         """Once per frame: copy the runner's state (it changes on the run's thread), note the

@@ -29,6 +29,8 @@ from .drawing import (
 )
 from .feeds import Feed
 
+# the runner's checks (MissionRunner.preflight_checks), listed as pending before they run
+PREFLIGHT_CHECKS = ("odometry", "battery", "on its base", "level")
 STATUS_MARKS = {"pending": "·", "printing": "▶", "interrupted": "‖", "done": "✔",
                 "failed": "✘"}
 LEVEL_STYLES = {"debug": "dim", "info": "", "warning": "yellow", "error": "bold red",
@@ -75,6 +77,7 @@ class PlanPane(Vertical):
     DEFAULT_CSS = """
     PlanPane #plan-tree { width: 22; border-right: vkey $primary; }
     PlanPane #chunk-table { height: auto; max-height: 45%; min-height: 3; }
+    PlanPane #schedule { height: auto; max-height: 4; color: $text-muted; }
     PlanPane #plan-views { height: 1fr; min-height: 6; }
     PlanPane .view { width: 1fr; height: 100%; }
     PlanPane .view-title { height: 1; color: $text-muted; }
@@ -86,6 +89,7 @@ class PlanPane(Vertical):
             yield Tree("plan", id="plan-tree")
             with Vertical():
                 yield DataTable(id="chunk-table", cursor_type="row", zebra_stripes=True)
+                yield Static(id="schedule")
                 with Horizontal(id="plan-views"):
                     with Vertical(classes="view"):
                         yield Static("top (x right, y up)", classes="view-title")
@@ -99,6 +103,7 @@ class PlanPane(Vertical):
         self.table = self.query_one("#chunk-table", DataTable)
         self.top = self.query_one("#top-view", Static)
         self.side = self.query_one("#side-view", Static)
+        self.schedule = self.query_one("#schedule", Static)
         self.bsp_tree.show_root = True
         self.bsp_tree.guide_depth = 2
         self.bsp_tree.root.expand()
@@ -170,6 +175,10 @@ class PlanPane(Vertical):
                 self._rows.add(c.id)
             else:
                 update_row(self.table, str(c.id), cells)
+        lines = feed.schedule_lines()
+        self.schedule.display = bool(lines)
+        if lines:
+            show(self.schedule, Text("\n".join(lines), no_wrap=True, overflow="ellipsis"))
         meshes = feed.chunk_meshes()
         if meshes is not self._meshes:
             self._meshes = meshes
@@ -249,7 +258,8 @@ def preflight_text(checks: dict[str, list[tuple[str, bool, str]]], names: list[s
         rows = checks.get(name, [])
         text.append(f"\n{name}: ", style="bold")
         if not rows:
-            text.append("waiting for the checks before arming", style="dim")
+            text.append("  ".join(f"· {c}" for c in PREFLIGHT_CHECKS), style="dim")
+            text.append("  (checked once connected, before arming)", style="dim")
         for check, ok, detail in rows:
             text.append("✔ " if ok else "✘ ", style="green" if ok else "bold red")
             text.append(check + (f" ({detail})" if detail and not ok else "") + "  ",
