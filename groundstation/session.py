@@ -64,8 +64,10 @@ class RunSession:
     """One run of a mission; ``await run()`` once. ``request_stop()`` from a signal handler."""
 
     def __init__(self, mission: Mission, out_root: Path | None = None,
-                 on_phase: Phase | None = None, resume_from: Path | None = None) -> None:
+                 on_phase: Phase | None = None, resume_from: Path | None = None,
+                 live: object = None) -> None:
         self.mission = mission
+        self.live = live  # a recording.live.LiveView serving the log's channels, or None
         self.resume_from = resume_from
         self.out_root = Path(out_root or mission.run.out_dir)
         self.on_phase = on_phase or (lambda _msg: None)
@@ -115,7 +117,7 @@ class RunSession:
         await loop.run_in_executor(None, warm.warm_up)
         run_log = RunLog(self.run_dir / "run.mcap", flush_interval=mission.logging.flush_interval,
                          chunk_size=mission.logging.chunk_size,
-                         compression=mission.logging.compression)
+                         compression=mission.logging.compression, live=self.live)
         self._record_static(run_log, chunks)
         emulator = None
         try:

@@ -13,6 +13,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from ..mission import load_mission
+from ..recording.live import live_args, open_live
 from ..session import RunSession
 
 NAME = "run"
@@ -27,19 +28,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resume", type=Path, metavar="RUN_DIR",
                         help="carry on an interrupted run: chunks it finished are not printed "
                              "again, the one it was printing goes on at its layer")
+    live_args(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
     console = Console(stderr=True)
+    live = open_live(args, lambda msg: console.print(f"[bold]>[/] {msg}"))
     session = RunSession(mission, out_root=args.out,
                          on_phase=lambda msg: console.print(f"[bold]>[/] {msg}"),
-                         resume_from=args.resume)
+                         resume_from=args.resume, live=live)
     release = _route_mavsdk_log(session.run_dir / "mavsdk.log", console)
     try:
         summary = asyncio.run(_fly(session, console, args.quiet))
     finally:
         release()
+        if live is not None:
+            live.stop()
     console.print(f"run folder: {session.run_dir}")
     done, total = summary["chunks_done"], summary["chunks_total"]
     tip = summary["tracking"]["extruder_tip"]

@@ -1,7 +1,8 @@
-"""MCAP recording, reading and replay.
+"""MCAP recording, the live view, reading and replay.
 
-``McapRecorder`` writes; ``read_log`` reads back (also logs whose writer was killed);
-``foxglove`` builds Foxglove's well-known messages; ``topics`` names every channel we write.
+``McapRecorder`` writes; ``live.LiveView`` serves the same channels to Foxglove while a run goes;
+``read_log`` reads back (also logs whose writer was killed); ``foxglove`` builds Foxglove's
+well-known messages; ``run_log`` names and types every channel we write.
 """
 
 from .mcap_writer import McapRecorder

@@ -36,8 +36,10 @@ class McapRecorder:
         chunk_size: int = 262144,
         compression: str = "zstd",
         wall_clock: Any = time.monotonic,
+        live: Any = None,
     ) -> None:
         self.path = Path(path)
+        self.live = live  # a LiveView (recording/live.py) also sends every message, or None
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
@@ -48,7 +50,8 @@ class McapRecorder:
         self._writer.start(profile="", library="aerial-print")
         self._lock = threading.Lock()
         self._schemas: dict[str, int] = {}
-        self._channels: dict[str, tuple[int, str]] = {}
+        self._schema_data: dict[str, tuple[str, bytes]] = {}  # name -> (encoding, data)
+        self._channels: dict[str, tuple[int, str, str]] = {}  # topic -> (id, schema, encoding)
         self._sequence: dict[str, int] = {}
         self._flush_interval = flush_interval
         self._clock = wall_clock
@@ -124,13 +127,18 @@ class McapRecorder:
         if self._closed:
             raise LogError(f"log {self.path} is already closed")
 
-    def _add(self, topic: str, channel: tuple[int, str], data: bytes, log_time_ns: int) -> None:
+    def _add(self, topic: str, channel: tuple[int, str, str], data: bytes,
+             log_time_ns: int) -> None:
         self._ensure_open()
         seq = self._sequence.get(topic, 0)
         self._sequence[topic] = seq + 1
         self._writer.add_message(channel_id=channel[0], log_time=int(log_time_ns), data=data,
                                  publish_time=int(log_time_ns), sequence=seq)
         self.message_counts[topic] = seq + 1
+        if self.live is not None:  # the same bytes, channel and schema, to the live view
+            encoding, schema = self._schema_data[channel[1]]
+            self.live.publish(topic, channel[1], encoding, schema, channel[2], data,
+                              int(log_time_ns))
         if self._clock() - self._last_flush >= self._flush_interval:
             self._flush_locked()
 
@@ -141,7 +149,7 @@ class McapRecorder:
         self._last_flush = self._clock()
 
     def _channel(self, topic: str, schema_name: str, encoding: str, make_schema: Any
-                 ) -> tuple[int, str]:
+                 ) -> tuple[int, str, str]:
         known = self._channels.get(topic)
         if known is not None:
             if known[1] != schema_name:
@@ -151,18 +159,21 @@ class McapRecorder:
             self._schemas[schema_name] = make_schema()
         channel_id = self._writer.register_channel(topic=topic, message_encoding=encoding,
                                                    schema_id=self._schemas[schema_name])
-        self._channels[topic] = (channel_id, schema_name)
+        self._channels[topic] = (channel_id, schema_name, encoding)
         return self._channels[topic]
 
     def _proto_schema(self, message_class: Any) -> int:
-        fds = build_file_descriptor_set(message_class)
-        return self._writer.register_schema(name=message_class.DESCRIPTOR.full_name,
-                                            encoding=SchemaEncoding.Protobuf,
-                                            data=fds.SerializeToString())
+        name = message_class.DESCRIPTOR.full_name
+        data = build_file_descriptor_set(message_class).SerializeToString()
+        self._schema_data[name] = (SchemaEncoding.Protobuf, data)
+        return self._writer.register_schema(name=name, encoding=SchemaEncoding.Protobuf,
+                                            data=data)
 
     def _json_schema(self, name: str, schema: dict) -> int:
+        data = json.dumps(schema).encode()
+        self._schema_data[name] = (SchemaEncoding.JSONSchema, data)
         return self._writer.register_schema(name=name, encoding=SchemaEncoding.JSONSchema,
-                                            data=json.dumps(schema).encode())
+                                            data=data)
 
 
 def _json_default(value: Any) -> Any:

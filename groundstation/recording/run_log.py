@@ -65,9 +65,10 @@ class RunLog:
     """Typed writers over one :class:`McapRecorder`."""
 
     def __init__(self, path: Path, *, flush_interval: float = 1.0, chunk_size: int = 262144,
-                 compression: str = "zstd", epoch_ns: int | None = None) -> None:
+                 compression: str = "zstd", epoch_ns: int | None = None,
+                 live: object = None) -> None:
         self.recorder = McapRecorder(path, flush_interval=flush_interval, chunk_size=chunk_size,
-                                     compression=compression)
+                                     compression=compression, live=live)
         self.epoch_ns = time.time_ns() if epoch_ns is None else epoch_ns
         self.path = Path(path)
 

@@ -451,9 +451,9 @@ class LiveFeed(Feed):
 
 
 def _operator_command(runner: object, name: str) -> Callable[..., object]:
-    """The runner's operator command ``name``, looked up on its class: MissionRunner keeps the
-    point a resumed run started from in an instance attribute also called ``resume``, which
-    hides the ``resume(uav)`` command on the instance."""
+    """The runner's operator command ``name``, looked up on its class so that an instance
+    attribute of the same name can never hide it (MissionRunner once kept its resume point in
+    ``resume``; it is ``resume_point`` now)."""
     method = getattr(type(runner), name, None)
     if not callable(method):
         raise CommandRefused(f"this runner has no {name} command")
