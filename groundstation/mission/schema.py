@@ -2,9 +2,10 @@
 
 Each section is a frozen pydantic dataclass; its fields carry their bounds and docs, declared
 with ``setting()`` in one line (``sitl_emulator/settings.py`` says how a file is read).
-Lengths are metres, times seconds, masses kilograms, volumes cubic metres, angles radians (written in TOML as ``*_deg`` in degrees). Defaults are the paper's values
-(ICRA 2024, "On Experimental Emulation of Printability and Fleet Aware Generic Mesh
-Decomposition for Enabling Aerial 3D Printing") wherever the paper gives one.
+Lengths are metres, times seconds, masses kilograms, volumes cubic metres, angles radians
+(written in TOML as ``*_deg`` in degrees). Defaults are the paper's values (ICRA 2024, "On
+Experimental Emulation of Printability and Fleet Aware Generic Mesh Decomposition for Enabling
+Aerial 3D Printing") wherever the paper gives one.
 """
 
 from __future__ import annotations
