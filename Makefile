@@ -1,5 +1,6 @@
 # Every target sets itself up on a fresh machine: a virtualenv in .venv with the project and its
-# test extra, plus the optional system slicer (CuraEngine) when we can install it.
+# test extra at the exact versions tested (constraints.txt), plus the optional system slicer
+# (CuraEngine) when we can install it.
 VENV ?= .venv
 PY := $(VENV)/bin/python
 BIN := $(VENV)/bin
@@ -8,11 +9,11 @@ BIN := $(VENV)/bin
 
 setup: $(VENV)/.installed
 
-$(VENV)/.installed: pyproject.toml scripts/install-system-deps.sh
+$(VENV)/.installed: pyproject.toml constraints.txt scripts/install-system-deps.sh
 	bash scripts/install-system-deps.sh
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q -c constraints.txt -e '.[test]'
 	touch $@
 
 demo: setup

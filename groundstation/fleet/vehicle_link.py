@@ -29,7 +29,7 @@ from mavsdk.plugins.offboard import Attitude
 
 from ..errors import FleetError
 from ..mission import Mission
-from . import frames
+from . import frames, mavsdk_private
 from .signing import SigningBridge, connect_signed
 from .vehicle_state import Odometry, VehicleStatus
 
@@ -91,6 +91,7 @@ class VehicleLink:
     async def connect(self, timeout: float = 20.0) -> None:
         """Open the MAVLink connection and wait for the autopilot's heartbeat."""
         self._loop = asyncio.get_running_loop()
+        mavsdk_private.check_version()  # the internals this link relies on (see that module)
         config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         self._mavsdk = Mavsdk(config)
         try:
@@ -117,8 +118,8 @@ class VehicleLink:
         # setpoint) per instance, so the sync calls go through the async wrapper's own plugin
         action, offboard = ActionAsync(system), OffboardAsync(system)
         self._plugins = {
-            "telemetry": Telemetry(system._system), "action_async": action,
-            "offboard_async": offboard, "offboard": offboard._plugin,
+            "telemetry": Telemetry(mavsdk_private.sync_system(system)), "action_async": action,
+            "offboard_async": offboard, "offboard": mavsdk_private.sync_offboard(offboard),
             "param_async": ParamAsync(system),
         }
         self._subscribe()
@@ -198,7 +199,7 @@ class VehicleLink:
         self._odometry_queue = queue
         loop = self._loop
         scheduled = threading.Event()
-        lib = tel._lib
+        lib = mavsdk_private.library(tel)
         destroy = lib.mavsdk_telemetry_odometry_destroy
 
         def drain() -> None:
@@ -228,8 +229,8 @@ class VehicleLink:
                 self.odometry_errors += 1
 
         callback = tm.OdometryCallback(c_callback)
-        handle = lib.mavsdk_telemetry_subscribe_odometry(tel._require_handle(), callback, None)
-        tel._subscriptions[handle] = (callback, lib.mavsdk_telemetry_unsubscribe_odometry)
+        handle = mavsdk_private.subscribe_raw(tel, lib.mavsdk_telemetry_subscribe_odometry,
+                                              lib.mavsdk_telemetry_unsubscribe_odometry, callback)
         self._subscriptions.append((tel, "odometry", handle))
 
     def _on_odometry(self, raw: tuple, latest: bool = True) -> None:
