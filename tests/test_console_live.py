@@ -12,14 +12,13 @@ from __future__ import annotations
 
 import asyncio
 import copy
-import io
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pytest
-from rich.console import Console
+from screen import screen_text
 
 from groundstation.fleet.run_state import RunState
 from groundstation.mission import load_mission
@@ -34,16 +33,6 @@ pytestmark = pytest.mark.slow
 MISSION = Path(__file__).parent / "data" / "console_mission.toml"
 SIZE = (80, 24)
 NAMES = ("uav1", "uav2")
-
-
-def screen_text(app: ConsoleApp) -> str:
-    """What the terminal shows now, as plain text (the same render as an SVG screenshot)."""
-    width, height = app.size
-    console = Console(width=width, height=height, file=io.StringIO(), force_terminal=True,
-                      record=True, legacy_windows=False)
-    console.print(app.screen._compositor.render_update(
-        full=True, screen_stack=app._background_screens))
-    return console.export_text()
 
 
 @dataclass

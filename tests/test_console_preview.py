@@ -9,6 +9,8 @@ import asyncio
 import re
 from pathlib import Path
 
+from screen import screen_text
+
 from groundstation.commands.console import build_feed
 from groundstation.mission import load_mission
 from groundstation.tui.app import ConsoleApp
@@ -17,14 +19,7 @@ MISSION = Path(__file__).parent / "data" / "console_mission.toml"
 
 
 def screen_lines(app: ConsoleApp) -> list[str]:
-    """The rendered terminal rows, read from Textual's public SVG export."""
-    svg = app.export_screenshot()
-    rows = re.findall(r'<text class="[^"]*" x="[^"]*" y="([^"]*)"[^>]*>([^<]*)</text>', svg)
-    by_y: dict[float, str] = {}
-    for y, text in rows:
-        by_y[float(y)] = by_y.get(float(y), "") + text.replace("&#160;", " ").replace(
-            "&amp;", "&")
-    return [by_y[y] for y in sorted(by_y)]
+    return screen_text(app).splitlines()
 
 
 async def test_console_shows_plan_schedule_fleet_and_preflight_before_start(tmp_path) -> None:
@@ -64,6 +59,6 @@ async def test_console_shows_plan_schedule_fleet_and_preflight_before_start(tmp_
     assert re.search(r"uav\d: C\d+ \d+-\d+ s", plan), plan
     # the fleet as the mission declares it, not connected yet, and the checks to come
     for name in ("uav1", "uav2"):
-        assert re.search(rf"{name}\s*not connected", fleet), fleet
+        assert re.search(rf"{name}\s+not connected", fleet), fleet
         assert re.search(rf"{name}: · odometry  · battery  · on its base  · level", fleet), fleet
     assert "Preflight checklist" in fleet

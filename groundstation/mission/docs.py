@@ -27,6 +27,12 @@ generated from them. Regenerate it with `groundstation mission-doc > docs/missio
 
 Bundled examples: `missions/paper_rectangle.toml` (the paper's experiment) and
 `missions/quick_demo.toml`.
+
+Adding a setting is one line in its section class, for example in `RunSettings`:
+`extrude_error_max: float = setting(0.05, gt=0, doc="...")` (bounds `gt`, `ge`, `lt`, `le`;
+`length=` for arrays; `angle=True` for a `<name>_deg` key held in radians). A new section is a
+class decorated with `@section` and listed as a field of `Mission`. Then regenerate this page;
+`tests/test_mission.py` fails until it matches.
 """
 
 
