@@ -228,6 +228,12 @@ class ConsoleApp(App[None]):
         self.run_worker(self._run_live(feed), group="run", exclusive=True, exit_on_error=False)
 
     async def _run_live(self, feed: LiveFeed) -> None:
+        planning = getattr(self, "_plan_worker", None)
+        if planning is not None and not planning.is_finished:
+            # the run prepares the same plan folder: let the preview finish writing it first
+            self.tell("waiting for planning to finish, then flying")
+            with contextlib.suppress(Exception):
+                await planning.wait()
         try:
             summary = await feed.run()
         except UserError as exc:
@@ -242,8 +248,11 @@ class ConsoleApp(App[None]):
 
     def action_plan(self) -> None:
         if isinstance(self.feed, LiveFeed):
-            self.run_worker(self._plan_live(self.feed), group="plan", exclusive=True,
-                            exit_on_error=False)
+            if self.feed.running:
+                self.tell("the run is going: it flies the plan it prepared", "warning")
+                return
+            self._plan_worker = self.run_worker(self._plan_live(self.feed), group="plan",
+                                                exclusive=True, exit_on_error=False)
 
     async def _plan_live(self, feed: LiveFeed) -> None:
         try:
