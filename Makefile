@@ -1,7 +1,8 @@
 # Every target sets itself up on a fresh machine: a virtualenv in .venv with the project and its
-# test extra, plus the optional system slicer (CuraEngine) when we can install it, and OpEn's
-# Rust NMPC solver for the bundled missions (cargo, release mode; built once per problem into
-# the git-ignored .cache/open, a no-op afterwards; without cargo one line says so).
+# test extra at the exact versions tested (constraints.txt), plus the optional system slicer
+# (CuraEngine) when we can install it, and OpEn's Rust NMPC solver for the bundled missions
+# (cargo, release mode; built once per problem into the git-ignored .cache/open, a no-op
+# afterwards; without cargo one line says so).
 VENV ?= .venv
 PY := $(VENV)/bin/python
 BIN := $(VENV)/bin
@@ -10,11 +11,11 @@ BIN := $(VENV)/bin
 
 setup: $(VENV)/.installed open-solver
 
-$(VENV)/.installed: pyproject.toml scripts/install-system-deps.sh
+$(VENV)/.installed: pyproject.toml constraints.txt scripts/install-system-deps.sh
 	bash scripts/install-system-deps.sh
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q -c constraints.txt -e '.[test]'
 	touch $@
 
 open-solver: $(VENV)/.installed

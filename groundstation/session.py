@@ -41,8 +41,10 @@ class Prepared:
     cached: bool
 
 
-def prepare(mission: Mission, out_root: Path, on_phase: Phase | None = None) -> Prepared:
-    """Plan (or reuse the cached plan) and slice every chunk."""
+def prepare(mission: Mission, out_root: Path, on_phase: Phase | None = None,
+            search_progress: Callable[[object], None] | None = None) -> Prepared:
+    """Plan (or reuse the cached plan) and slice every chunk; ``search_progress`` hears the
+    beam search after every iteration (the console's status line)."""
     say = on_phase or (lambda _msg: None)
     digest = plan_settings_hash(mission)
     plan_dir = out_root / "plans" / digest[:16]
@@ -50,7 +52,7 @@ def prepare(mission: Mission, out_root: Path, on_phase: Phase | None = None) -> 
     cached = plan is not None
     if plan is None:
         say("planning: beam search for the cuts")
-        plan = write_plan_outputs(plan_mission(mission), plan_dir)
+        plan = write_plan_outputs(plan_mission(mission, progress=search_progress), plan_dir)
     else:
         say(f"planning: reusing the cached plan {plan_dir}")
     say(f"slicing {len(plan.chunks)} chunks")
@@ -62,8 +64,10 @@ class RunSession:
     """One run of a mission; ``await run()`` once. ``request_stop()`` from a signal handler."""
 
     def __init__(self, mission: Mission, out_root: Path | None = None,
-                 on_phase: Phase | None = None, resume_from: Path | None = None) -> None:
+                 on_phase: Phase | None = None, resume_from: Path | None = None,
+                 live: object = None) -> None:
         self.mission = mission
+        self.live = live  # a recording.live.LiveView serving the log's channels, or None
         self.resume_from = resume_from
         self.out_root = Path(out_root or mission.run.out_dir)
         self.on_phase = on_phase or (lambda _msg: None)
@@ -113,7 +117,7 @@ class RunSession:
         await loop.run_in_executor(None, warm.warm_up)
         run_log = RunLog(self.run_dir / "run.mcap", flush_interval=mission.logging.flush_interval,
                          chunk_size=mission.logging.chunk_size,
-                         compression=mission.logging.compression)
+                         compression=mission.logging.compression, live=self.live)
         self._record_static(run_log, chunks)
         emulator = None
         try:

@@ -104,6 +104,8 @@ class ConsoleApp(App[None]):
                                      if isinstance(self.feed, LiveFeed) else None)
         self.redraw()
         self.set_interval(1.0 / REDRAW_HZ, self.redraw)
+        if isinstance(self.feed, LiveFeed) and self.feed.can_plan:
+            self.action_plan()  # the mission shows before it flies: plan, slice, forecast
 
     def on_unmount(self) -> None:
         if self._release_library_log is not None:
@@ -226,6 +228,12 @@ class ConsoleApp(App[None]):
         self.run_worker(self._run_live(feed), group="run", exclusive=True, exit_on_error=False)
 
     async def _run_live(self, feed: LiveFeed) -> None:
+        planning = getattr(self, "_plan_worker", None)
+        if planning is not None and not planning.is_finished:
+            # the run prepares the same plan folder: let the preview finish writing it first
+            self.tell("waiting for planning to finish, then flying")
+            with contextlib.suppress(Exception):
+                await planning.wait()
         try:
             summary = await feed.run()
         except UserError as exc:
@@ -240,15 +248,23 @@ class ConsoleApp(App[None]):
 
     def action_plan(self) -> None:
         if isinstance(self.feed, LiveFeed):
-            self.run_worker(self._plan_live(self.feed), group="plan", exclusive=True,
-                            exit_on_error=False)
+            if self.feed.running:
+                self.tell("the run is going: it flies the plan it prepared", "warning")
+                return
+            self._plan_worker = self.run_worker(self._plan_live(self.feed), group="plan",
+                                                exclusive=True, exit_on_error=False)
 
     async def _plan_live(self, feed: LiveFeed) -> None:
         try:
             await feed.plan()
-            self.tell("plan ready: see the Plan view (1)")
         except UserError as exc:
             self.tell(exc.message, "error")
+            return
+        except Exception as exc:  # noqa: BLE001 - the console stays up; Start still works
+            self.tell(f"planning failed: {type(exc).__name__}: {exc}", "error")
+            return
+        self.redraw()
+        self.tell("plan ready: chunks, schedule and preflight shown; s flies the mission")
 
     def _uav_state(self, name: str | None) -> bool:
         st = self.feed.state().uavs.get(name or "")
