@@ -70,3 +70,59 @@ def test_fast_odometry_conversion_matches_the_reference_functions() -> None:
             assert np.allclose(q, q_ref) or np.allclose(q, -q_ref)
             assert (roll, pitch) == pytest.approx(fr.model_roll_pitch(q_ref))
             assert yaw == pytest.approx(fr.yaw_enu(q_ref))
+
+
+# -- independent checks: the paper's model (control.model) and scipy's rotations -----------------
+def _scipy_quat_wxyz(rot) -> np.ndarray:
+    x, y, z, w = rot.as_quat()
+    return np.array([w, x, y, z])
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_quat_to_matrix_agrees_with_scipy(seed: int) -> None:
+    from scipy.spatial.transform import Rotation
+
+    rot = Rotation.random(random_state=seed)
+    assert np.allclose(fr.quat_to_matrix(_scipy_quat_wxyz(rot)), rot.as_matrix(), atol=1e-12)
+    q = fr.matrix_to_quat(rot.as_matrix())
+    assert np.allclose(q, _scipy_quat_wxyz(rot)) or np.allclose(q, -_scipy_quat_wxyz(rot))
+
+
+@pytest.mark.parametrize("roll,pitch,yaw", [(0.1, -0.15, 0.3), (-0.2, 0.2, 2.5), (0.3, 0.1, -1.0)])
+def test_ned_euler_agrees_with_scipy_aerospace_sequence(roll: float, pitch: float,
+                                                        yaw: float) -> None:
+    from scipy.spatial.transform import Rotation
+
+    # PX4's Euler angles are the intrinsic z-y'-x'' (yaw, pitch, roll) sequence
+    rot = Rotation.from_euler("ZYX", [yaw, pitch, roll])
+    q = fr.euler_ned_to_quat(roll, pitch, yaw)
+    assert np.allclose(fr.quat_to_matrix(q), rot.as_matrix(), atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_ned_frd_to_enu_flu_agrees_with_an_independent_change_of_frames(seed: int) -> None:
+    from scipy.spatial.transform import Rotation
+
+    rot_ned_frd = Rotation.random(random_state=seed).as_matrix()
+    enu_from_ned = np.array([[0.0, 1, 0], [1, 0, 0], [0, 0, -1]])
+    frd_from_flu = np.diag([1.0, -1.0, -1.0])
+    expected = enu_from_ned @ rot_ned_frd @ frd_from_flu
+    q_ned = _scipy_quat_wxyz(Rotation.from_matrix(rot_ned_frd))
+    assert np.allclose(fr.quat_to_matrix(fr.ned_frd_to_enu_flu(q_ned)), expected, atol=1e-12)
+    body_x = np.array([0.3, -0.2, 0.5])
+    assert np.allclose(fr.frd_to_world_enu(body_x, q_ned), enu_from_ned @ rot_ned_frd @ body_x)
+
+
+@pytest.mark.parametrize("roll,pitch", [(0.1, -0.15), (-0.2, 0.2), (0.0, 0.1), (0.17, 0.0)])
+def test_thrust_axis_and_model_angles_agree_with_the_paper_model(roll: float,
+                                                                 pitch: float) -> None:
+    from scipy.spatial.transform import Rotation
+
+    from groundstation.control.model import rotation_matrix
+
+    r = rotation_matrix(roll, pitch)  # body to world ENU, yaw zero (the NMPC's model)
+    assert np.allclose(fr.roll_pitch_to_thrust_axis(roll, pitch), r[:, 2], atol=1e-12)
+    assert np.allclose(fr.thrust_axis(roll, pitch), r[:, 2], atol=1e-12)
+    q = _scipy_quat_wxyz(Rotation.from_matrix(r))
+    assert fr.model_roll_pitch(q) == pytest.approx((roll, pitch), abs=1e-9)
+    assert fr.yaw_enu(q) == pytest.approx(0.0, abs=1e-9)

@@ -91,6 +91,7 @@ class Pilot:
         self.tracking_error = float("nan")  # |reference - position| at the last step, m
         self.leg_progress = 0.0  # fraction of the current leg's duration flown
         self.held = False  # deconfliction: the reference stands still, the extruder is off
+        self.backing = False  # held and backing off: the leg's clock runs backwards
         self.hold_time = 0.0  # s of vehicle time spent held
         self._prev_control_t: float | None = None
         self._next_control_t: float | None = None
@@ -127,13 +128,17 @@ class Pilot:
             self._leg_done = None
         return leg
 
-    def set_held(self, held: bool) -> None:
-        """Deconfliction: stop (True) or restart (False) the current leg where it is."""
-        if held != self.held:
-            self.log.event(self._now(), "warning" if held else "info", self.name,
-                           "holding: another UAV is in the way" if held
-                           else "way clear: going on")
+    def set_held(self, held: bool, back: bool = False) -> None:
+        """Deconfliction: stop (True) or restart (False) the current leg where it is; with
+        ``back`` the held leg's clock runs backwards, so the UAV backs off along the way it
+        came (the live rule's ``"back"``; never before the leg's start)."""
+        if held != self.held or (held and back != self.backing):
+            text = ("way clear: going on" if not held else
+                    "backing off: another UAV needs the way" if back else
+                    "holding: another UAV is in the way")
+            self.log.event(self._now(), "warning" if held else "info", self.name, text)
         self.held = held
+        self.backing = held and back
 
     def hold_here(self) -> None:
         """Track the current position (used before take-off and after a leg is cancelled)."""
@@ -241,7 +246,7 @@ class Pilot:
         elif self.held and self._prev_control_t is not None:
             # held: the leg's clock stops, so the reference stays where it was
             step = od.t - self._prev_control_t
-            leg.t0 += step
+            leg.t0 = min(leg.t0 + (2.0 * step if self.backing else step), od.t)
             self.hold_time += step
         self._prev_control_t = od.t
         t_rel = od.t - leg.t0

@@ -33,25 +33,27 @@ from ..link.vehicle_link import VehicleLink
 from ..scheduling.allocation import Allocator, Assignment, Job, UavRecord, UavState
 from ..scheduling.deconfliction import (
     LiveUav,
-    UavShape,
     WorkingVolume,
-    live_actions,
     make_conflict_predicate,
     uav_distance,
+)
+from ..scheduling.policy import (
+    IDLE_HOVER_MAX,
+    FleetPolicy,
+    battery_drain_per_s,
+    live_priority,
+    print_top,
+    stretch,
 )
 from .resume import ResumePoint
 
 log = logging.getLogger(__name__)
 
-TRANSIT_SPEED = 0.6  # m/s, take-off, transit and return legs
-TRANSIT_ACCEL = 0.4  # m/s^2
 BASE_HOVER = 1.0  # m above the pad while idle in the air
 MAX_SORTIE_FAILURES = 3  # a UAV whose sorties keep failing leaves the print
-SERVICED = 0.95  # battery and material fractions of a serviced UAV (the crew's threshold too)
-IDLE_HOVER_MAX = 15.0  # s of vehicle time an idle UAV hovers for the next chunk before it lands
+SERVICED = 0.95  # battery and material fractions of a serviced UAV (the crew's threshold)
 MONITOR_PERIOD = 0.02  # s of wall time between link and geofence checks
 DECONFLICT_PERIOD = 0.05  # s of wall time between two live deconfliction checks
-LOOKAHEAD = 2.0  # s of each UAV's reference checked ahead by the live rule (vehicle time)
 LINK_LOST_FLOOR = 0.75  # s of wall time: a sped-up emulator may wait 0.5 s for us (lockstep)
 
 
@@ -103,6 +105,7 @@ class UavRuntime:
     parked_lost: bool = False  # lost while on the pad: out of the allocation until it is back
     breach: bool = False  # outside the geofence (until it has landed)
     idle_since: float | None = None  # vehicle time it began to hover idle above its pad
+    held_since: float | None = None  # vehicle time the live rule began to hold it
 
 
 class MissionRunner:
@@ -136,13 +139,10 @@ class MissionRunner:
         self.speed = mission.sitl.speed if mission.sitl.enabled else 1.0
         self.link_timeout_wall = max(mission.run.link_timeout / self.speed, LINK_LOST_FLOOR)
         r = mission.run
-        self.shape = UavShape(body_radius=r.body_radius, extruder_length=mission.extruder.length,
-                              max_tilt=max(abs(mission.nmpc.u_min[1]), abs(mission.nmpc.u_max[1]),
-                                           abs(mission.nmpc.u_min[2]), abs(mission.nmpc.u_max[2])))
-        # transit altitudes are stacked so that two UAVs crossing at their own altitudes keep
-        # the separation, bodies and extruders included
-        self.altitude_step = (self.shape.extruder_length + self.shape.body_radius
-                              + self.shape.rod_radius + r.separation + 0.1)
+        # one policy for the forecast and the flight: shape, altitudes, live rule, service
+        self.policy = FleetPolicy.from_mission(mission)
+        self.shape = self.policy.shape
+        self.print_top = print_top([c.path for c in chunks]) if chunks else structure_top
         if r.allocation == "parallel":
             self.allocator.conflicts = make_conflict_predicate(self._sortie_volume, r.separation)
         self.min_separation = float("inf")  # smallest clearance flown between two UAVs
@@ -251,7 +251,7 @@ class MissionRunner:
                           on_markers=self._on_markers)
             record = UavRecord(s.name, material_m3=s.material_m3,
                                material_capacity_m3=s.material_m3,
-                               battery_drain_per_s=1.0 / 1200.0)
+                               battery_drain_per_s=battery_drain_per_s(s.battery_wh))
             link.on_status_text = lambda sev, text, n=s.name: self._event(
                 "warning" if sev in ("warning", "error", "critical", "emergency", "alert")
                 else "info", f"{n}: {text}")
@@ -537,10 +537,13 @@ class MissionRunner:
     async def _await_link(self, u: UavRuntime, held: int | None) -> None:
         """Wait for a lost link to come back; the held chunk goes to the fleet after
         ``handover_after`` (vehicle time) or as soon as the link is back."""
-        deadline = time.monotonic() + self.mission.run.handover_after / self.speed
         u.record.state = UavState.INACTIVE
+        since, since_wall = self._fleet_clock(exclude=u), time.monotonic()
         while u.link_lost and not self._stop.is_set():
-            if held is not None and time.monotonic() > deadline:
+            now = self._fleet_clock(exclude=u)
+            lost_for = (now - since if now is not None and since is not None
+                        else (time.monotonic() - since_wall) * self.speed)
+            if held is not None and lost_for >= self.mission.run.handover_after:
                 self._release(held, f"{u.name} still lost after "
                                     f"{self.mission.run.handover_after:g} s, handed over")
                 held = None
@@ -549,6 +552,13 @@ class MissionRunner:
             self._release(held, f"{u.name} is back")
         # re-synchronise: wait until its mode, arming and extruder state have been reported
         await self._sleep_vehicle(u, 1.5)
+
+    def _fleet_clock(self, exclude: UavRuntime | None = None) -> float | None:
+        """Vehicle time (s) as the UAVs still heard report it; None when none is heard (the
+        caller then falls back on wall time scaled by the emulator's speed)."""
+        heard = [self._t(x) for x in self.uavs.values() if x is not exclude and not x.link_lost
+                 and x.link.latest is not None]
+        return max(heard) if heard else None
 
     async def _sleep_vehicle(self, u: UavRuntime, seconds: float) -> None:
         """Sleep ``seconds`` of the vehicle's clock (bounded in wall time)."""
@@ -572,15 +582,16 @@ class MissionRunner:
         return WorkingVolume.from_paths([cols[0], p, cols[1]], self.shape)
 
     async def _deconflict(self) -> None:
-        """The live rule (deconfliction.live_actions) on the flying UAVs' next stretch of
-        reference: a UAV that would come closer than the separation holds where it is (its leg
-        clock stops, extruder off) until the way is clear. Also measures the clearance flown."""
-        sep = self.mission.run.separation
+        """The policy's live rule (:meth:`FleetPolicy.decide_live`) on the flying UAVs' next
+        stretch of reference: a UAV that would come closer than the separation holds where it
+        is (its leg clock stops, extruder off), one in a higher UAV's way backs off along its
+        leg (the clock runs backwards), and the policy's deadlock rule lets one UAV move when
+        all hold. Also measures the clearance flown."""
         while True:
             await asyncio.sleep(DECONFLICT_PERIOD)
             flying = [u for u in self.uavs.values() if u.airborne and not u.link_lost
                       and u.link.latest is not None and u.pilot.streaming]
-            if len(flying) < 2:
+            if not self.policy.live_rule_applies(len(flying)):
                 for u in flying:
                     u.pilot.set_held(False)
                 continue
@@ -590,47 +601,31 @@ class MissionRunner:
                 for b in names[i + 1:]:
                     d = float(uav_distance(pos[a], pos[b], self.shape)[0])
                     self.min_separation = min(self.min_separation, d)
-            live = [LiveUav(u.name, pos[u.name], self._ahead(u), self._priority(u))
-                    for u in flying]
-            acts = live_actions(live, sep, self.shape)
-            if all(a != "go" for a in acts.values()):
-                self._break_deadlock(live, acts, sep)
+            acts = self.policy.decide_live([self._live_view(u) for u in flying])
             for u in flying:
-                held = acts.get(u.name, "go") != "go"
-                if held and not u.pilot.held:
+                act = acts.get(u.name, "go")
+                if act != "go" and not u.pilot.held:
                     self.deconflict_holds += 1
-                u.pilot.set_held(held)
+                    u.held_since = self._t(u)
+                u.pilot.set_held(act != "go", back=act == "back")
 
-    def _break_deadlock(self, live: list[LiveUav], acts: dict[str, str], sep: float) -> None:
-        """Every flying UAV holds, each in the other's way: nobody would ever move again. The
-        first (by priority) whose next stretch keeps at least the clearance it has now (or the
-        separation) from where the others stand goes on: moving it can only make room."""
-        for u in sorted(live, key=lambda x: (-x.priority, x.name)):
-            others = [o.position for o in live if o is not u]
-            if not others:
-                return
-            here = min(float(uav_distance(u.position, p, self.shape)[0]) for p in others)
-            along = min(float(uav_distance(u.ahead, p, self.shape).min()) for p in others)
-            if along >= min(here, sep) - 1e-6:
-                acts[u.name] = "go"
-                return
-
-    def _ahead(self, u: UavRuntime) -> np.ndarray:
+    def _live_view(self, u: UavRuntime) -> LiveUav:
+        """The UAV as the policy's live rule sees it (the forecast builds the same view)."""
         leg, od = u.pilot.leg, u.link.latest
-        if leg is None or leg.t0 is None:
-            return od.position[None, :]
-        t_rel = od.t - leg.t0
-        ts = np.linspace(t_rel, min(leg.path.duration, t_rel + LOOKAHEAD), 6)
-        return np.asarray(leg.path.sample(ts)[0], dtype=float)
-
-    def _priority(self, u: UavRuntime) -> float:
-        """Printing first (longest remaining chain first), then transits; returns home last."""
-        leg = u.pilot.leg
+        here = od.position
         chunk = u.record.current_chunk
-        if chunk is None:
-            return -1.0
-        base = self.allocator.chain(chunk)
-        return base + (1e6 if leg is not None and leg.kind == "print" else 0.0)
+        chain = self.allocator.chain(chunk) if chunk is not None else None
+        kind = "home" if chunk is None else ("print" if leg is not None and leg.kind == "print"
+                                             else "transit")
+        held_s = self._t(u) - u.held_since if u.pilot.held and u.held_since is not None else 0.0
+        at_altitude = float(here[2]) >= self._transit_altitude(u) - 1e-3
+        priority = live_priority(kind, chain, at_altitude, held_s)
+        if leg is None or leg.t0 is None:
+            return LiveUav(u.name, here, here[None, :], priority)
+        t_rel = od.t - leg.t0
+        ahead, behind = stretch(leg.path, t_rel, leg.path.duration, self.policy.lookahead,
+                                DECONFLICT_PERIOD * self.speed)
+        return LiveUav(u.name, here, ahead, priority, behind)
 
     # -- link and geofence monitor ---------------------------------------------------------------
     def _geofence_box(self, chunks: list[PreparedChunk]) -> tuple[np.ndarray, np.ndarray]:
@@ -642,8 +637,10 @@ class MissionRunner:
         allp = np.vstack(pts)
         top = max((float(np.max(np.asarray(c.mesh_vertices)[:, 2])) for c in chunks
                    if len(c.mesh_vertices)), default=0.0)
-        ceiling = max(top, self.structure_top) + self.mission.extruder.length + \
-            self.mission.slicer.safe_height + len(self.mission.fleet.uavs) * self.altitude_step
+        # the highest transit altitude, with a body's height to spare
+        ceiling = max(self._transit_altitude(len(self.mission.fleet.uavs) - 1),
+                      max(top, self.structure_top) + self.mission.extruder.length) \
+            + self.shape.body_radius
         lo = allp.min(axis=0) - r.geofence_margin
         hi = allp.max(axis=0) + r.geofence_margin
         lo[2] = float(allp[:, 2].min()) - 0.5
@@ -752,12 +749,10 @@ class MissionRunner:
             u.record.state = UavState.IDLE
 
     def _needs_service(self, u: UavRuntime) -> bool:
-        r = u.record
-        if r.battery_fraction >= SERVICED and r.material_m3 >= SERVICED * r.material_capacity_m3:
-            return False  # as good as fresh: the crew would not touch it
+        """The policy's service rule (the forecast asks the same)."""
         idle = [x.record for x in self.uavs.values()
                 if x is not u and x.record.state is UavState.IDLE]
-        return self.allocator.needs_service(r, fleet=idle)
+        return self.policy.needs_service(self.allocator, u.record, fleet=idle)
 
     def _service_idle_on_pads(self) -> None:
         """An idle UAV on its pad that no coming chunk will go to is serviced now (re-checked
@@ -792,15 +787,15 @@ class MissionRunner:
 
     # -- flight primitives -----------------------------------------------------------------------
     def _transit_altitude(self, u: UavRuntime | int) -> float:
+        """The policy's transit altitude of this UAV (the forecast flies the same)."""
         index = u if isinstance(u, int) else u.index
-        return (self.structure_top + self.mission.extruder.length
-                + self.mission.slicer.safe_height + index * self.altitude_step)
+        return self.policy.transit_altitude(index, self.print_top)
 
     def _transit(self, u: UavRuntime, target: np.ndarray) -> PolylinePath:
         p = u.link.latest.position.copy()
-        z = max(self._transit_altitude(u), p[2], target[2])
-        pts = np.array([p, [p[0], p[1], z], [target[0], target[1], z], target])
-        return PolylinePath(pts, TRANSIT_SPEED, TRANSIT_ACCEL, hold_end=0.5)
+        pts = self.policy.corridor_points(p, target, self._transit_altitude(u))
+        t = self.policy.transit
+        return PolylinePath(pts, t.speed, t.accel, hold_end=0.5)
 
     async def _ensure_airborne(self, u: UavRuntime) -> None:
         if u.airborne:

@@ -2,9 +2,10 @@
 
 Inputs are the plan's chunks with their sliced timed paths, the fleet (bases, material loads,
 battery endurance) and the run settings (allocation policy, separation, battery reserve, service
-time at the base, transit speed). The simulation uses the same :class:`Allocator` as the live
-runner, so the forecast follows the same rules, and the same live wait rule
-(:func:`deconfliction.live_waits`), so it also shows the waits deconfliction costs.
+time at the base, transit speed). It is the fleet policy (:mod:`.policy`: allocation, the live
+hold rule and its deadlock rule, service decisions, transit geometry, battery and timing
+models) driven by a simulated clock and simulated vehicles; the runner drives the same policy
+with the real links, so the forecast also shows the waits deconfliction costs in flight.
 
 Time advances in fixed steps (``step``, 0.5 s by default). Each step every flying UAV moves along
 its current leg unless the live rule tells it to hold; a leg ending is an event (chunk done or
@@ -23,11 +24,12 @@ Deconfliction, in parallel mode: before a chunk is given out, the candidate sort
 in flight are forecast at their planned pace and must keep ``separation + live_margin`` even if
 either runs ``plan_slack`` s early or late (:func:`deconfliction.tracks_clearance`); the
 allocator asks again every ``dispatch_period``, so a chunk refused now goes out once it fits.
-Each step the live rule keeps the separation whatever the drift: priority to printing UAVs,
-then UAVs at their own altitude, then those in a column; a lower UAV in a higher one's way backs
-off along its path (a printing one lifts straight up and comes back to the same point), and a
-UAV held for ``BACK_OFF_AFTER`` gives way to all. ``stall_limit`` s without any motion is
-reported as a deadlock (a :class:`FleetError`), never run out silently.
+Each step the live rule (:meth:`FleetPolicy.decide_live`, parallel mode only, as in flight)
+keeps the separation whatever the drift: priority to printing UAVs, then UAVs at their own
+altitude, then those in a column (:func:`policy.live_priority`); a lower UAV in a higher one's
+way backs off along its path, a UAV held for ``BACK_OFF_AFTER`` gives way to all, and when
+every UAV holds the policy's deadlock rule lets one move. ``stall_limit`` s without any motion
+is still reported (a :class:`FleetError`), never run out silently.
 
 Pure and deterministic: no clock, no randomness, no I/O.
 """
@@ -43,17 +45,20 @@ import numpy as np
 from ...errors import FleetError
 from ..flight.legs import PolylinePath
 from .allocation import Allocator, Assignment, Job, Sortie, UavRecord, UavState
-from .deconfliction import (
-    LiveUav,
-    UavShape,
-    live_actions,
-    min_separation,
-    tracks_clearance,
+from .deconfliction import LiveUav, UavShape, min_separation, tracks_clearance
+from .policy import (
+    LIVE_MARGIN,
+    LOOKAHEAD,
+    TRANSIT_ACCEL,
+    TRANSIT_SPEED,
+    FleetPolicy,
+    TransitModel,
+    endurance_s,
+    live_priority,
+    shape_from_mission,
+    stretch,
 )
-from .sortie_space import ChunkPaths, SortieSpace, TransitModel
-
-BACK_OFF_AFTER = 5.0  # s held on a transit leg before it gives way to everyone
-HOVER_POWER_W = 250.0  # the emulator's default hover power: battery endurance = energy / power
+from .sortie_space import ChunkPaths, SortieSpace
 
 
 @dataclass(frozen=True)
@@ -85,15 +90,15 @@ class ScheduleSettings:
     separation: float = 1.0
     battery_reserve: float = 0.25
     service_time: float = 30.0  # battery swap and material refill at the base (s)
-    transit_speed: float = 0.6
-    transit_accel: float = 0.4
+    transit_speed: float = TRANSIT_SPEED
+    transit_accel: float = TRANSIT_ACCEL
     step: float = 0.5  # simulation step (s)
-    lookahead: float = 2.0  # stretch of reference checked by the live rule each step (s)
+    lookahead: float = LOOKAHEAD  # stretch of reference checked by the live rule each step (s)
     shape: UavShape = field(default_factory=UavShape)
     deconflict: bool = True  # live wait rule and working-volume check in parallel mode
     volume_check: bool = True  # the allocator's working-volume check (with deconflict)
     max_time: float = 48 * 3600.0  # give up (a fleet that cannot finish)
-    live_margin: float = 0.05  # the live rule keeps separation + this (m)
+    live_margin: float = LIVE_MARGIN  # the live rule keeps separation + this (m)
     # a chunk whose supports end within this may be given out ahead (s); 0: off, the default,
     # because a UAV hovering above a chunk can block the climb-out of the one printing below
     stage_ahead: float = 0.0
@@ -193,9 +198,6 @@ def stop_time(path: object, end_layer: int | None) -> float:
     return float(t[later[0]]) if len(later) else float(path.duration)
 
 
-TIER = 1e6  # live priorities: printing, then transits at their own altitude, then columns
-
-
 @dataclass
 class _Leg:
     kind: str  # "out" (to the staging point), "stage", "descend", "print", "home"
@@ -206,11 +208,9 @@ class _Leg:
     priority: float = 0.0  # the chunk's critical chain (-1 on the way home)
     s: float = 0.0  # progress along the path (s)
     held: float = 0.0  # s held in a row by the live rule
-    lift: float = 0.0  # m a printing UAV has climbed straight up from its path to give way
 
     def position(self) -> np.ndarray:
-        p = self.path.sample(np.array([min(self.s, self.end)]))[0][0]
-        return p + [0.0, 0.0, self.lift] if self.lift else p
+        return self.path.sample(np.array([min(self.s, self.end)]))[0][0]
 
 
 @dataclass
@@ -250,9 +250,10 @@ class ScheduleSimulation:
         self.slowdowns = list(slowdowns)
         self.chunks = {c.chunk_id: c for c in chunks}
         self.paths = ChunkPaths({c.chunk_id: c.path for c in chunks})
-        self.space = SortieSpace(self.paths, [u.name for u in fleet], settings.shape,
-                                 settings.separation,
-                                 TransitModel(settings.transit_speed, settings.transit_accel))
+        self.policy = FleetPolicy(settings.policy, settings.separation, settings.shape,
+                                  TransitModel(settings.transit_speed, settings.transit_accel),
+                                  settings.live_margin, settings.lookahead)
+        self.space = SortieSpace(self.paths, [u.name for u in fleet], self.policy)
         jobs = {c.chunk_id: Job(c.chunk_id, c.order, tuple(c.depends_on), c.material_m3,
                                 float(c.path.duration), len(c.path.layers()),
                                 next_layer=c.path.layers()[0],
@@ -347,7 +348,7 @@ class ScheduleSimulation:
             if leg.kind == "stage":
                 t = max(t, self._support_end(leg.chunk_id, depth + 1))
             else:
-                t += max(0.0, leg.end - leg.s) + leg.lift / self.settings.transit_speed
+                t += max(0.0, leg.end - leg.s)
             if leg.kind == "print" and leg.chunk_id == chunk_id:
                 return t
         return None
@@ -383,12 +384,6 @@ class ScheduleSimulation:
                 ps.append(np.repeat(leg.position()[None, :], 2, axis=0))
                 t += wait
                 continue
-            if leg.lift > 0:
-                here = leg.position()
-                drop = leg.lift / st.transit_speed
-                ts.append(np.array([t, t + drop]))
-                ps.append(np.array([here, here - [0, 0, leg.lift]]))
-                t += drop
             tau = np.append(np.arange(leg.s, leg.end, dt), leg.end)
             ts.append(t + tau - leg.s)
             ps.append(leg.path.sample(tau)[0])
@@ -452,51 +447,26 @@ class ScheduleSimulation:
         return rate
 
     def _live_view(self, u: _Uav) -> LiveUav:
-        """The UAV as the live rule sees it: where it is, its next stretch, its way back."""
+        """The UAV as the live rule sees it: where it is, its next stretch, its way back (the
+        runner builds the same view from the pilot's leg with :func:`policy.stretch`)."""
         st = self.settings
         leg = u.legs[0]
         here = u.position()
+        at_altitude = self.space.at_altitude(u.name, here)
+        kind = {"out": "transit", "descend": "transit"}.get(leg.kind, leg.kind)
+        priority = live_priority(kind, None if leg.kind == "home" else leg.priority,
+                                 at_altitude, leg.held)
         if leg.kind == "stage":
-            return LiveUav(u.name, here, np.zeros((0, 3)), 2 * TIER + leg.priority)
-        if leg.kind == "print":
-            return self._printing_view(u, leg, here)
-        ahead = leg.path.sample(np.linspace(leg.s, min(leg.end, leg.s + st.lookahead), 6))[0]
-        behind = None
-        if leg.s > 0:
-            behind = leg.path.sample(np.linspace(leg.s, max(0.0, leg.s - st.step), 3))[0]
-        tier = 2 if self.space.at_altitude(u.name, here) else 1
-        priority = leg.priority
-        if leg.kind == "home" and tier == 1:
-            priority = TIER / 2  # leaving the structure first frees the way of those coming
-        if leg.held >= BACK_OFF_AFTER:
-            tier = 0  # held for long: give way to everyone (breaks a wait in a ring)
-        return LiveUav(u.name, here, ahead, tier * TIER + priority, behind)
-
-    def _printing_view(self, u: _Uav, leg: _Leg, here: np.ndarray) -> LiveUav:
-        """A printing UAV goes first; in another's way it lifts straight up (extruder off) and
-        comes back down to the same point once that is clear, then prints on."""
-        st = self.settings
-        reach = st.transit_speed * st.lookahead  # m of climb or descent over the look-ahead
-        parts = []
-        if leg.lift > 0:
-            parts.append(here - np.outer(np.linspace(0, min(leg.lift, reach), 4), [0, 0, 1]))
-        rest = st.lookahead - leg.lift / st.transit_speed
-        if rest > 0:
-            parts.append(leg.path.sample(np.linspace(leg.s, min(leg.end, leg.s + rest), 6))[0])
-        ahead = np.vstack(parts)
-        behind = None
-        climb = min(st.transit_speed * st.step, self.space.altitude(u.name) - here[2])
-        if climb > 1e-6:
-            behind = here + np.outer(np.linspace(0, climb, 3), [0, 0, 1])
-        return LiveUav(u.name, here, ahead, 3 * TIER + leg.priority, behind)
+            return LiveUav(u.name, here, np.zeros((0, 3)), priority)
+        ahead, behind = stretch(leg.path, leg.s, leg.end, st.lookahead, st.step)
+        return LiveUav(u.name, here, ahead, priority, behind)
 
     def _step(self) -> None:
         st = self.settings
         flying = [u for u in self.uavs if u.legs]
         acts: dict[str, str] = {}
-        if st.deconflict and len(flying) > 1:
-            acts = live_actions([self._live_view(u) for u in flying], st.separation, st.shape,
-                                st.live_margin, back_off="in_way")
+        if st.deconflict and self.policy.live_rule_applies(len(flying)):
+            acts = self.policy.decide_live([self._live_view(u) for u in flying])
         self.t += st.step
         for u in self.uavs:
             if u.service_until is not None and self.t >= u.service_until:
@@ -510,18 +480,12 @@ class ScheduleSimulation:
                 self._still_since = self.t  # waiting on a print that goes on
             elif act == "go":
                 leg.held = 0.0
-                if leg.lift > 0:  # back down to where it left its path
-                    leg.lift = max(0.0, leg.lift - st.transit_speed * st.step)
-                else:
-                    leg.s = min(leg.end, leg.s + st.step * self._rate(u.name))
+                leg.s = min(leg.end, leg.s + st.step * self._rate(u.name))
                 self._still_since = self.t
             else:
                 self.waits[u.name] += st.step
                 leg.held += st.step
-                if act == "back" and leg.kind == "print":
-                    leg.lift += st.transit_speed * st.step
-                    self._still_since = self.t
-                elif act == "back":
+                if act == "back":  # the leg's clock runs backwards (extruder off), as in flight
                     leg.s = max(0.0, leg.s - st.step)
                     self._still_since = self.t
             u.record.battery_fraction -= u.record.battery_drain_per_s * st.step
@@ -619,7 +583,7 @@ class ScheduleSimulation:
                 continue
             if soon is None:
                 soon = self._finishing_within(self.settings.service_time)
-            if self.allocator.needs_service(u.record, records, soon):
+            if self.policy.needs_service(self.allocator, u.record, records, soon):
                 u.record.state = UavState.SERVICING
                 u.service_until = self.t + self.settings.service_time
                 self.services.append((u.name, self.t, u.service_until))
@@ -638,17 +602,16 @@ def _sampling_error(track: tuple[np.ndarray, np.ndarray]) -> float:
     return 0.5 * float(np.linalg.norm(np.diff(p, axis=0), axis=1).max()) if len(p) > 1 else 0.0
 
 
-def fleet_from_mission(mission: object, hover_power_w: float = HOVER_POWER_W) -> list[FleetUav]:
-    """The mission's UAVs, with the battery endurance from their energy at hover power."""
-    return [FleetUav(u.name, tuple(u.base), u.material_m3,
-                     u.battery_wh * 3600.0 / hover_power_w) for u in mission.fleet.uavs]
+def fleet_from_mission(mission: object) -> list[FleetUav]:
+    """The mission's UAVs, with the policy's battery endurance (``battery_wh`` at hover power,
+    the same model the runner starts from)."""
+    return [FleetUav(u.name, tuple(u.base), u.material_m3, endurance_s(u.battery_wh))
+            for u in mission.fleet.uavs]
 
 
 def settings_from_mission(mission: object, **changes: object) -> ScheduleSettings:
     """Schedule settings from the mission's run, extruder and NMPC sections."""
-    shape = UavShape(extruder_length=mission.extruder.length,
-                     max_tilt=max(abs(x) for x in (*mission.nmpc.u_min[1:],
-                                                   *mission.nmpc.u_max[1:])))
+    shape = shape_from_mission(mission)  # run.body_radius included, as in flight
     base = {"policy": mission.run.allocation, "separation": mission.run.separation,
             "battery_reserve": mission.run.battery_reserve,
             "service_time": mission.run.service_time, "shape": shape}

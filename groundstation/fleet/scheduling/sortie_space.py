@@ -14,14 +14,11 @@ altitude, two prints on neighbouring walls), which the live rule resolves.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
 from ..flight.legs import PolylinePath
-from .deconfliction import UavShape
-
-ALTITUDE_MARGIN = 0.1  # m added to each altitude step over the bare separation (sampling slack)
+from .policy import FleetPolicy, TransitModel
 
 
 class ChunkPaths:
@@ -45,45 +42,28 @@ class ChunkPaths:
         return max(float(np.max(np.asarray(p.p)[:, 2])) for p in self._paths.values())
 
 
-@dataclass(frozen=True)
-class TransitModel:
-    """How transits are flown: speed and acceleration of the trapezoidal profile (m/s, m/s^2)."""
-
-    speed: float = 0.6
-    accel: float = 0.4
-
-    def time(self, length: float) -> float:
-        """Duration of one straight segment from rest to rest."""
-        a, v = self.accel, self.speed
-        if length <= v * v / a:
-            return 2.0 * float(np.sqrt(max(length, 0.0) / a))
-        return length / v + v / a
-
-
 class SortieSpace:
     """Altitudes, corridors and volumes of the sorties of one fleet over one plan."""
 
-    def __init__(self, paths: ChunkPaths, uav_names: Sequence[str], shape: UavShape,
-                 separation: float, transit: TransitModel = TransitModel()) -> None:
+    def __init__(self, paths: ChunkPaths, uav_names: Sequence[str], policy: FleetPolicy
+                 ) -> None:
         self.paths = paths
-        self.shape = shape
-        self.transit = transit
+        self.policy = policy
+        self.shape = policy.shape
+        self.transit: TransitModel = policy.transit
         self.index = {n: i for i, n in enumerate(uav_names)}
-        self.altitude_step = (shape.extruder_length + shape.body_radius + shape.rod_radius
-                              + separation + ALTITUDE_MARGIN)
-        self.transit_floor = paths.top() + self.altitude_step
+        self.top = paths.top()
 
     def altitude(self, uav: str) -> float:
-        """The UAV's own transit altitude (m)."""
-        return self.transit_floor + self.index[uav] * self.altitude_step
+        """The UAV's own transit altitude (m): the policy's, as in flight."""
+        return self.policy.transit_altitude(self.index[uav], self.top)
 
     def at_altitude(self, uav: str, point: np.ndarray) -> bool:
         return float(point[2]) >= self.altitude(uav) - 1e-3
 
     def corridor(self, uav: str, a: np.ndarray, b: np.ndarray) -> PolylinePath:
         """Climb from ``a`` to the UAV's altitude, cross, descend to ``b``."""
-        z = max(self.altitude(uav), a[2], b[2])
-        pts = np.array([a, [a[0], a[1], z], [b[0], b[1], z], b])
+        pts = self.policy.corridor_points(a, b, self.altitude(uav))
         return PolylinePath(pts, self.transit.speed, self.transit.accel)
 
     def staging_point(self, uav: str, chunk_id: int, start_layer: int) -> np.ndarray:

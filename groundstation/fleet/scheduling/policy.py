@@ -1,0 +1,231 @@
+"""The fleet's rules in one place, for the forecast and the flight alike.
+
+The forecast (:mod:`.forecast`) is this policy driven by a simulated clock and simulated
+vehicles; the runner (:mod:`groundstation.fleet.run.runner`) is the same policy driven by the
+real links. Whatever one of them decides from a number or a rule here, the other decides the
+same way, so the expected schedule cannot deadlock where the flight would not, or the reverse.
+
+What lives here:
+
+* the space one UAV occupies (:class:`UavShape` with the mission's ``run.body_radius``),
+* transit geometry: every UAV has its own transit altitude, stacked one step (extruder, body,
+  rod, separation and a margin) apart above the highest body position of any print path,
+* the transit timing (trapezoidal profile, :data:`TRANSIT_SPEED`, :data:`TRANSIT_ACCEL`),
+* the battery model (``battery_wh`` spent at :data:`HOVER_POWER_W`),
+* when the live hold rule applies (parallel allocation with at least two UAVs in the air) and
+  what it decides, deadlocks included (:meth:`FleetPolicy.decide_live`),
+* the service decision (:meth:`FleetPolicy.needs_service`).
+
+Every duration here is vehicle time (s); the runner converts nothing but wall-clock bounds.
+
+Pure: numpy only, no clock, no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Collection, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .allocation import Allocator, UavRecord
+from .deconfliction import LiveUav, UavShape, live_actions, uav_distance
+
+HOVER_POWER_W = 250.0  # the emulator's default hover power: endurance = energy / power
+TRANSIT_SPEED = 0.6  # m/s: take-off, transit and return legs
+TRANSIT_ACCEL = 0.4  # m/s^2
+ALTITUDE_MARGIN = 0.1  # m added to each altitude step over the bare separation (sampling slack)
+LIVE_MARGIN = 0.05  # m the live rule keeps over the separation
+LOOKAHEAD = 2.0  # s of each UAV's reference the live rule checks ahead
+SERVICED = 0.95  # battery and material fractions above which a service would add nothing
+IDLE_HOVER_MAX = 15.0  # s an idle UAV hovers above its pad for the next chunk before it lands
+
+
+@dataclass(frozen=True)
+class TransitModel:
+    """How transits are flown: speed and acceleration of the trapezoidal profile (m/s, m/s^2)."""
+
+    speed: float = TRANSIT_SPEED
+    accel: float = TRANSIT_ACCEL
+
+    def time(self, length: float) -> float:
+        """Duration of one straight segment from rest to rest (s)."""
+        a, v = self.accel, self.speed
+        if length <= v * v / a:
+            return 2.0 * float(np.sqrt(max(length, 0.0) / a))
+        return length / v + v / a
+
+
+def endurance_s(battery_wh: float, hover_power_w: float = HOVER_POWER_W) -> float:
+    """Seconds of flight a full battery gives at hover power."""
+    return battery_wh * 3600.0 / hover_power_w
+
+
+def battery_drain_per_s(battery_wh: float, hover_power_w: float = HOVER_POWER_W) -> float:
+    """Battery fraction used per second of flight (the allocator's estimate before telemetry
+    refines it)."""
+    return 1.0 / endurance_s(battery_wh, hover_power_w)
+
+
+def shape_from_mission(mission: Any) -> UavShape:
+    """The space one UAV of the mission occupies: body radius from ``run.body_radius``, the
+    extruder's length, and the largest tilt the NMPC may command (roll and pitch bounds)."""
+    n = mission.nmpc
+    return UavShape(body_radius=mission.run.body_radius, extruder_length=mission.extruder.length,
+                    max_tilt=max(abs(x) for x in (*n.u_min[1:], *n.u_max[1:])))
+
+
+@dataclass(frozen=True)
+class FleetPolicy:
+    """The rules of one mission's fleet (see the module docstring)."""
+
+    allocation: str = "parallel"
+    separation: float = 1.0
+    shape: UavShape = field(default_factory=UavShape)
+    transit: TransitModel = field(default_factory=TransitModel)
+    live_margin: float = LIVE_MARGIN
+    lookahead: float = LOOKAHEAD
+
+    @classmethod
+    def from_mission(cls, mission: Any) -> FleetPolicy:
+        return cls(allocation=mission.run.allocation, separation=mission.run.separation,
+                   shape=shape_from_mission(mission))
+
+    # -- transit geometry ------------------------------------------------------------------------
+    @property
+    def altitude_step(self) -> float:
+        """Vertical distance between two UAVs' transit altitudes (m): one UAV (extruder, body,
+        rod) plus the separation, so two UAVs crossing at their own altitudes never meet."""
+        s = self.shape
+        return (s.extruder_length + s.body_radius + s.rod_radius + self.separation
+                + ALTITUDE_MARGIN)
+
+    def transit_altitude(self, index: int, print_top: float) -> float:
+        """Transit altitude of the UAV with this fleet index (m), above ``print_top``, the
+        highest body position of any print path: one step above it, then one step per UAV."""
+        return print_top + (index + 1) * self.altitude_step
+
+    def corridor_points(self, a: np.ndarray, b: np.ndarray, altitude: float) -> np.ndarray:
+        """Climb from ``a`` to ``altitude``, cross, descend to ``b`` (never lower than either)."""
+        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        z = max(altitude, a[2], b[2])
+        return np.array([a, [a[0], a[1], z], [b[0], b[1], z], b])
+
+    # -- the live rule ---------------------------------------------------------------------------
+    def live_rule_applies(self, flying: int) -> bool:
+        """Only UAVs printing together need it: in sequential mode one prints at a time and the
+        stacked transit altitudes keep the others apart (two UAVs holding for each other near a
+        pad after a failsafe landing would otherwise wait for ever)."""
+        return self.allocation == "parallel" and flying > 1
+
+    def decide_live(self, uavs: Sequence[LiveUav]) -> dict[str, str]:
+        """``"go"``, ``"hold"`` or ``"back"`` for every UAV this step.
+
+        The rule (:func:`deconfliction.live_actions`, ``back_off="in_way"``): in priority order a
+        UAV goes on if its next stretch keeps ``separation + live_margin`` from the others; a
+        UAV standing in a higher one's way backs off along its way back (``behind``) if that is
+        clear. If nobody moves at all, the deadlock rule (:meth:`break_deadlock`) picks one.
+        """
+        acts = live_actions(uavs, self.separation, self.shape, self.live_margin,
+                            back_off="in_way")
+        if uavs and all(a == "hold" for a in acts.values()):
+            self.break_deadlock(uavs, acts)
+        return acts
+
+    def break_deadlock(self, uavs: Sequence[LiveUav], acts: dict[str, str]) -> None:
+        """Every UAV holds: none would ever move again. Documented rule, in two steps.
+
+        1. The first UAV by priority whose next stretch keeps at least the clearance it has now
+           from where the others stand (or the separation, if it has more) goes: moving it
+           can only make room (two UAVs side by side, both moving parallel, for instance).
+        2. Otherwise (two UAVs moving straight towards each other, such as one directly above
+           another that climbs towards it) the lowest-priority UAV with a way back
+           (``behind``) that increases its clearance backs off along it; priorities are
+           distinct, so exactly one of the two yields and the other's way opens.
+        """
+        ordered = sorted(uavs, key=lambda x: (-x.priority, x.name))
+        for u in ordered:
+            others = [o.position for o in uavs if o is not u]
+            if not others or len(u.ahead) == 0:
+                continue
+            here = self._clearance(u.position, others)
+            along = self._clearance(u.ahead, others)
+            if along >= min(here, self.separation) - 1e-6:
+                acts[u.name] = "go"
+                return
+        for u in reversed(ordered):
+            others = [o.position for o in uavs if o is not u]
+            if not others or u.behind is None or len(u.behind) == 0:
+                continue
+            here = self._clearance(u.position, others)
+            back = self._clearance(np.asarray(u.behind)[-1:], others)
+            if back > here + 1e-6:
+                acts[u.name] = "back"
+                return
+
+    def _clearance(self, points: np.ndarray, others: Sequence[np.ndarray]) -> float:
+        pts = np.atleast_2d(np.asarray(points, dtype=float))
+        return min(float(uav_distance(pts, np.broadcast_to(p, pts.shape), self.shape).min())
+                   for p in others)
+
+    # -- service ---------------------------------------------------------------------------------
+    @staticmethod
+    def as_good_as_fresh(record: UavRecord) -> bool:
+        """Battery and material above :data:`SERVICED`: the crew would not touch it."""
+        return (record.battery_fraction >= SERVICED
+                and record.material_m3 >= SERVICED * record.material_capacity_m3)
+
+    def needs_service(self, allocator: Allocator, record: UavRecord,
+                      fleet: Sequence[UavRecord] = (), soon: Collection[int] = ()) -> bool:
+        """Whether a UAV idle on its pad is serviced now: not if it is as good as fresh, else
+        the allocator's rule (no job would come to it, :meth:`Allocator.needs_service`)."""
+        if self.as_good_as_fresh(record):
+            return False
+        return allocator.needs_service(record, fleet, soon)
+
+
+TIER = 1e6  # live priority tiers: printing, then at one's own altitude, then in a column
+BACK_OFF_AFTER = 5.0  # s held on a transit before it gives way to everyone (breaks rings)
+
+
+def live_priority(kind: str, chain: float | None, at_altitude: bool, held_s: float) -> float:
+    """Live priority of a UAV (higher goes first), for the forecast and the runner alike.
+
+    ``kind``: ``"print"``, ``"stage"`` (waiting above a chunk), ``"transit"`` (on its way to a
+    chunk, take-off and descent included) or ``"home"`` (no chunk). Printing UAVs go first, then
+    those waiting or at their own transit altitude, then those in a column; within a tier the
+    longest critical chain (``chain``, s) first. A UAV leaving the structure in a column goes
+    before those coming (it frees their way), and one held for :data:`BACK_OFF_AFTER` on a
+    transit gives way to all (a ring of UAVs waiting on each other opens).
+    """
+    p = chain if chain is not None else -1.0
+    if kind == "print":
+        return 3 * TIER + p
+    if kind == "stage":
+        return 2 * TIER + p
+    tier = 2 if at_altitude else 1
+    if kind == "home" and tier == 1:
+        p = TIER / 2
+    if held_s >= BACK_OFF_AFTER:
+        tier = 0
+    return tier * TIER + p
+
+
+def stretch(path: Any, s: float, end: float, lookahead: float, step: float
+            ) -> tuple[np.ndarray, np.ndarray | None]:
+    """The live rule's view of a leg at progress ``s`` (s) of ``end``: the body positions over
+    the next ``lookahead`` (ahead) and over the last ``step`` backwards (its way back; None at
+    the leg's start)."""
+    ahead = np.asarray(path.sample(np.linspace(s, min(end, s + lookahead), 6))[0], dtype=float)
+    behind = None
+    if s > 0:
+        behind = np.asarray(path.sample(np.linspace(s, max(0.0, s - step), 3))[0], dtype=float)
+    return ahead, behind
+
+
+def print_top(paths: Sequence[Any]) -> float:
+    """Highest body position of any print path (m)."""
+    tops = [float(np.max(np.asarray(p.p)[:, 2])) for p in paths]
+    return max(tops) if tops else -math.inf

@@ -1,0 +1,132 @@
+"""The fleet policy shared by the forecast and the runner: live rule, deadlocks, models."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from groundstation.fleet.scheduling.allocation import Allocator, Job, UavRecord, UavState
+from groundstation.fleet.scheduling.deconfliction import (
+    LiveUav,
+    UavShape,
+    live_actions,
+    uav_distance,
+)
+from groundstation.fleet.scheduling.policy import (
+    BACK_OFF_AFTER,
+    FleetPolicy,
+    battery_drain_per_s,
+    endurance_s,
+    live_priority,
+    shape_from_mission,
+)
+from groundstation.mission import load_mission
+
+POLICY = FleetPolicy(allocation="parallel", separation=1.0, shape=UavShape())
+
+
+def line(a, b, n: int = 6) -> np.ndarray:
+    return np.linspace(np.asarray(a, float), np.asarray(b, float), n)
+
+
+def test_a_uav_whose_way_is_clear_goes_and_one_that_would_come_too_close_holds() -> None:
+    first = LiveUav("a", np.array([0.0, 0, 3]), line([0, 0, 3], [1, 0, 3]), 10.0)
+    # b would fly to 0.2 m beside a's stretch: it holds, a goes
+    second = LiveUav("b", np.array([3.0, 0, 3]), line([3, 0, 3], [1.2, 0, 3]), 1.0)
+    far = LiveUav("c", np.array([20.0, 0, 3]), line([20, 0, 3], [21, 0, 3]), 0.0)
+    acts = POLICY.decide_live([first, second, far])
+    assert acts == {"a": "go", "b": "hold", "c": "go"}
+
+
+def test_two_uavs_side_by_side_both_blocked_one_is_let_go() -> None:
+    # two UAVs 1.02 m apart (less than separation + margin) flying parallel: each one's stretch
+    # stays as close to where the other stands, so the plain rule holds both for ever (the
+    # kind of wait the paper mission's forecast died of); moving parallel does not reduce the
+    # clearance, so the deadlock rule lets the first by priority go
+    a = LiveUav("a", np.array([0.0, 0, 3]), line([0, 0, 3], [0, 1, 3]), 5.0)
+    b = LiveUav("b", np.array([1.62, 0, 3]), line([1.62, 0, 3], [1.62, 1, 3]), 1.0)
+    clearance = float(uav_distance(a.position, b.position, POLICY.shape)[0])
+    assert POLICY.separation < clearance < POLICY.separation + POLICY.live_margin
+    plain = live_actions([a, b], POLICY.separation, POLICY.shape, POLICY.live_margin,
+                         back_off="in_way")
+    assert plain == {"a": "hold", "b": "hold"}  # the rule alone: nobody moves again
+    assert POLICY.decide_live([a, b]) == {"a": "go", "b": "hold"}
+
+
+def test_one_uav_above_another_moving_towards_it_the_lower_priority_backs_off() -> None:
+    # b climbs out of a chunk straight below a, which descends towards it: neither may move
+    # on, neither move keeps the clearance; the lower priority one backs off the way it came
+    a = LiveUav("a", np.array([0.0, 0, 4.0]), line([0, 0, 4.0], [0, 0, 3.0]), 5.0,
+                behind=line([0, 0, 4.0], [0, 0, 4.3], 3))
+    b = LiveUav("b", np.array([0.0, 0, 1.9]), line([0, 0, 1.9], [0, 0, 2.9]), 1.0,
+                behind=line([0, 0, 1.9], [0, 0, 1.6], 3))
+    acts = POLICY.decide_live([a, b])
+    assert acts["b"] == "back" and acts["a"] == "hold"
+    # the other way round in priority: the other one yields
+    acts = POLICY.decide_live([LiveUav("a", a.position, a.ahead, 0.5, a.behind), b])
+    assert acts["a"] == "back" and acts["b"] == "hold"
+
+
+def test_a_uav_that_cannot_move_either_way_is_reported_as_held_not_moved() -> None:
+    # no way back and no safe way on: the rule does not invent a move that closes the gap
+    a = LiveUav("a", np.array([0.0, 0, 4.0]), line([0, 0, 4.0], [0, 0, 3.0]), 5.0)
+    b = LiveUav("b", np.array([0.0, 0, 1.9]), line([0, 0, 1.9], [0, 0, 2.9]), 1.0)
+    assert POLICY.decide_live([a, b]) == {"a": "hold", "b": "hold"}
+
+
+def test_live_priority_tiers() -> None:
+    printing = live_priority("print", 10.0, False, 0.0)
+    staged = live_priority("stage", 100.0, True, 0.0)
+    high = live_priority("transit", 100.0, True, 0.0)
+    column = live_priority("transit", 100.0, False, 0.0)
+    leaving = live_priority("home", None, False, 0.0)
+    assert printing > staged and printing > high > column
+    assert leaving > column  # leaving the structure frees the way of those coming
+    assert live_priority("transit", 100.0, True, BACK_OFF_AFTER) < column  # gives way to all
+    assert live_priority("print", 1.0, False, BACK_OFF_AFTER) == live_priority("print", 1.0,
+                                                                               False, 0.0)
+
+
+def test_live_rule_only_in_parallel_with_two_uavs_flying() -> None:
+    assert POLICY.live_rule_applies(2)
+    assert not POLICY.live_rule_applies(1)
+    assert not FleetPolicy(allocation="sequential").live_rule_applies(3)
+
+
+def test_battery_model_from_the_battery_energy() -> None:
+    assert endurance_s(100.0) == pytest.approx(1440.0)  # 100 Wh at 250 W
+    assert battery_drain_per_s(50.0) == pytest.approx(1.0 / 720.0)
+
+
+def test_transit_altitudes_are_stacked_a_full_uav_and_the_separation_apart() -> None:
+    top = 1.5
+    alts = [POLICY.transit_altitude(i, top) for i in range(3)]
+    step = POLICY.altitude_step
+    assert alts[0] == pytest.approx(top + step)
+    assert np.diff(alts) == pytest.approx([step, step])
+    # two UAVs at neighbouring altitudes, one straight above the other, keep the separation
+    gap = uav_distance([0, 0, alts[0]], [0, 0, alts[1]], POLICY.shape)[0]
+    assert gap >= POLICY.separation
+    pts = POLICY.corridor_points(np.array([0, 0, 0.0]), np.array([3, 0, 1.0]), alts[0])
+    assert pts[1][2] == pts[2][2] == pytest.approx(alts[0])
+
+
+def test_shape_follows_the_mission(demo_mission_path) -> None:
+    mission = load_mission(demo_mission_path)
+    shape = shape_from_mission(mission)
+    assert shape.body_radius == mission.run.body_radius
+    assert shape.extruder_length == mission.extruder.length
+    policy = FleetPolicy.from_mission(mission)
+    assert policy.separation == mission.run.separation
+    assert policy.allocation == mission.run.allocation
+
+
+def test_service_rule_skips_a_uav_as_good_as_fresh_and_services_a_spent_one() -> None:
+    jobs = {0: Job(0, 0, (), 0.5, 100.0, 4), 1: Job(1, 1, (), 0.5, 100.0, 4)}
+    alloc = Allocator(jobs, policy="parallel")
+    fresh = UavRecord("a", material_m3=0.98, material_capacity_m3=1.0, battery_fraction=0.97)
+    spent = UavRecord("a", material_m3=0.1, material_capacity_m3=1.0, battery_fraction=0.4)
+    other = UavRecord("b", material_m3=1.0, material_capacity_m3=1.0, state=UavState.IDLE)
+    assert not POLICY.needs_service(alloc, fresh, [other])
+    # the spent UAV cannot carry a chunk: it is serviced even though jobs are waiting
+    assert POLICY.needs_service(alloc, spent, [other])
