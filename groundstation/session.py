@@ -80,10 +80,18 @@ class RunSession:
             self.runner.request_stop(reason)
 
     def emergency_stop(self) -> None:
-        """Extruders off, every vehicle lands where it is (``groundstation estop``, SIGUSR1)."""
-        self._stop_requested = True
+        """Extruders off, every vehicle lands where it is (``groundstation estop``, SIGUSR1);
+        before the fleet flies there is nothing to land, so the run just stops."""
         if self.runner is not None:
+            self._stop_requested = True
             self.runner.emergency_stop()
+        else:
+            self.request_stop("emergency stop before take-off")
+
+    @property
+    def stop_requested(self) -> bool:
+        """Whether a stop (or an emergency stop) has been asked for."""
+        return self._stop_requested
 
     async def run(self) -> dict:
         """Plan, slice, fly and record; returns the summary (also in summary.json)."""

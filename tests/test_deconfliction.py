@@ -13,7 +13,6 @@ from groundstation.fleet.scheduling.deconfliction import (
     UavShape,
     WorkingVolume,
     live_actions,
-    live_waits,
     min_separation,
     uav_distance,
     volumes_conflict,
@@ -52,12 +51,13 @@ def test_live_rule_lower_priority_waits() -> None:
     # head-on along x, 2.2 m apart (1.6 m clear), each about to move 0.5 m towards the other
     a = LiveUav("a", np.array([0.0, 0, 1]), np.array([[0.5, 0, 1]]), priority=10)
     b = LiveUav("b", np.array([2.2, 0, 1]), np.array([[1.7, 0, 1]]), priority=1)
-    assert live_waits([a, b], 1.0, SHAPE) == {"b"}
-    assert live_waits([a, b], 0.3, SHAPE) == set()  # a smaller separation lets both go
+    assert live_actions([a, b], 1.0, SHAPE) == {"a": "go", "b": "hold"}
+    # a smaller separation lets both go
+    assert live_actions([a, b], 0.3, SHAPE) == {"a": "go", "b": "go"}
     # a lower-priority UAV standing in the way holds the higher one too
     c = LiveUav("c", np.array([0.5, 1.2, 1]), np.zeros((0, 3)), priority=0)
     d = LiveUav("d", np.array([0.5, 0, 1]), np.array([[0.5, 0.3, 1]]), priority=5)
-    assert live_waits([c, d], 1.0, SHAPE) == {"c", "d"}
+    assert live_actions([c, d], 1.0, SHAPE) == {"c": "hold", "d": "hold"}
     # given a way back that is clear, the held one backs off instead
     b2 = LiveUav("b", b.position, b.ahead, 1, behind=np.array([[2.5, 0, 1]]))
     assert live_actions([a, b2], 1.0, SHAPE) == {"a": "go", "b": "back"}

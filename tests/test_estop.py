@@ -163,29 +163,33 @@ def test_live_files_hold_no_key_and_a_reused_pid_is_not_the_ground_station(tmp_p
         read_live(path)
 
 
-def test_sigusr1_in_run_calls_the_emergency_stop():
+def test_sigusr1_in_run_calls_the_emergency_stop(demo_mission_path):
+    """The SIGUSR1 handler drives a real RunSession: before take-off the run stops; once the
+    runner flies, the runner's emergency stop is called (not a plain stop)."""
     from groundstation.commands.run import emergency_stop
+    from groundstation.mission import load_mission
+    from groundstation.session import RunSession
 
     class Console:
         def print(self, *_a: object) -> None:
             pass
 
     class Runner:
-        stopped = 0
+        def __init__(self) -> None:
+            self.calls: list[str] = []
 
-        def emergency_stop(self) -> None:
-            self.stopped += 1
+        def emergency_stop(self) -> list[str]:
+            self.calls.append("estop")
+            return []
 
-    class Session:
-        runner = None
-        reason = ""
+        def request_stop(self, reason: str = "") -> None:
+            self.calls.append("stop")
 
-        def request_stop(self, reason: str) -> None:
-            self.reason = reason
-
-    session = Session()
+    session = RunSession(load_mission(demo_mission_path))
+    assert not session.stop_requested
     emergency_stop(session, Console())
-    assert "before take-off" in session.reason  # nothing flies yet: the run just stops
+    assert session.stop_requested  # nothing flies yet: the run just stops
+    session = RunSession(load_mission(demo_mission_path))
     session.runner = Runner()
     emergency_stop(session, Console())
-    assert session.runner.stopped == 1
+    assert session.runner.calls == ["estop"] and session.stop_requested

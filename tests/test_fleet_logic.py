@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
-from groundstation.fleet.flight.deposition import MarkerEmitter, extruder_tip, rotation_matrix
+from groundstation.fleet.flight.deposition import MarkerEmitter
 from groundstation.fleet.flight.tracking import AxisErrors
 from groundstation.fleet.scheduling.allocation import Allocator, Job, UavRecord, UavState
 
@@ -79,17 +77,6 @@ def test_impossible_jobs_are_named() -> None:
     assert alloc.impossible(fleet(2)) == []
     with pytest.raises(ValueError):
         Allocator(jobs_chain(), policy="chaos")
-
-
-def test_extruder_tip_follows_attitude() -> None:
-    level = np.array([1.0, 0, 0, 0])
-    assert np.allclose(extruder_tip([1, 2, 3], level, 0.5), [1, 2, 2.5])
-    # roll by +0.2 rad about x: the tip swings towards +y (body z tilts to -y)
-    q = np.array([math.cos(0.1), math.sin(0.1), 0, 0])
-    tip = extruder_tip([0, 0, 1], q, 0.5)
-    assert tip[1] == pytest.approx(0.5 * math.sin(0.2))
-    assert tip[2] == pytest.approx(1 - 0.5 * math.cos(0.2))
-    assert np.allclose(rotation_matrix(q) @ rotation_matrix(q).T, np.eye(3))
 
 
 def test_markers_spaced_at_most_one_diameter_and_only_while_extruding() -> None:

@@ -80,7 +80,10 @@ def test_a_killed_run_keeps_its_log_and_resumes_without_reprinting(tmp_path: Pat
     assert not log.complete and "not closed" in log.loss_note()
     assert max(m.log_time_ns for m in log.messages) >= seen_ns  # nothing flushed was lost
     replay = open_replay(run_dir / "run.mcap")  # the console's replay opens it too
-    assert replay is not None
+    assert not replay.complete and replay.loss_note
+    assert set(replay.uav_names) == {"uav1", "uav2"}
+    at_end = replay.state_at(replay.t_end)  # the cut-short log shows what was printed
+    assert {cid for cid, c in at_end.chunks.items() if c.status == "done"} == done
     assert not (run_dir / "summary.json").exists()
 
     # a different plan cannot resume it

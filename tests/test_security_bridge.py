@@ -12,8 +12,7 @@ from mavsdk.asyncio.plugins.telemetry.telemetry import TelemetryAsync
 from mavsdk.component_type import ComponentType
 from pymavlink.dialects.v20 import common as mavlink
 
-from groundstation.errors import FleetError
-from groundstation.fleet.link.signing import FrameSigner, connect_signed, parse_key, split_frames
+from groundstation.fleet.link.signing import FrameSigner, connect_signed, split_frames
 from sitl_emulator import EmulatedFleet, FleetConfig
 from sitl_emulator.ports import free_udp_port_block
 
@@ -56,12 +55,16 @@ def test_frames_are_split_out_of_datagrams_with_junk():
 
 
 def test_bad_keys_are_refused_without_showing_them():
+    """The one key parser of the ground station is the mission's (file or environment)."""
+    from groundstation.errors import MissionError
+    from groundstation.mission.schema import SIGNING_KEY_ENV, SecuritySettings
+
     secret = "c0ffee" * 10 + "zz"
     for text in (secret, "ab" * 16):
-        with pytest.raises(FleetError) as err:
-            parse_key(text)
+        with pytest.raises(MissionError) as err:
+            SecuritySettings().signing_key({SIGNING_KEY_ENV: text})
         assert text not in str(err.value)
-    assert parse_key(KEY.hex()) == KEY
+    assert SecuritySettings().signing_key({SIGNING_KEY_ENV: KEY.hex()}) == KEY
 
 
 async def _mavsdk_on(port: int, key: bytes):

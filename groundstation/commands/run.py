@@ -129,10 +129,4 @@ def emergency_stop(session: RunSession, console: Console) -> None:
     Before the fleet flies there is nothing to land: the run is stopped before take-off.
     """
     console.print("[bold red]EMERGENCY STOP[/] requested (SIGUSR1)")
-    stop = getattr(session, "emergency_stop", None)
-    if stop is not None:
-        stop()
-    elif session.runner is not None:
-        session.runner.emergency_stop()
-    else:
-        session.request_stop("emergency stop before take-off")
+    session.emergency_stop()

@@ -10,18 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..link.frames import quat_to_matrix
-
-
-def rotation_matrix(q_wxyz: np.ndarray) -> np.ndarray:
-    """Body-to-world rotation of a unit quaternion (w, x, y, z)."""
-    return quat_to_matrix(q_wxyz)
-
-
-def extruder_tip(position: np.ndarray, q_wxyz: np.ndarray, length: float) -> np.ndarray:
-    """World position of the extruder tip: body origin plus ``length`` down the body z axis."""
-    return np.asarray(position, dtype=float) - length * rotation_matrix(q_wxyz)[:, 2]
-
 
 class MarkerEmitter:
     """Turns a stream of (tip, axis, extruding) samples into deposition marker centres."""

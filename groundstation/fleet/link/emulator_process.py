@@ -13,43 +13,29 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+from sitl_emulator.errors import SitlNetworkError
+from sitl_emulator.ports import free_udp_port_block
 
 from ...errors import FleetError
 from ...mission import Mission
 from ...mission.schema import SIGNING_KEY_ENV, VehicleFaultSettings
 
 
-def _block_free(base: int, count: int) -> bool:
-    socks = []
-    try:
-        for port in range(base, base + count):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            socks.append(s)
-            s.bind(("127.0.0.1", port))
-        return True
-    except OSError:
-        return False
-    finally:
-        for s in socks:
-            s.close()
-
-
 def free_port_block(preferred: int, count: int) -> int:
-    """``preferred`` if its ``count`` UDP ports are free on loopback, else another free block.
+    """``preferred`` if its ``count`` UDP ports are free on loopback, else another free block
+    (the emulator's own finder: one implementation for both sides).
 
     Another emulator (a second run, a test) on the same ports would mix its vehicles into ours.
     """
-    if _block_free(preferred, count):
-        return preferred
-    for base in range(preferred + 100, 65000 - count, 37):
-        if _block_free(base, count):
-            return base
-    raise FleetError(f"no block of {count} free UDP ports found for the emulator")
+    try:
+        return free_udp_port_block(count, preferred=preferred)
+    except SitlNetworkError as exc:
+        raise FleetError(f"no block of {count} free UDP ports found for the emulator") from exc
 
 
 def emulator_config(mission: Mission, base_port: int | None = None,

@@ -42,18 +42,6 @@ RADIO_STATUS = 109  # may come unsigned: a radio modem adds it, it commands noth
 KEY_BYTES = 32
 
 
-def parse_key(text: str) -> bytes:
-    """A 64-hex-digit key as bytes; the error message never repeats the value."""
-    try:
-        key = bytes.fromhex(text)
-    except (ValueError, TypeError):
-        raise FleetError("signing key: must be 64 hex digits (the value is not shown)") from None
-    if len(key) != KEY_BYTES:
-        raise FleetError(f"signing key: must be {KEY_BYTES} bytes (64 hex digits), got "
-                         f"{len(key)} bytes (the value is not shown)")
-    return key
-
-
 def signing_timestamp(now: float | None = None) -> int:
     """The signing clock for wall time ``now``: 10 us units since 2015-01-01 UTC."""
     return max(0, int(((time.time() if now is None else now) - EPOCH_2015) * 100_000))

@@ -589,25 +589,31 @@ class MissionRunner:
         all hold. Also measures the clearance flown."""
         while True:
             await asyncio.sleep(DECONFLICT_PERIOD)
-            flying = [u for u in self.uavs.values() if u.airborne and not u.link_lost
-                      and u.link.latest is not None and u.pilot.streaming]
-            if not self.policy.live_rule_applies(len(flying)):
-                for u in flying:
-                    u.pilot.set_held(False)
-                continue
-            pos = {u.name: u.link.latest.position for u in flying}
-            names = sorted(pos)
-            for i, a in enumerate(names):
-                for b in names[i + 1:]:
-                    d = float(uav_distance(pos[a], pos[b], self.shape)[0])
-                    self.min_separation = min(self.min_separation, d)
-            acts = self.policy.decide_live([self._live_view(u) for u in flying])
+            self.deconflict_step()
+
+    def deconflict_step(self) -> dict[str, str]:
+        """One decision of the live rule for every flying UAV (returned, and applied to the
+        pilots)."""
+        flying = [u for u in self.uavs.values() if u.airborne and not u.link_lost
+                  and u.link.latest is not None and u.pilot.streaming]
+        if not self.policy.live_rule_applies(len(flying)):
             for u in flying:
-                act = acts.get(u.name, "go")
-                if act != "go" and not u.pilot.held:
-                    self.deconflict_holds += 1
-                    u.held_since = self._t(u)
-                u.pilot.set_held(act != "go", back=act == "back")
+                u.pilot.set_held(False)
+            return {u.name: "go" for u in flying}
+        pos = {u.name: u.link.latest.position for u in flying}
+        names = sorted(pos)
+        for i, a in enumerate(names):
+            for b in names[i + 1:]:
+                d = float(uav_distance(pos[a], pos[b], self.shape)[0])
+                self.min_separation = min(self.min_separation, d)
+        acts = self.policy.decide_live([self._live_view(u) for u in flying])
+        for u in flying:
+            act = acts.get(u.name, "go")
+            if act != "go" and not u.pilot.held:
+                self.deconflict_holds += 1
+                u.held_since = self._t(u)
+            u.pilot.set_held(act != "go", back=act == "back")
+        return acts
 
     def _live_view(self, u: UavRuntime) -> LiveUav:
         """The UAV as the policy's live rule sees it (the forecast builds the same view)."""

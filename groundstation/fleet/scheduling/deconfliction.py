@@ -14,7 +14,7 @@ Three uses, all pure numpy:
   print, transit out), sampled along its timed paths. Two sorties whose volumes keep the
   separation can run at the same time whatever their relative timing, so the allocator checks
   this before handing out a chunk (:func:`make_conflict_predicate`).
-* :func:`live_actions` (and :func:`live_waits`): each control step, the next stretch of every
+* :func:`live_actions`: each control step, the next stretch of every
   UAV's reference is checked against the others'; where two would come closer than the
   separation the lower-priority UAV holds at its current point or backs off along its own way,
   so drift, slow-downs and delays cannot cause a conflict.
@@ -219,12 +219,6 @@ class LiveUav:
     ahead: np.ndarray
     priority: float
     behind: np.ndarray | None = None  # the way back to a safe point (reverse of the last stretch)
-
-
-def live_waits(uavs: Sequence[LiveUav], separation: float, shape: UavShape = UavShape(),
-               margin: float = 0.05) -> set[str]:
-    """Names of the UAVs that must hold at their current point this step."""
-    return {n for n, act in live_actions(uavs, separation, shape, margin).items() if act != "go"}
 
 
 def live_actions(uavs: Sequence[LiveUav], separation: float, shape: UavShape = UavShape(),

@@ -1,0 +1,249 @@
+"""The runner's decisions with fake links and pilots on a fake vehicle clock (no emulator).
+
+The runner is the fleet policy driven by real links; here the links are small fakes whose
+odometry and status the test sets, so each decision is checked on its own: the live hold rule
+and its deadlock cases, hand-over after ``run.handover_after`` while a link stays lost, an idle
+UAV landing, service on the pad, and the default geofence. The recorder is the real one.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from groundstation.fleet.run.runner import MissionRunner, PreparedChunk, UavRuntime
+from groundstation.fleet.scheduling.allocation import UavRecord, UavState
+from groundstation.fleet.scheduling.policy import IDLE_HOVER_MAX
+from groundstation.mission import load_mission
+from groundstation.recording.run_log import RunLog
+
+
+class FakePath:
+    """A straight, timed reference from ``a`` to ``b`` over ``duration`` s, ``layers`` layers."""
+
+    def __init__(self, a, b, duration: float = 10.0, layers: int = 4) -> None:
+        self.a, self.b = np.asarray(a, float), np.asarray(b, float)
+        self.duration = duration
+        self._layers = list(range(layers))
+        self.p = np.array([self.a, self.b])
+
+    def sample(self, t):
+        s = np.clip(np.asarray(t, float) / self.duration, 0.0, 1.0)[:, None]
+        return self.a + s * (self.b - self.a), np.repeat(
+            ((self.b - self.a) / self.duration)[None, :], len(s), axis=0)
+
+    def layers(self) -> list[int]:
+        return self._layers
+
+    def layer_at(self, t: float) -> int:
+        return self._layers[min(len(self._layers) - 1, int(t / self.duration * len(self._layers)))]
+
+    def extruding_at(self, t: float) -> bool:
+        return True
+
+    def from_layer(self, layer: int) -> FakePath:
+        return FakePath(self.a, self.b, self.duration * (1 - layer / len(self._layers)),
+                        len(self._layers) - layer)
+
+
+class FakeLink:
+    """What the runner reads of a vehicle link: latest odometry and status, on our clock."""
+
+    def __init__(self, position, t: float = 0.0) -> None:
+        self.latest = SimpleNamespace(t=t, position=np.asarray(position, float), roll=0.0,
+                                      pitch=0.0)
+        self.status = SimpleNamespace(battery_fraction=1.0, material_fraction=1.0, armed=False,
+                                      flight_mode="HOLD", battery_voltage=16.0,
+                                      last_odometry_wall=time.monotonic(), odometry_count=1,
+                                      extruder_on=False)
+        self.last_rx_wall = time.monotonic()
+        self.setpoints_sent = 0
+        self.commands: list[str] = []
+
+    def move(self, position=None, dt: float = 0.0) -> None:
+        if position is not None:
+            self.latest.position = np.asarray(position, float)
+        self.latest.t += dt
+
+    async def land(self) -> None:
+        self.commands.append("land")
+        self.status.armed = False
+
+
+class FakePilot:
+    """The pilot's face to the runner: its leg, hold state and statistics."""
+
+    def __init__(self, link: FakeLink) -> None:
+        self.link = link
+        self.leg = None
+        self.held = False
+        self.backing = False
+        self.streaming = True
+        self.layer = -1
+        self.reference = None
+        self.tracking_error = 0.0
+        self.leg_progress = 0.0
+        self.hold_time = 0.0
+        self.stats = SimpleNamespace(solve_times=[])
+        self.stopped = False
+
+    def set_held(self, held: bool, back: bool = False) -> None:
+        self.held, self.backing = held, held and back
+
+    async def stop(self) -> None:
+        self.stopped = True
+
+    def log_status(self) -> None:
+        pass
+
+
+def flying_leg(kind: str, path: FakePath, t0: float = 0.0) -> SimpleNamespace:
+    return SimpleNamespace(kind=kind, path=path, t0=t0, stop_at_layer_end=False)
+
+
+@pytest.fixture
+def make_runner(tmp_path: Path, demo_mission_path: Path):
+    """A runner over two square chunks with fake UAVs ``uav1``/``uav2`` at the given places."""
+    logs: list[RunLog] = []
+
+    def build(positions, allocation: str = "parallel", **run_changes) -> MissionRunner:
+        mission = load_mission(demo_mission_path)
+        mission = dataclasses.replace(mission, run=dataclasses.replace(
+            mission.run, allocation=allocation, **run_changes))
+        verts = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 0.2]], float)
+        chunks = [PreparedChunk(i, i, (), FakePath([3.0 * i, 0, 1.0], [3.0 * i + 1, 0, 1.0]),
+                                4, 0.005, 0.2, np.zeros((0, 3)), verts + [3.0 * i, 0, 0],
+                                np.array([[0, 1, 2]]))
+                  for i in range(2)]
+        log = RunLog(tmp_path / f"run{len(logs)}.mcap")
+        logs.append(log)
+        runner = MissionRunner(mission, chunks, tmp_path, log, [], lambda: None, 0.2)
+        for i, (s, p) in enumerate(zip(mission.fleet.uavs, positions)):
+            link = FakeLink(p)
+            record = UavRecord(s.name, material_m3=s.material_m3,
+                               material_capacity_m3=s.material_m3)
+            runner.uavs[s.name] = UavRuntime(i, s.name, np.asarray(s.base, float), link,
+                                             FakePilot(link), record)
+            runner.state.uavs[s.name] = SimpleNamespace()
+        return runner
+
+    yield build
+    for log in logs:
+        log.close()
+
+
+def airborne(runner: MissionRunner, name: str, leg: SimpleNamespace, chunk: int | None) -> None:
+    u = runner.uavs[name]
+    u.airborne = True
+    u.pilot.leg = leg
+    u.record.current_chunk = chunk
+    u.record.state = UavState.PRINTING if chunk is not None else UavState.IDLE
+
+
+# -- the live rule ----------------------------------------------------------------------------
+def test_the_uav_in_a_printing_ones_way_holds_the_printing_one_goes(make_runner) -> None:
+    r = make_runner([[0, 0, 1.0], [2.0, 0, 1.0]])
+    airborne(r, "uav1", flying_leg("print", FakePath([0, 0, 1.0], [1, 0, 1.0])), 0)
+    # uav2 flies home through where uav1 prints
+    airborne(r, "uav2", flying_leg("transit", FakePath([2.0, 0, 1.0], [-1.0, 0, 1.0])), None)
+    acts = r.deconflict_step()
+    assert acts["uav1"] == "go" and acts["uav2"] != "go"
+    assert r.uavs["uav2"].pilot.held and not r.uavs["uav1"].pilot.held
+    assert r.deconflict_holds == 1
+    assert r.min_separation < 2.0
+
+
+def test_two_uavs_in_each_others_way_are_not_held_for_ever(make_runner) -> None:
+    # side by side 1.62 m apart, both flying parallel: each stretch stays as close as the
+    # other stands now, so the rule alone holds both; the deadlock rule lets one go
+    r = make_runner([[0, 0, 3.0], [1.62, 0, 3.0]])
+    airborne(r, "uav1", flying_leg("transit", FakePath([0, 0, 3.0], [0, 1.2, 3.0], 2.0)), 0)
+    airborne(r, "uav2", flying_leg("transit", FakePath([1.62, 0, 3.0], [1.62, 1.2, 3.0], 2.0)), 1)
+    acts = r.deconflict_step()
+    assert sorted(acts.values()) == ["go", "hold"]
+
+
+def test_one_uav_above_another_moving_towards_it_one_backs_off(make_runner) -> None:
+    # uav2 climbs out of its chunk towards uav1, which descends straight above it
+    r = make_runner([[0, 0, 4.0], [0, 0, 1.9]])
+    down = FakePath([0, 0, 5.0], [0, 0, 1.0], 8.0)  # started 2 s ago at 5 m: now at 4 m
+    up = FakePath([0, 0, 1.4], [0, 0, 6.0], 9.2)  # started 1 s ago at 1.4 m: now at 1.9 m
+    airborne(r, "uav1", flying_leg("transit", down, t0=-2.0), 0)
+    airborne(r, "uav2", flying_leg("transit", up, t0=-1.0), None)
+    acts = r.deconflict_step()
+    assert sorted(acts.values()) == ["back", "hold"]
+    backing = next(n for n, a in acts.items() if a == "back")
+    assert r.uavs[backing].pilot.backing
+
+
+def test_sequential_mode_holds_nobody(make_runner) -> None:
+    r = make_runner([[0, 0, 1.0], [0.5, 0, 1.0]], allocation="sequential")
+    airborne(r, "uav1", flying_leg("print", FakePath([0, 0, 1.0], [1, 0, 1.0])), 0)
+    airborne(r, "uav2", flying_leg("transit", FakePath([0.5, 0, 1.0], [-1, 0, 1.0])), None)
+    assert set(r.deconflict_step().values()) == {"go"}
+
+
+# -- hand-over, idle landing, service ---------------------------------------------------------
+async def test_a_lost_uavs_chunk_is_handed_over_after_handover_after_of_vehicle_time(
+        make_runner) -> None:
+    r = make_runner([[0, 0, 1.0], [5.0, 0, 1.0]], handover_after=30.0)
+    lost, other = r.uavs["uav1"], r.uavs["uav2"]
+    job = r.allocator.jobs[0]
+    job.assigned_to = "uav1"  # held for the lost UAV
+    lost.link_lost = True
+    waiting = asyncio.create_task(r._await_link(lost, 0))
+    await asyncio.sleep(0.15)
+    other.link.move(dt=20.0)  # 20 s of vehicle time: still kept for uav1
+    await asyncio.sleep(0.15)
+    assert job.assigned_to == "uav1"
+    other.link.move(dt=11.0)  # 31 s: handed over, while uav1 is still lost
+    await asyncio.sleep(0.15)
+    assert job.assigned_to is None and lost.link_lost
+    lost.link_lost = False
+    lost.link.move(dt=2.0)
+    await asyncio.wait_for(waiting, 5.0)
+
+
+async def test_an_idle_uav_hovering_too_long_lands(make_runner) -> None:
+    r = make_runner([[-1.5, -1.5, 1.0], [1.5, -1.5, 0.0]])
+    u = r.uavs["uav1"]
+    u.airborne, u.record.state, u.idle_since = True, UavState.IDLE, 0.0
+    u.link.move(dt=IDLE_HOVER_MAX - 1.0)
+    r._park_idle_hoverers()
+    assert u.task is None  # not yet
+    u.link.move(dt=2.0)
+    r._park_idle_hoverers()
+    assert u.task is not None and u.record.state is UavState.RETURNING
+    await asyncio.wait_for(u.task, 5.0)
+    assert "land" in u.link.commands or u.pilot.stopped
+    assert not u.airborne
+
+
+async def test_a_spent_uav_on_its_pad_is_serviced_a_fresh_one_is_not(make_runner) -> None:
+    r = make_runner([[-1.5, -1.5, 0.0], [1.5, -1.5, 0.0]])
+    spent, fresh = r.uavs["uav1"], r.uavs["uav2"]
+    spent.link.status.battery_fraction = 0.255  # a 10 s chunk would end below the reserve
+    r._refresh_records()
+    r._service_idle_on_pads()
+    assert spent.record.state is UavState.SERVICING and spent.task is not None
+    assert fresh.record.state is UavState.IDLE and fresh.task is None
+    spent.task.cancel()
+
+
+def test_the_default_geofence_holds_pads_structure_and_every_transit_altitude(make_runner
+                                                                              ) -> None:
+    r = make_runner([[-1.5, -1.5, 0.0], [1.5, -1.5, 0.0]])
+    lo, hi = r.geofence
+    margin = r.mission.run.geofence_margin
+    for u in r.uavs.values():
+        assert np.all(u.base >= lo) and np.all(u.base <= hi)
+    assert hi[0] >= 4.0 + margin - 1e-9  # the second chunk reaches x = 4 m
+    top = max(r._transit_altitude(u) for u in r.uavs.values())
+    assert hi[2] > top  # a UAV at its transit altitude is inside
+    assert lo[2] < 0.0
