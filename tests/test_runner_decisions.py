@@ -112,13 +112,15 @@ def make_runner(tmp_path: Path, demo_mission_path: Path):
     """A runner over two square chunks with fake UAVs ``uav1``/``uav2`` at the given places."""
     logs: list[RunLog] = []
 
-    def build(positions, allocation: str = "parallel", **run_changes) -> MissionRunner:
+    def build(positions, allocation: str = "parallel", spacing: float = 3.0,
+              **run_changes) -> MissionRunner:
         mission = load_mission(demo_mission_path)
         mission = dataclasses.replace(mission, run=dataclasses.replace(
             mission.run, allocation=allocation, **run_changes))
         verts = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 0.2]], float)
-        chunks = [PreparedChunk(i, i, (), FakePath([3.0 * i, 0, 1.0], [3.0 * i + 1, 0, 1.0]),
-                                4, 0.005, 0.2, np.zeros((0, 3)), verts + [3.0 * i, 0, 0],
+        chunks = [PreparedChunk(i, i, (), FakePath([spacing * i, 0, 1.0],
+                                                   [spacing * i + 1, 0, 1.0]),
+                                4, 0.005, 0.2, np.zeros((0, 3)), verts + [spacing * i, 0, 0],
                                 np.array([[0, 1, 2]]))
                   for i in range(2)]
         log = RunLog(tmp_path / f"run{len(logs)}.mcap")
@@ -187,6 +189,29 @@ def test_sequential_mode_holds_nobody(make_runner) -> None:
     airborne(r, "uav1", flying_leg("print", FakePath([0, 0, 1.0], [1, 0, 1.0])), 0)
     airborne(r, "uav2", flying_leg("transit", FakePath([0.5, 0, 1.0], [-1, 0, 1.0])), None)
     assert set(r.deconflict_step().values()) == {"go"}
+
+
+# -- the check before dispatch, the ETA -----------------------------------------------------
+def test_a_sortie_over_a_chunk_being_printed_is_refused_one_far_away_is_not(make_runner) -> None:
+    r = make_runner([[0, 0, 1.0], [1.5, -1.5, 0.0]], spacing=0.0)  # both chunks in one place
+    airborne(r, "uav1", flying_leg("print", r.chunks[0].path), 0)
+    assert r._conflicts((1, 0, "uav2"), [(0, 0, "uav1")])
+    far = make_runner([[0, 0, 1.0], [30.0, -1.5, 0.0]], spacing=30.0)
+    airborne(far, "uav1", flying_leg("print", far.chunks[0].path), 0)
+    far.uavs["uav2"].base = np.array([30.0, -1.5, 0.0])
+    assert not far._conflicts((1, 0, "uav2"), [(0, 0, "uav1")])
+
+
+def test_a_uav_given_a_chunk_in_the_same_round_counts_before_it_flies(make_runner) -> None:
+    r = make_runner([[-1.5, -1.5, 0.0], [1.5, -1.5, 0.0]], spacing=0.0)
+    assert not r._conflicts((1, 0, "uav2"), [])  # uav1 on its pad, given nothing
+    assert r._conflicts((1, 0, "uav2"), [(0, 0, "uav1")])  # uav1 about to print there
+
+
+def test_the_uav_nearer_the_chunk_has_the_smaller_eta(make_runner) -> None:
+    r = make_runner([[3.0, 0, 1.0], [-6.0, 0, 0.0]])
+    job = r.allocator.jobs[1]  # at x = 3 m
+    assert r._eta(r.uavs["uav1"].record, job) < r._eta(r.uavs["uav2"].record, job)
 
 
 # -- hand-over, idle landing, service ---------------------------------------------------------

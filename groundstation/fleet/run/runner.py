@@ -31,18 +31,14 @@ from ..flight.legs import Leg, PolylinePath
 from ..flight.pilot import Pilot
 from ..link.vehicle_link import VehicleLink
 from ..scheduling.allocation import Allocator, Assignment, Job, UavRecord, UavState
-from ..scheduling.deconfliction import (
-    LiveUav,
-    WorkingVolume,
-    make_conflict_predicate,
-    uav_distance,
-)
+from ..scheduling.deconfliction import LiveUav, uav_distance
 from ..scheduling.policy import (
     IDLE_HOVER_MAX,
     FleetPolicy,
     battery_drain_per_s,
     live_priority,
     print_top,
+    sample_track,
     stretch,
 )
 from .resume import ResumePoint
@@ -144,7 +140,11 @@ class MissionRunner:
         self.shape = self.policy.shape
         self.print_top = print_top([c.path for c in chunks]) if chunks else structure_top
         if r.allocation == "parallel":
-            self.allocator.conflicts = make_conflict_predicate(self._sortie_volume, r.separation)
+            # the forecast's options: the space-time check before dispatch, and of the UAVs
+            # that can carry a chunk the one that can start it soonest takes it
+            self.allocator.conflicts = self._conflicts
+            self.allocator.eta = self._eta
+        self._verdicts: dict[tuple, tuple[float, bool]] = {}
         self.min_separation = float("inf")  # smallest clearance flown between two UAVs
         self.deconflict_holds = 0
         self._deconflict_task: asyncio.Task | None = None
@@ -567,19 +567,91 @@ class MissionRunner:
             await asyncio.sleep(0.02)
 
     # -- deconfliction ---------------------------------------------------------------------------
-    def _sortie_volume(self, chunk_id: int, start_layer: int, uav: str) -> WorkingVolume:
-        """The print path from ``start_layer`` with its climb-in and climb-out columns up to the
-        UAV's transit altitude; transits themselves are at stacked altitudes, and the live rule
-        covers what drifts."""
+    def _sortie_path(self, chunk_id: int, start_layer: int) -> object:
         chunk = self.chunks[chunk_id]
         first = chunk.path.layers()[0]
-        path = chunk.path.from_layer(start_layer) if start_layer > first else chunk.path
-        p = np.asarray(path.p, dtype=float)
-        index = next(i for i, s in enumerate(self.mission.fleet.uavs) if s.name == uav)
-        z = self._transit_altitude(index)
-        cols = [np.array([p[0], [p[0][0], p[0][1], max(z, p[0][2])]]),
-                np.array([p[-1], [p[-1][0], p[-1][1], max(z, p[-1][2])]])]
-        return WorkingVolume.from_paths([cols[0], p, cols[1]], self.shape)
+        return chunk.path.from_layer(start_layer) if start_layer > first else chunk.path
+
+    def _position(self, u: UavRuntime) -> np.ndarray:
+        return u.link.latest.position if u.link.latest is not None else u.base
+
+    def _planned_pieces(self, u: UavRuntime, chunk_id: int, start_layer: int,
+                        here: np.ndarray | None = None) -> list[tuple[object, float, float]]:
+        """What ``u`` would fly for the chunk from ``here`` (its position): the corridor to the
+        approach point, the print, the corridor home."""
+        path = self._sortie_path(chunk_id, start_layer)
+        here = self._position(u) if here is None else here
+        start = np.asarray(path.sample(np.array([0.0]))[0][0])
+        out = self._corridor(u, here, start)
+        return [(out, 0.0, out.duration), (path, 0.0, path.duration),
+                *self._home_piece(u, np.asarray(path.sample(np.array([path.duration]))[0][0]))]
+
+    def _home_piece(self, u: UavRuntime, here: np.ndarray) -> list[tuple[object, float, float]]:
+        home = self._corridor(u, here, u.base + [0, 0, BASE_HOVER])
+        return [(home, 0.0, home.duration)]
+
+    def _corridor(self, u: UavRuntime, a: np.ndarray, b: np.ndarray) -> PolylinePath:
+        t = self.policy.transit
+        return PolylinePath(self.policy.corridor_points(a, b, self._transit_altitude(u)),
+                            t.speed, t.accel)
+
+    def _flying_pieces(self, u: UavRuntime) -> list[tuple[object, float, float]]:
+        """The rest of what a flying UAV will fly at the planned pace: its current leg, then
+        the print of its chunk if it is on its way there, then home."""
+        leg, od = u.pilot.leg, u.link.latest
+        if leg is None or leg.t0 is None or od is None:
+            return []
+        t_rel = min(max(0.0, od.t - leg.t0), leg.path.duration)
+        pieces: list[tuple[object, float, float]] = [(leg.path, t_rel, leg.path.duration)]
+        end = np.asarray(leg.path.sample(np.array([leg.path.duration]))[0][0])
+        chunk = u.record.current_chunk
+        if chunk is not None and leg.kind != "print":
+            path = self._sortie_path(chunk, self.allocator.jobs[chunk].next_layer)
+            pieces.append((path, 0.0, path.duration))
+            end = np.asarray(path.sample(np.array([path.duration]))[0][0])
+        if chunk is not None:
+            pieces += self._home_piece(u, end)
+        return pieces
+
+    def _conflicts(self, candidate: tuple[int, int, str], busy: list[tuple[int, int, str]]
+                   ) -> bool:
+        """The policy's pre-dispatch check (:meth:`FleetPolicy.tracks_conflict`, the same the
+        forecast asks): the candidate sortie flown from now at the planned pace against every
+        other UAV in the air (the rest of its legs) or just given a chunk (its planned sortie),
+        either allowed to drift ``PLAN_SLACK`` s. Verdicts are kept for one second of wall
+        time: the allocation loop asks far more often than the situation changes."""
+        chunk_id, start_layer, name = candidate
+        key = (candidate, tuple(sorted(busy)))
+        now = time.monotonic()
+        cached = self._verdicts.get(key)
+        if cached is not None and now - cached[0] < 1.0:
+            return cached[1]
+        me = self.uavs[name]
+        mine = sample_track(self._planned_pieces(me, chunk_id, start_layer))
+        given = {o: (c, k) for c, k, o in busy}
+        verdict = False
+        for other in self.uavs.values():
+            if other is me:
+                continue
+            if other.airborne and other.pilot.leg is not None:
+                pieces = self._flying_pieces(other)
+            elif other.name in given:
+                pieces = self._planned_pieces(other, *given[other.name])
+            else:
+                continue
+            if pieces and self.policy.tracks_conflict(mine, sample_track(pieces)):
+                verdict = True
+                break
+        self._verdicts[key] = (now, verdict)
+        return verdict
+
+    def _eta(self, record: UavRecord, job: Job) -> float:
+        """The policy's ETA of this UAV to the job's approach point (as the forecast asks)."""
+        u = self.uavs[record.name]
+        start = np.asarray(self._sortie_path(job.chunk_id, job.next_layer).sample(
+            np.array([0.0]))[0][0])
+        stage = np.array([start[0], start[1], max(self._transit_altitude(u), start[2])])
+        return self.policy.eta(self._position(u), stage, start)
 
     async def _deconflict(self) -> None:
         """The policy's live rule (:meth:`FleetPolicy.decide_live`) on the flying UAVs' next

@@ -12,8 +12,9 @@ Three uses, all pure numpy:
   schedule simulation and the benchmark to measure the minimum separation actually flown.
 * :class:`WorkingVolume` and :func:`volumes_conflict`: the space a sortie sweeps (transit in,
   print, transit out), sampled along its timed paths. Two sorties whose volumes keep the
-  separation can run at the same time whatever their relative timing, so the allocator checks
-  this before handing out a chunk (:func:`make_conflict_predicate`).
+  separation can run at the same time whatever their relative timing; the live rule checks
+  each UAV's next stretch this way. (The allocator's check before handing out a chunk is in
+  space and time: :func:`tracks_clearance`, through the fleet policy.)
 * :func:`live_actions`: each control step, the next stretch of every
   UAV's reference is checked against the others'; where two would come closer than the
   separation the lower-priority UAV holds at its current point or backs off along its own way,
@@ -23,7 +24,7 @@ Three uses, all pure numpy:
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -172,36 +173,6 @@ def volume_clearance(a: WorkingVolume, b: WorkingVolume, limit: float) -> float:
 def volumes_conflict(a: WorkingVolume, b: WorkingVolume, separation: float) -> bool:
     """True if two UAVs sweeping ``a`` and ``b`` could ever come closer than ``separation``."""
     return volume_clearance(a, b, separation + 1e-9) < separation
-
-
-def make_conflict_predicate(volume_of: Callable[[int, int, str], WorkingVolume],
-                            separation: float) -> Callable[[Sortie, Sequence[Sortie]], bool]:
-    """The allocator's conflict predicate over working volumes (volumes and verdicts cached).
-
-    ``volume_of(chunk_id, start_layer, uav)`` gives the volume of that UAV's sortie printing the
-    chunk from that layer (transit corridors included); the predicate answers whether a
-    candidate sortie conflicts with any busy one.
-    """
-    cache: dict[Sortie, WorkingVolume] = {}
-    verdicts: dict[tuple[Sortie, Sortie], bool] = {}
-
-    def vol(key: Sortie) -> WorkingVolume:
-        if key not in cache:
-            cache[key] = volume_of(*key)
-        return cache[key]
-
-    def conflicts(candidate: Sortie, busy: Sequence[Sortie]) -> bool:
-        for other in busy:
-            if other[2] == candidate[2]:
-                continue
-            k = (candidate, other)
-            if k not in verdicts:
-                verdicts[k] = volumes_conflict(vol(candidate), vol(other), separation)
-            if verdicts[k]:
-                return True
-        return False
-
-    return conflicts
 
 
 # -- the live rule -------------------------------------------------------------------------------

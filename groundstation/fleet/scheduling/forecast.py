@@ -45,10 +45,12 @@ import numpy as np
 from ...errors import FleetError
 from ..flight.legs import PolylinePath
 from .allocation import Allocator, Assignment, Job, Sortie, UavRecord, UavState
-from .deconfliction import LiveUav, UavShape, min_separation, tracks_clearance
+from .deconfliction import LiveUav, UavShape, min_separation
 from .policy import (
+    FORECAST_STEP,
     LIVE_MARGIN,
     LOOKAHEAD,
+    PLAN_SLACK,
     TRANSIT_ACCEL,
     TRANSIT_SPEED,
     FleetPolicy,
@@ -103,8 +105,8 @@ class ScheduleSettings:
     # because a UAV hovering above a chunk can block the climb-out of the one printing below
     stage_ahead: float = 0.0
     stall_limit: float = 600.0  # no UAV moved for this long: a deadlock, reported (s)
-    plan_slack: float = 5.0  # the forecast check allows this much drift either way (s)
-    forecast_step: float = 0.5  # time between forecast samples (s)
+    plan_slack: float = PLAN_SLACK  # the forecast check allows this much drift either way (s)
+    forecast_step: float = FORECAST_STEP  # time between forecast samples (s)
     dispatch_period: float = 2.0  # the allocator is asked at least this often (s)
 
 
@@ -266,11 +268,6 @@ class ScheduleSimulation:
         self._by_name = {u.name: u for u in self.uavs}
         parallel = settings.policy == "parallel"
         self.checked = settings.deconflict and settings.volume_check and parallel
-        # the volume check keeps more than the live rule asks for, so two sorties it lets fly
-        # together never make each other wait (the sampling tolerance of both sides included)
-        # the forecast check keeps what the live rule asks for, so sorties it lets fly together
-        # do not make each other wait; each track's sampling error is added on top
-        self.check_distance = settings.separation + settings.live_margin
         self._forecasts: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self._changed = True
         self._last_dispatch = -math.inf
@@ -317,8 +314,7 @@ class ScheduleSimulation:
                 if not legs:
                     continue
                 theirs = self._forecasts[other.name] = self._forecast(other, legs)
-            need = self.check_distance + _sampling_error(mine) + _sampling_error(theirs)
-            if tracks_clearance(mine, theirs, st.shape, st.plan_slack, need) < need:
+            if self.policy.tracks_conflict(mine, theirs, st.plan_slack):
                 return True
         return False
 
@@ -594,12 +590,6 @@ class ScheduleSimulation:
         u.record.material_m3 = u.record.material_capacity_m3
         u.record.battery_fraction = 1.0
         u.record.state = UavState.IDLE
-
-
-def _sampling_error(track: tuple[np.ndarray, np.ndarray]) -> float:
-    """Half the largest move between two samples of a track: how far it may be from them."""
-    p = track[1]
-    return 0.5 * float(np.linalg.norm(np.diff(p, axis=0), axis=1).max()) if len(p) > 1 else 0.0
 
 
 def fleet_from_mission(mission: object) -> list[FleetUav]:

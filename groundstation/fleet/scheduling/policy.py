@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from .allocation import Allocator, UavRecord
-from .deconfliction import LiveUav, UavShape, live_actions, uav_distance
+from .deconfliction import LiveUav, UavShape, live_actions, tracks_clearance, uav_distance
 
 HOVER_POWER_W = 250.0  # the emulator's default hover power: endurance = energy / power
 TRANSIT_SPEED = 0.6  # m/s: take-off, transit and return legs
@@ -41,6 +41,8 @@ LIVE_MARGIN = 0.05  # m the live rule keeps over the separation
 LOOKAHEAD = 2.0  # s of each UAV's reference the live rule checks ahead
 SERVICED = 0.95  # battery and material fractions above which a service would add nothing
 IDLE_HOVER_MAX = 15.0  # s an idle UAV hovers above its pad for the next chunk before it lands
+PLAN_SLACK = 5.0  # s either way the pre-dispatch check allows a sortie to drift
+FORECAST_STEP = 0.5  # s between the samples of a forecast track
 
 
 @dataclass(frozen=True)
@@ -112,6 +114,27 @@ class FleetPolicy:
         a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
         z = max(altitude, a[2], b[2])
         return np.array([a, [a[0], a[1], z], [b[0], b[1], z], b])
+
+    def eta(self, position: np.ndarray, stage: np.ndarray, start: np.ndarray) -> float:
+        """Estimated flight time (s) from ``position`` up to the staging point ``stage`` above a
+        chunk and down to its approach point ``start`` (the allocator's ETA)."""
+        p, t = np.asarray(position, dtype=float), self.transit
+        return (t.time(abs(stage[2] - p[2])) + t.time(float(np.hypot(*(stage[:2] - p[:2]))))
+                + t.time(stage[2] - start[2]))
+
+    # -- the pre-dispatch check ------------------------------------------------------------------
+    def tracks_conflict(self, mine: tuple[np.ndarray, np.ndarray],
+                        theirs: tuple[np.ndarray, np.ndarray],
+                        slack: float = PLAN_SLACK) -> bool:
+        """Whether two forecast tracks ``(t, p)`` (same time origin; ``mine`` evenly spaced)
+        come within ``separation + live_margin`` (plus each track's sampling error) when either
+        runs ``slack`` s early or late: the check before a chunk is given out, a check in space
+        and time (two sorties over the same wall may overlap if they are never there together).
+        The live rule asks for the same distance, so sorties it lets go do not make each other
+        wait."""
+        need = (self.separation + self.live_margin + sampling_error(mine)
+                + sampling_error(theirs))
+        return tracks_clearance(mine, theirs, self.shape, slack, need) < need
 
     # -- the live rule ---------------------------------------------------------------------------
     def live_rule_applies(self, flying: int) -> bool:
@@ -223,6 +246,32 @@ def stretch(path: Any, s: float, end: float, lookahead: float, step: float
     if s > 0:
         behind = np.asarray(path.sample(np.linspace(s, max(0.0, s - step), 3))[0], dtype=float)
     return ahead, behind
+
+
+def sampling_error(track: tuple[np.ndarray, np.ndarray]) -> float:
+    """Half the largest move between two samples of a track: how far it may be from them."""
+    p = track[1]
+    return 0.5 * float(np.linalg.norm(np.diff(p, axis=0), axis=1).max()) if len(p) > 1 else 0.0
+
+
+def sample_track(pieces: Sequence[tuple[Any, float, float]], dt: float = FORECAST_STEP
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Evenly spaced ``(t, p)`` of flying ``pieces`` one after the other from t = 0: each piece
+    is ``(path, from_s, to_s)``, a timed path flown between those times at the planned pace."""
+    ts, ps, t = [], [], 0.0
+    for path, s0, s1 in pieces:
+        if s1 <= s0:
+            continue
+        tau = np.append(np.arange(s0, s1, dt), s1)
+        ts.append(t + tau - s0)
+        ps.append(np.asarray(path.sample(tau)[0], dtype=float))
+        t += s1 - s0
+    if not ts:
+        return np.zeros(0), np.zeros((0, 3))
+    t_all, keep = np.unique(np.concatenate(ts), return_index=True)
+    p_all = np.vstack(ps)[keep]
+    grid = np.arange(0.0, t_all[-1] + 1e-9, dt)
+    return grid, np.column_stack([np.interp(grid, t_all, p_all[:, k]) for k in range(3)])
 
 
 def print_top(paths: Sequence[Any]) -> float:

@@ -77,10 +77,8 @@ class SortieSpace:
         return np.array([p, [p[0], p[1], max(self.altitude(uav), p[2])]])
 
     def eta(self, uav: str, position: np.ndarray, chunk_id: int, start_layer: int) -> float:
-        """Estimated flight time from ``position`` to the chunk's approach point (s)."""
+        """Estimated flight time from ``position`` to the chunk's approach point (s): the
+        policy's ETA, as the runner asks it."""
         stage = self.staging_point(uav, chunk_id, start_layer)
         start = np.asarray(self.paths.get(chunk_id, start_layer).p)[0]
-        p = np.asarray(position, dtype=float)
-        t = self.transit
-        return (t.time(abs(stage[2] - p[2])) + t.time(float(np.hypot(*(stage[:2] - p[:2]))))
-                + t.time(stage[2] - start[2]))
+        return self.policy.eta(position, stage, start)
