@@ -157,3 +157,17 @@ def test_plan_folder_gets_table_and_gantt(tmp_path: Path) -> None:
     assert rows[0].startswith("chunk,uav,start_s,end_s")
     assert len(rows) == 1 + len(s.sorties) and len(s.sorties) >= len(plan.chunks)
     assert (tmp_path / "schedule.png").stat().st_size > 5000
+
+
+def test_the_paper_mission_is_planned_with_its_schedule(tmp_path: Path) -> None:
+    """``groundstation plan missions/paper_rectangle.toml`` used to end in a deconfliction
+    deadlock of the forecast (exit 7): the live rule ran in sequential mode, which the flight
+    never does. Every chunk must now be scheduled, after its supports."""
+    from groundstation.cli import main
+
+    out = tmp_path / "paper"
+    assert main(["plan", str(ROOT / "missions" / "paper_rectangle.toml"), "--out", str(out),
+                 "--quiet"]) == 0
+    rows = (out / "schedule.csv").read_text().splitlines()[1:]
+    plan_chunks = {int(r.split(",")[0]) for r in rows}
+    assert plan_chunks == set(range(18))
