@@ -52,6 +52,16 @@ def test_every_chunk_is_printed_in_print_order(demo_run: RunSession) -> None:
         assert c["start"] is not None and c["end"] > c["start"]
 
 
+def test_the_flight_follows_the_forecast(demo_run: RunSession) -> None:
+    """One policy: the same chunk-to-UAV assignment in the same order, makespan within 10 %."""
+    from forecast_agreement import forecast_agreement
+
+    assert demo_run.summary["completed"], demo_run.summary["errors"]
+    flown, expected, makespan, forecast = forecast_agreement(demo_run)
+    assert flown == expected
+    assert abs(makespan - forecast) <= 0.1 * forecast, (makespan, forecast)
+
+
 def test_summary_has_the_metrics(demo_run: RunSession) -> None:
     run_dir = Path(demo_run.summary["run_dir"])
     s = json.loads((run_dir / "summary.json").read_text())
