@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..fleet.flight.tracking import axis_summary
 from ..recording.replay import ReplayModel
 
 
@@ -23,12 +24,8 @@ class Tracking:
 
     @staticmethod
     def summary_of(err: np.ndarray) -> dict[str, dict[str, float]]:
-        out = {}
-        for k, axis in enumerate("xyz"):
-            a = np.abs(err[:, k]) if len(err) else np.array([np.nan])
-            out[axis] = {"mean": float(np.mean(a)), "p95": float(np.percentile(a, 95)),
-                         "max": float(np.max(a))}
-        return out
+        """Per-axis statistics, computed as the run's summary computes them."""
+        return axis_summary(err)
 
 
 def tracking(model: ReplayModel, uav: str | None = None) -> Tracking:

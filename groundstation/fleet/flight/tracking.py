@@ -25,12 +25,15 @@ class AxisErrors:
         """{"x": {"mean", "p95", "max"}, ...} of absolute errors in metres; empty if no data."""
         if not self._rows:
             return {}
-        err = np.abs(np.vstack(self._rows))
-        return {
-            axis: {
-                "mean": float(err[:, i].mean()),
-                "p95": float(np.percentile(err[:, i], 95)),
-                "max": float(err[:, i].max()),
-            }
-            for i, axis in enumerate("xyz")
-        }
+        return axis_summary(np.vstack(self._rows))
+
+
+def axis_summary(errors: np.ndarray) -> dict[str, dict[str, float]]:
+    """Mean, 95th percentile and maximum of the absolute errors per axis, (n, 3) in metres:
+    the one statistic behind summary.json and ``groundstation report`` (NaN without data)."""
+    err = np.abs(np.asarray(errors, dtype=float).reshape(-1, 3))
+    if len(err) == 0:
+        err = np.full((1, 3), np.nan)
+    return {axis: {"mean": float(np.mean(err[:, i])), "p95": float(np.percentile(err[:, i], 95)),
+                   "max": float(np.max(err[:, i]))}
+            for i, axis in enumerate("xyz")}
