@@ -700,7 +700,7 @@ class MissionRunner:
         priority = live_priority(kind, chain, at_altitude, held_s)
         if leg is None or leg.t0 is None:
             return LiveUav(u.name, here, here[None, :], priority)
-        t_rel = od.t - leg.t0
+        t_rel = min(max(0.0, od.t - leg.t0), leg.path.duration)
         ahead, behind = stretch(leg.path, t_rel, leg.path.duration, self.policy.lookahead,
                                 DECONFLICT_PERIOD * self.speed)
         return LiveUav(u.name, here, ahead, priority, behind)
