@@ -200,3 +200,43 @@ def test_closed_loop_cost_of_open_equals_the_embedded_solvers():
         assert result.max_rate_violation <= 1e-12 and result.max_bound_violation <= 1e-12
         costs[backend] = result.cost
     assert costs["open"] == pytest.approx(costs["embedded"], rel=1e-3)
+
+
+@needs_cargo
+@pytest.mark.slow
+def test_a_short_emulated_flight_with_the_open_backend(tmp_path):
+    """The console tests' short mission (2 chunks, about 25 s of wall time) flown with OpEn."""
+    import asyncio
+
+    from groundstation.mission import load_mission
+    from groundstation.recording import read_log
+    from groundstation.session import RunSession
+
+    source = ROOT / "tests" / "data" / "console_mission.toml"
+    text = source.read_text().replace("../../missions/meshes/small_ring.stl",
+                                      str(ROOT / "missions" / "meshes" / "small_ring.stl"))
+    text = text.replace("base_port = 16540", "base_port = 16940")  # its own ports
+    text = text.replace("[nmpc]\n", '[nmpc]\nbackend = "open"\n')
+    mission_path = tmp_path / "open_flight.toml"
+    mission_path.write_text(text)
+    mission = load_mission(mission_path)
+    assert mission.nmpc.backend == "open"
+    session = RunSession(mission, out_root=tmp_path / "runs")
+    summary = asyncio.run(session.run())
+    assert summary["completed"], summary["errors"]
+    assert summary["chunks_done"] == summary["chunks_total"] == 2
+    solvers = {type(u.pilot.controller.solver).__name__ for u in session.runner.uavs.values()}
+    assert solvers == {"OpenRustSolver"}
+    log = read_log(Path(summary["run_dir"]) / "run.mcap")
+    stats = [m.payload for m in log.on("/uav/uav1/nmpc")]
+    assert len(stats) > 100
+    assert all(np.isfinite(s["cpu_time"]) and s["cpu_time"] <= s["solve_time"] + 1e-3
+               for s in stats)
+    converged = sum(s["status"] == "converged" for s in stats)
+    assert converged >= 0.9 * len(stats), f"{converged} of {len(stats)} solves converged"
+    setpoints = np.array([[m.payload["roll"], m.payload["pitch"]]
+                          for m in log.on("/uav/uav1/setpoint")])
+    rate, box = mission.nmpc.rate_max, np.array(mission.nmpc.u_max[1:])
+    assert np.all(np.abs(setpoints) <= box + 1e-9)
+    # rate limit between consecutive setpoints of one leg (a new leg restarts from its input)
+    assert np.quantile(np.abs(np.diff(setpoints, axis=0)), 0.99) <= rate + 1e-9

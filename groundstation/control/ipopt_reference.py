@@ -22,13 +22,19 @@ class IpoptReferenceSolver:
     """Interior-point reference solver (``NmpcSolver`` interface)."""
 
     def __init__(self, settings: NmpcSettings, problem: NmpcProblem | None = None,
-                 tolerance: float = 1e-10) -> None:
+                 tolerance: float = 1e-10, plugin: str = "ipopt") -> None:
+        """``plugin``: CasADi's ``ipopt``, or ``fatrop`` (dense here: the problem is single
+        shooting, so fatrop's stage structure detection has nothing to find)."""
         self.problem = problem or NmpcProblem.from_settings(settings)
         u, p, cost, f1 = casadi_symbols(self.problem)
         nlp = {"x": u, "p": p, "f": cost, "g": f1}
-        options = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                   "ipopt.tol": tolerance, "ipopt.max_iter": 500}
-        self._solver = cs.nlpsol("nmpc_ipopt", "ipopt", nlp, options)
+        if plugin == "fatrop":
+            options = {"fatrop.print_level": 0, "print_time": False, "fatrop.tol": tolerance,
+                       "fatrop.max_iter": 500}
+        else:
+            options = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                       "ipopt.tol": tolerance, "ipopt.max_iter": 500}
+        self._solver = cs.nlpsol(f"nmpc_{plugin}", plugin, nlp, options)
         n = self.problem.horizon
         self._lbx = np.tile(self.problem.u_min, n)
         self._ubx = np.tile(self.problem.u_max, n)
@@ -49,13 +55,13 @@ class IpoptReferenceSolver:
         u_init = np.clip(np.asarray(u_init, dtype=float).reshape(n, 3), pr.u_min, pr.u_max)
         params = pr.pack_parameters(np.asarray(x0, float), np.asarray(u_prev, float), x_ref,
                                     np.asarray(u_ref, float))
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.thread_time()
         kwargs = {}
         if y_init is not None:
             kwargs["lam_g0"] = np.asarray(y_init, dtype=float)
         result = self._solver(x0=u_init.reshape(-1), p=params, lbx=self._lbx, ubx=self._ubx,
                               lbg=self._lbg, ubg=self._ubg, **kwargs)
-        elapsed = time.perf_counter() - start
+        elapsed, cpu = time.perf_counter() - start, time.thread_time() - cpu_start
         u = np.array(result["x"]).reshape(-1)
         ok = self._solver.stats().get("success", False)
         xs = np.zeros((n + 1, 8))
@@ -72,6 +78,7 @@ class IpoptReferenceSolver:
             penalty=float("nan"),
             solve_time=elapsed,
             cost=cost,
+            cpu_time=cpu,
         )
         return NmpcSolution(inputs=u.reshape(n, 3), states=xs,
                             multipliers=np.array(result["lam_g"]).reshape(-1), stats=stats)

@@ -271,7 +271,8 @@ class Pilot:
         self.log.setpoint(self.name, od.t, float(u[0]), float(u[1]), float(u[2]), thrust_norm)
         st.setpoints_logged += 1
         self.log.nmpc(self.name, od.t, stats.iterations, stats.exit_status,
-                      float(stats.solve_time), float(stats.fpr), float(stats.cost))
+                      float(stats.solve_time), float(stats.fpr), float(stats.cost),
+                      cpu_time=float(stats.cpu_time))
         self.log.reference(self.name, od.t, p_ref, v_ref, tip_ref, extrude, layer, leg.chunk_id,
                            leg.kind)
         self.log.transform(self.name, od.t, od.position, od.q_enu_flu)

@@ -53,7 +53,7 @@ SCHEMAS = {
     SETPOINT: _obj(t="number", thrust="number", roll="number", pitch="number",
                    thrust_normalised="number"),
     NMPC_STATS: _obj(t="number", iterations="integer", status="string", solve_time="number",
-                     residual="number", cost="number"),
+                     residual="number", cost="number", cpu_time="number"),
     UAV_STATUS: _obj(t="number", mode="string", armed="boolean", battery="number",
                      voltage="number", extruder="string", material="number", state="string"),
     CHUNK_EVENT: _obj(t="number", chunk="integer", uav="string", event="string",
@@ -110,10 +110,12 @@ class RunLog:
             "thrust_normalised": thrust_normalised})
 
     def nmpc(self, uav: str, t: float, iterations: int, status: str, solve_time: float,
-             residual: float, cost: float) -> None:
+             residual: float, cost: float, cpu_time: float = float("nan")) -> None:
+        """One solve; ``solve_time`` is wall time, ``cpu_time`` the solving thread's CPU time
+        (s): wall well above CPU means the solve waited for the core, not that it was slow."""
         self._json(f"/uav/{uav}/nmpc", NMPC_STATS, t, {
             "t": t, "iterations": int(iterations), "status": status,
-            "solve_time": solve_time, "residual": residual, "cost": cost})
+            "solve_time": solve_time, "residual": residual, "cost": cost, "cpu_time": cpu_time})
 
     def status(self, uav: str, t: float, **fields: object) -> None:
         self._json(f"/uav/{uav}/status", UAV_STATUS, t, {"t": t, **fields})
