@@ -192,12 +192,23 @@ def _patch_runtime_budget(project: Path) -> None:
                   "        }")
 
 
+def find_cargo() -> str | None:
+    """cargo on PATH, else rustup's ``$CARGO_HOME/bin/cargo`` (``~/.cargo``): a CI shell that
+    did not read the login profile may lack it on PATH."""
+    found = shutil.which("cargo")
+    if found:
+        return found
+    home = Path(os.environ.get("CARGO_HOME") or Path.home() / ".cargo")
+    candidate = home / "bin" / "cargo"
+    return str(candidate) if candidate.is_file() and os.access(candidate, os.X_OK) else None
+
+
 def cargo_available() -> bool:
-    return shutil.which("cargo") is not None
+    return find_cargo() is not None
 
 
-NO_CARGO = ("OpEn: cargo is not on PATH, so OpEn's Rust solver is not built; the embedded "
-            "solver (nmpc.backend = \"embedded\") remains")
+NO_CARGO = ("OpEn: cargo is not on PATH nor in $CARGO_HOME/bin, so OpEn's Rust solver is not "
+            "built; the embedded solver (nmpc.backend = \"embedded\") remains")
 
 
 @contextlib.contextmanager
@@ -222,7 +233,8 @@ def ensure_built(settings: NmpcSettings, cache_dir: Path | None = None,
     library = cache / key / f"{OPTIMIZER_NAME}.so"
     if library.is_file():
         return BuiltSolver(library, key, built=False, build_seconds=0.0)
-    if not cargo_available():
+    cargo = find_cargo()
+    if cargo is None:
         raise SolverUnavailableError(NO_CARGO)
     with _locked(cache):
         if library.is_file():  # another process built it while we waited
@@ -236,8 +248,9 @@ def ensure_built(settings: NmpcSettings, cache_dir: Path | None = None,
         project = generate_project(settings, work)
         bindings = project / f"python_bindings_{OPTIMIZER_NAME}"
         target = cache / "target"
-        env = dict(os.environ, CARGO_TARGET_DIR=str(target))
-        proc = subprocess.run(["cargo", "build", "--release", "--quiet"], cwd=bindings, env=env,
+        env = dict(os.environ, CARGO_TARGET_DIR=str(target),
+                   PATH=os.pathsep.join([str(Path(cargo).parent), os.environ.get("PATH", "")]))
+        proc = subprocess.run([cargo, "build", "--release", "--quiet"], cwd=bindings, env=env,
                               capture_output=True, text=True)
         (work / "cargo.log").write_text(proc.stdout + proc.stderr)
         if proc.returncode != 0:
