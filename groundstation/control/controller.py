@@ -140,7 +140,8 @@ class NmpcController:
         self._penalty = None
         stats = SolverStats(exit_status=status, iterations=0, outer_iterations=0,
                             fpr=float("nan"), delta_y=float("nan"), rate_violation=0.0,
-                            penalty=float("nan"), solve_time=0.0, cost=float("nan"))
+                            penalty=float("nan"), solve_time=0.0, cost=float("nan"),
+                            cpu_time=0.0)
         if solution is not None:
             stats = replace(solution.stats, exit_status=status)
         return ControlOutput(u=u, solution=None, stats=stats, fallback=True)
