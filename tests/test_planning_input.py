@@ -81,3 +81,22 @@ def test_a_void_wholly_on_one_side_of_a_cut_is_scored_by_an_exact_cut() -> None:
         assert stats["sum_v2"][j] == pytest.approx(sum(v * v for v in volumes))
     assert sorted(c.volume for _, c in cut_pieces(chunk, planes, 0, 1e-9)) == pytest.approx(
         [0.1, 0.775])
+
+
+def test_chunk_colours_stay_distinct_for_many_chunks() -> None:
+    from groundstation.planning.render import chunk_colours
+
+    for n in (5, 20, 21, 64, 150):
+        colours = chunk_colours(n)
+        assert len({tuple(round(x, 3) for x in c) for c in colours}) == n
+
+
+def test_chunks_picture_names_the_mesh_planned(two_boxes, tmp_path) -> None:
+    from groundstation.planning import write_plan_outputs
+    from groundstation.planning.render import chunks_title
+
+    path, _, _ = two_boxes
+    result = plan_mission(load_mission(DEMO), mesh_path=path)
+    assert chunks_title(result.plan, result.mesh_name).startswith("two_boxes.stl (")
+    write_plan_outputs(result, tmp_path)
+    assert (tmp_path / "chunks.png").stat().st_size > 10_000

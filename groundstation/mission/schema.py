@@ -103,6 +103,8 @@ class SearchSettings:
     max_cuts: int = setting(12, ge=1, le=64, doc="give up after this many cuts")
     min_chunk_volume: float = setting(1e-6, ge=0, doc="ignore slivers smaller than this (m^3)")
     seed: int = setting(0, ge=0, doc="random seed of the normal sampling")
+    restarts: int = setting(1, ge=1, le=64, doc="searches from seeds seed..seed+restarts-1 "
+                                                "(two at a time), the best plan wins")
     workers: int = setting(0, ge=0, doc="parallel workers for candidate evaluation, 0 = auto")
 
 

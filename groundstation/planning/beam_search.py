@@ -33,6 +33,7 @@ class SearchTree:
     h: float
     max_volume: float
     terminal: bool
+    excess: float = 0.0
 
     @property
     def key(self) -> frozenset[int]:
@@ -79,6 +80,7 @@ class BeamSettings:
 
 
 ProgressCallback = Callable[[SearchProgress], None]
+FIT_WEIGHT = 1000.0  # h units per UAV load of excess volume in fit-first mode (>> seed rewards)
 
 
 class BeamSearch:
@@ -90,11 +92,14 @@ class BeamSearch:
         self.weights = weights
         self.settings = settings
         self.progress = progress
-        self.score_weights = ScoreWeights(weights.g_part, weights.g_faces, settings.tolerance)
+        self.score_weights = ScoreWeights(weights.g_part, weights.g_faces, settings.tolerance,
+                                          weights.max_load)
+        self.fit_first = False
         self._cuts: dict[tuple[int, int], tuple[Chunk, ...] | None] = {}
         self._alive: list[Chunk] = []
         self.chunks_evaluated = 0
         self.candidates_evaluated = 0
+        self.slivers_rejected = 0
         bodies = solid_bodies(solid)
         if not bodies:
             raise PlanningError("the mesh has no volume to decompose")
@@ -106,9 +111,20 @@ class BeamSearch:
         volumes = np.array([c.volume for c in chunks])
         scores = np.array([c.score(self.score_weights) for c in chunks])
         max_volume = float(volumes.max())
+        excess = float(np.maximum(volumes - self.weights.max_load, 0.0).sum())
         return SearchTree(chunks=chunks, plane_ids=plane_ids,
                           h=tree_score(volumes, scores, self.weights), max_volume=max_volume,
-                          terminal=bool(is_terminal(max_volume, self.weights.max_load)))
+                          terminal=bool(is_terminal(max_volume, self.weights.max_load)),
+                          excess=excess)
+
+    def rank(self, h: np.ndarray | float, excess: np.ndarray | float) -> np.ndarray:
+        """The beam's sort key: h, rounded so that float noise (a 1 mm shift of the mesh) does
+        not reorder near-ties (they fall to the candidate index); in fit-first mode every load
+        of excess volume outweighs any seed reward."""
+        key = np.asarray(h, dtype=np.float64)
+        if self.fit_first:
+            key = key + FIT_WEIGHT * np.asarray(excess) / self.weights.max_load
+        return np.round(key, 6)
 
     def child_scores(self, tree: SearchTree) -> tuple[np.ndarray, np.ndarray]:
         """Estimated h of cutting ``tree`` by every candidate, and which candidates are valid."""
@@ -129,11 +145,13 @@ class BeamSearch:
         sum_v2 = merged("sum_v2", vol * vol).sum(axis=0)
         sum_g = merged("sum_g", g).sum(axis=0)
         min_v = merged("min_v", np.full_like(vol, np.inf)).min(axis=0)
+        sum_x = merged("sum_x", np.maximum(vol - self.weights.max_load, 0.0)).sum(axis=0)
         meets = touched.any(axis=0)
         valid = meets & (min_v >= self.settings.min_chunk_volume)
         h = self.weights.g_disp * volume_dispersion(n, sum_v, sum_v2) - sum_g
         self.candidates_evaluated += int(meets.sum())
-        return h, valid
+        self.slivers_rejected += int((meets & ~valid).sum())
+        return self.rank(h, sum_x), valid
 
     def cut(self, tree: SearchTree, plane_id: int) -> SearchTree | None:
         """Cut every chunk of ``tree`` that ``plane_id`` meets, exactly, with manifold3d."""
@@ -161,8 +179,51 @@ class BeamSearch:
         return self._cuts[key]
 
     # -- the search ------------------------------------------------------------------------------
-    def run(self) -> SearchResult:
-        """Search until every tree of the beam is terminal or ``max_cuts`` cuts were made."""
+    def _why_not(self, beam: list[SearchTree]) -> str:
+        """Why no tree fits the fleet, in terms of settings the user can change."""
+        s = self.settings
+        load = self.weights.max_load
+        closest = min(beam, key=lambda t: (t.excess, t.max_volume))
+        total = sum(c.volume for c in self.root.chunks)
+        need = int(np.floor(total / load)) + 1
+        lines = [f"no decomposition found within {s.max_cuts} cuts where every chunk fits a UAV: "
+                 f"the closest tree has {len(closest.chunks)} chunks, the largest "
+                 f"{closest.max_volume:.4g} m^3, and the largest material load is {load:.4g} "
+                 f"m^3 (the mesh's {total:.4g} m^3 needs at least {need} chunks)"]
+        if self.slivers_rejected:
+            lines.append(f"{self.slivers_rejected} candidate cuts were refused because they "
+                         f"leave a piece under [search].min_chunk_volume = "
+                         f"{s.min_chunk_volume:g} m^3: lowering it, or a smaller "
+                         "[search].plane_spacing, opens more cuts")
+        lines.append("larger UAV loads (material_m3) need fewer chunks; more [search].normals, "
+                     "[search].restarts or [search].max_cuts widen the search")
+        return "; ".join(lines)
+
+    def replay(self, plane_ids: tuple[int, ...]) -> SearchTree:
+        """The tree of cutting the mesh by ``plane_ids`` in that order (exact cuts only)."""
+        tree = self.root
+        for plane_id in plane_ids:
+            n = self.planes.normal(plane_id)
+            t = float(self.planes.offsets[plane_id])
+            eps = self.settings.tolerance
+            chunks: list[Chunk] = []
+            for chunk in tree.chunks:
+                d = chunk.vertices @ n
+                if d.min() < t - eps and d.max() > t + eps:
+                    chunks.extend(c for _, c in cut_pieces(chunk, self.planes, plane_id, eps))
+                else:
+                    chunks.append(chunk)
+            tree = self._tree(tuple(chunks), tree.plane_ids + (plane_id,))
+        return tree
+
+    def run(self, fit_first: bool = False) -> SearchResult:
+        """Search until every tree of the beam is terminal or ``max_cuts`` cuts were made.
+
+        ``fit_first`` ranks trees by how much volume still exceeds the largest load before h:
+        the fallback when the paper's heuristic, rewarding seeds, keeps making seed pieces
+        and never brings the largest chunk under the load (shells like a tank).
+        """
+        self.fit_first = fit_first
         start = time.perf_counter()
         s = self.settings
         beam: list[SearchTree] = [self.root]
@@ -173,7 +234,7 @@ class BeamSearch:
             pool: list[tuple[float, int, int, SearchTree, int]] = []
             for rank, tree in enumerate(beam):
                 if tree.terminal:
-                    pool.append((tree.h, rank, -1, tree, -1))
+                    pool.append((float(self.rank(tree.h, tree.excess)), rank, -1, tree, -1))
                     continue
                 h, valid = self.child_scores(tree)
                 candidates = np.flatnonzero(valid)
@@ -190,13 +251,8 @@ class BeamSearch:
         terminal = [t for t in beam if t.terminal]
         elapsed = time.perf_counter() - start
         if not terminal:
-            closest = min(beam, key=lambda t: t.max_volume)
-            raise PlanningError(
-                f"no decomposition found within {s.max_cuts} cuts where every chunk fits a UAV: "
-                f"the closest tree still has a {closest.max_volume:.4g} m^3 chunk and the largest "
-                f"material load is {self.weights.max_load:.4g} m^3; raise [search].max_cuts, "
-                "the UAVs' material_m3, or sample more normals / closer planes")
-        best = min(terminal, key=lambda t: (t.h, len(t.plane_ids), sorted(t.plane_ids)))
+            raise PlanningError(self._why_not(beam))
+        best = min(terminal, key=lambda t: (round(t.h, 6), len(t.plane_ids), sorted(t.plane_ids)))
         self._report(iteration, beam, done=True)
         return SearchResult(best=best, beam=tuple(beam), iterations=iteration,
                             candidates_evaluated=self.candidates_evaluated,
@@ -223,7 +279,7 @@ class BeamSearch:
                 continue
             seen.add(tree.key)
             chosen.append(tree)
-        chosen.sort(key=lambda t: (t.h, sorted(t.plane_ids)))
+        chosen.sort(key=lambda t: (float(self.rank(t.h, t.excess)), sorted(t.plane_ids)))
         return chosen
 
     def _report(self, iteration: int, beam: list[SearchTree], done: bool) -> None:

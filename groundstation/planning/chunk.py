@@ -26,6 +26,7 @@ class ScoreWeights:
     g_part: float
     g_faces: float
     eps: float
+    max_load: float = float("inf")
 
 
 @dataclass(eq=False)
@@ -91,8 +92,9 @@ class Chunk:
             evaluate_chunk(v, tri, edge_vertices, edge_faces, area, self.tri_masks,
                            np.uint64(self.side_bits), planes.normals, planes.offsets,
                            planes.starts, weights.g_part, weights.g_faces, weights.eps,
-                           stats["touched"], stats["n_pieces"], stats["sum_v"], stats["sum_v2"],
-                           stats["sum_g"], stats["max_v"], stats["min_v"], stats["uncertain"])
+                           weights.max_load, stats["touched"], stats["n_pieces"], stats["sum_v"],
+                           stats["sum_v2"], stats["sum_g"], stats["max_v"], stats["min_v"],
+                           stats["sum_x"], stats["uncertain"])
             for k in np.flatnonzero(stats["uncertain"]):
                 exact = exact_cut_stats(self, planes, int(k), weights)
                 for name, value in exact.items():
@@ -130,7 +132,7 @@ def exact_cut_stats(chunk: Chunk, planes: CandidatePlanes, plane_id: int,
     return {"n_pieces": len(pieces), "sum_v": float(volumes.sum()),
             "sum_v2": float(np.sum(volumes**2)), "max_v": float(volumes.max()),
             "min_v": float(volumes.min()), "sum_g": float(sum(c.score(weights) for c in pieces)),
-            "uncertain": False}
+            "sum_x": float(np.maximum(volumes - weights.max_load, 0.0).sum()), "uncertain": False}
 
 
 def triangle_edges(triangles: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:

@@ -16,6 +16,8 @@ chunk, the pieces' volumes and seed flags. Those follow from the chunk's surface
   component with no section loop (a void wholly on one side) or that no loop encloses is left
   to an exact cut: the candidate is flagged ``uncertain`` and :mod:`.chunk` cuts it with
   manifold3d instead of trusting these figures.
+* Excess: the volume by which the pieces exceed the largest UAV load (what the fit-first
+  ranking of :mod:`.beam_search` drives to zero when the paper's heuristic dead-ends).
 * Seed flags: each triangle carries a bit mask of the chunk's earlier cut planes it lies on; a
   piece below the new plane is a seed when none of its cut faces is on a plane it lies above.
 
@@ -29,7 +31,7 @@ import numpy as np
 from numba import njit, prange
 
 CHUNK_STATS = ("touched", "n_pieces", "sum_v", "sum_v2", "sum_g", "max_v", "min_v",
-               "uncertain")
+               "sum_x", "uncertain")
 
 
 @njit(cache=True, inline="always")
@@ -202,8 +204,8 @@ def _below_contribution(h0: float, h1: float, h2: float, n_area: float) -> float
 
 @njit(cache=True, parallel=True)
 def evaluate_chunk(vertices, triangles, edge_vertices, edge_faces, area_vectors, tri_masks,
-                   side_bits, normals, offsets, starts, g_part, g_faces, eps,
-                   touched, n_pieces, sum_v, sum_v2, sum_g, max_v, min_v, uncertain):
+                   side_bits, normals, offsets, starts, g_part, g_faces, eps, max_load,
+                   touched, n_pieces, sum_v, sum_v2, sum_g, max_v, min_v, sum_x, uncertain):
     """Fill the per-candidate statistics of cutting one chunk by every candidate plane."""
     n_normals = normals.shape[0]
     nv = vertices.shape[0]
@@ -259,6 +261,7 @@ def evaluate_chunk(vertices, triangles, edge_vertices, edge_faces, area_vectors,
                 sum_g[k] = 0.0
                 max_v[k] = 0.0
                 min_v[k] = 0.0
+                sum_x[k] = 0.0
                 continue
             for v in range(nv):
                 hv = d[v] - t
@@ -329,9 +332,11 @@ def evaluate_chunk(vertices, triangles, edge_vertices, edge_faces, area_vectors,
             sg = 0.0
             vmax = 0.0
             vmin = np.inf
+            sx = 0.0
             for f in range(nf):
                 if in_b[f] and parent_b[f] == f:
                     vb = vol_b[f]
+                    sx += max(vb - max_load, 0.0)
                     count += 1
                     sv += vb
                     sv2 += vb * vb
@@ -341,6 +346,7 @@ def evaluate_chunk(vertices, triangles, edge_vertices, edge_faces, area_vectors,
                         sg += g_part + g_faces * (_popcount(mask_b[f]) + 1)
                 if in_a[f] and parent_a[f] == f:
                     va = vol_a[f]
+                    sx += max(va - max_load, 0.0)
                     count += 1
                     sv += va
                     sv2 += va * va
@@ -354,6 +360,7 @@ def evaluate_chunk(vertices, triangles, edge_vertices, edge_faces, area_vectors,
             sum_g[k] = sg
             max_v[k] = vmax
             min_v[k] = vmin
+            sum_x[k] = sx
 
 
 def new_stats(size: int) -> dict[str, np.ndarray]:
@@ -366,5 +373,6 @@ def new_stats(size: int) -> dict[str, np.ndarray]:
         "sum_g": np.zeros(size),
         "max_v": np.zeros(size),
         "min_v": np.zeros(size),
+        "sum_x": np.zeros(size),
         "uncertain": np.zeros(size, dtype=np.bool_),
     }

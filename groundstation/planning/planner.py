@@ -12,6 +12,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -53,6 +54,7 @@ class PlanResult:
     candidate_planes: int
     order_repaired: bool = False
     notes: list[str] = field(default_factory=list)
+    mesh_name: str = ""
 
     def summary(self) -> str:
         """A few lines for the console."""
@@ -127,7 +129,43 @@ def plan_mission(mission: Mission, mesh_path: Path | str | None = None, seed: in
     if not mission.fleet.uavs:
         raise PlanningError("the fleet has no UAV to print with")
     use_seed = search.seed if seed is None else int(seed)
-    normals = sample_normals(search.normals, mission.phi_max, use_seed)
+    seeds = [use_seed + i for i in range(search.restarts)]
+    if len(seeds) == 1:
+        beam, result, planes, notes = _search(mission, mesh, solid, use_seed, progress)
+    else:
+        beam, result, planes, notes = _multi_start(mission, path, unit, mesh, solid, seeds)
+    plan, meshes, repaired, assembly_notes = _assemble(mission, result, planes)
+    notes = ([overlap_note] if overlap_note else []) + notes + assembly_notes
+    plan = dataclasses.replace(plan, settings_hash=plan_settings_hash(mission, path, use_seed,
+                                                                      unit))
+    return PlanResult(plan=plan, chunk_meshes=meshes, mesh=mesh, search=result,
+                      candidate_planes=len(planes), order_repaired=repaired, notes=notes,
+                      mesh_name=path.name)
+
+
+def _search(mission: Mission, mesh: trimesh.Trimesh, solid, seed: int,
+            progress: ProgressCallback | None = None
+            ) -> tuple[BeamSearch, SearchResult, CandidatePlanes, list[str]]:
+    """One beam search from one seed: the paper's ranking, then fit-first if it dead-ends."""
+    beam, planes = _search_setup(mission, mesh, solid, seed, progress)
+    try:
+        return beam, beam.run(), planes, []
+    except PlanningError as first:
+        try:
+            result = beam.run(fit_first=True)
+        except PlanningError:
+            raise first from None
+    note = ("the paper's heuristic found no tree whose chunks all fit a UAV; planned with the "
+            "fit-first ranking (excess volume over the largest load first, then h)")
+    return beam, result, planes, [note]
+
+
+def _search_setup(mission: Mission, mesh: trimesh.Trimesh, solid, seed: int,
+                  progress: ProgressCallback | None = None
+                  ) -> tuple[BeamSearch, CandidatePlanes]:
+    """The candidate planes of ``seed`` and a search over them."""
+    search = mission.search
+    normals = sample_normals(search.normals, mission.phi_max, seed)
     planes = plane_families(np.asarray(mesh.vertices), normals, search.plane_spacing)
     if len(planes) == 0:
         raise PlanningError(f"no candidate plane: the mesh is thinner than the plane spacing "
@@ -136,17 +174,55 @@ def plan_mission(mission: Mission, mesh_path: Path | str | None = None, seed: in
     tolerance = 1e-7 * max(extent, 1.0)
     weights = Weights(search.g_disp, search.g_part, search.g_faces,
                       max(u.material_m3 for u in mission.fleet.uavs))
-    beam = BeamSettings(search.w_inner, search.w_outer, search.max_cuts,
-                        search.min_chunk_volume, tolerance)
+    settings = BeamSettings(search.w_inner, search.w_outer, search.max_cuts,
+                            search.min_chunk_volume, tolerance)
     _set_threads(search.workers)
-    result = BeamSearch(solid, planes, weights, beam, progress).run()
-    plan, meshes, repaired, notes = _assemble(mission, result, planes)
-    if overlap_note is not None:
-        notes.insert(0, overlap_note)
-    plan = dataclasses.replace(plan, settings_hash=plan_settings_hash(mission, path, use_seed,
-                                                                      unit))
-    return PlanResult(plan=plan, chunk_meshes=meshes, mesh=mesh, search=result,
-                      candidate_planes=len(planes), order_repaired=repaired, notes=notes)
+    return BeamSearch(solid, planes, weights, settings, progress), planes
+
+
+def _seed_outcome(mission: Mission, path: Path, unit: str, seed: int
+                  ) -> tuple[int, float, tuple[int, ...], list[str]] | tuple[int, str]:
+    """One restart in a worker process: the best tree's score and cuts, or why it failed."""
+    mesh = load_mesh(path, unit, mission.mesh.offset, mission.mesh.on_floor)
+    solid, overlap = resolve_overlaps(to_manifold(mesh))
+    if overlap is not None:
+        mesh = to_trimesh(solid)
+    try:
+        _, result, _, notes = _search(mission, mesh, solid, seed)
+    except PlanningError as exc:
+        return seed, exc.message
+    return seed, result.best.h, result.best.plane_ids, notes
+
+
+def _multi_start(mission: Mission, path: Path, unit: str, mesh: trimesh.Trimesh, solid,
+                 seeds: list[int]
+                 ) -> tuple[BeamSearch, SearchResult, CandidatePlanes, list[str]]:
+    """Searches from several seeds on two processes; the best plan (lowest h, then fewest
+    planes, then lowest seed) is rebuilt here by exact cuts. Why: one seed's result hangs on
+    knife-edge ties of its random normals; the best of several is much steadier."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    start = time.perf_counter()
+    context = multiprocessing.get_context("spawn")  # numba's threads do not survive a fork
+    with ProcessPoolExecutor(max_workers=min(2, len(seeds)), mp_context=context) as pool:
+        outcomes = list(pool.map(_seed_outcome, [mission] * len(seeds), [path] * len(seeds),
+                                 [unit] * len(seeds), seeds))
+    found = [o for o in outcomes if len(o) == 4]
+    if not found:
+        raise PlanningError(f"none of the {len(seeds)} restarts found a plan; seed "
+                            f"{outcomes[0][0]}: {outcomes[0][1]}")
+    seed, _, plane_ids, notes = min(found, key=lambda o: (round(o[1], 6), len(o[2]), o[0]))
+    beam, planes = _search_setup(mission, mesh, solid, seed)
+    best = beam.replay(plane_ids)
+    elapsed = time.perf_counter() - start
+    result = SearchResult(best=best, beam=(best,), iterations=len(plane_ids),
+                          candidates_evaluated=0, chunks_evaluated=0, wall_time_s=elapsed,
+                          best_h_per_iteration=())
+    failed = len(seeds) - len(found)
+    notes = [f"best of {len(seeds)} restarts: seed {seed}"
+             + (f" ({failed} found no plan)" if failed else "")] + notes
+    return beam, result, planes, notes
 
 
 def _set_threads(workers: int) -> None:
@@ -220,7 +296,7 @@ def write_plan_outputs(result: PlanResult, out_dir: Path | str) -> Plan:
     except OSError as exc:
         raise PlanningError(f"cannot write the plan into {out_dir}: {exc}") from None
     write_plan(result.plan, out_dir)
-    render_chunks(result.plan, result.chunk_meshes, out_dir / "chunks.png")
+    render_chunks(result.plan, result.chunk_meshes, out_dir / "chunks.png", result.mesh_name)
     render_tree(result.plan, out_dir / "bsp_tree.png")
     return read_plan(out_dir)
 

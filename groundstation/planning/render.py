@@ -21,31 +21,62 @@ MAX_TRIANGLES_DRAWN = 60000
 
 
 def chunk_colours(n: int) -> list[tuple[float, float, float, float]]:
-    """``n`` distinct colours, the same ones in both pictures."""
-    cmap = mpl.colormaps["tab20"]
-    return [cmap(i % 20) for i in range(n)]
+    """``n`` distinct colours, the same ones in both pictures.
+
+    tab20 up to 20 chunks; beyond, hues a golden angle apart with three lightness levels, so no
+    two chunks share a colour and neighbours in the numbering differ strongly.
+    """
+    if n <= 20:
+        cmap = mpl.colormaps["tab20"]
+        return [cmap(i) for i in range(n)]
+    out = []
+    for i in range(n):
+        hue = (i * 0.6180339887) % 1.0
+        sat = (0.85, 0.55, 0.7)[i % 3]
+        val = (0.95, 0.75, 0.55)[(i // 3) % 3]
+        out.append((*mpl.colors.hsv_to_rgb((hue, sat, val)), 1.0))
+    return out
 
 
-def render_chunks(plan: Plan, meshes: dict[int, trimesh.Trimesh], path: Path) -> Path:
-    """Write the colour-coded, labelled chunks as a 3D view."""
+def render_chunks(plan: Plan, meshes: dict[int, trimesh.Trimesh], path: Path,
+                  mesh_name: str = "") -> Path:
+    """Write the colour-coded, labelled chunks as a 3D view.
+
+    Every chunk's triangles go into one collection, which mplot3d sorts back to front as a
+    whole, so chunks hide each other in the right order; labels are drawn after it, on top.
+    """
     fig = Figure(figsize=(8, 7), dpi=120)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(projection="3d")
+    ax.computed_zorder = False
     colours = chunk_colours(len(plan.chunks))
     total = sum(len(m.faces) for m in meshes.values()) or 1
     stride = max(1, int(np.ceil(total / MAX_TRIANGLES_DRAWN)))
     lo = np.min([m.bounds[0] for m in meshes.values()], axis=0)
     hi = np.max([m.bounds[1] for m in meshes.values()], axis=0)
+    light = np.array([0.3, -0.4, 0.87])
+    tris, face_colours = [], []
     for chunk in plan.chunks:
         mesh = meshes[chunk.id]
-        tris = mesh.vertices[mesh.faces[::stride]]
-        shade = 0.55 + 0.45 * np.abs(mesh.face_normals[::stride] @ np.array([0.3, -0.4, 0.87]))
+        tris.append(mesh.vertices[mesh.faces[::stride]])
+        shade = 0.55 + 0.45 * np.abs(mesh.face_normals[::stride] @ light)
         base = np.array(colours[chunk.id][:3])
-        face_colours = np.clip(shade[:, None] * base[None, :], 0, 1)
-        ax.add_collection3d(Poly3DCollection(tris, facecolors=face_colours, edgecolors="none"))
+        face_colours.append(np.clip(shade[:, None] * base[None, :], 0, 1))
+    ax.add_collection3d(Poly3DCollection(np.concatenate(tris), facecolors=np.concatenate(
+        face_colours), edgecolors="none", zorder=1))
+    fontsize = 7 if len(plan.chunks) <= 40 else 5
+    for chunk in plan.chunks:
+        mesh = meshes[chunk.id]
+        # the label sits on the chunk's highest point nearest its centre, above the surface
         c = mesh.centroid
-        ax.text(c[0], c[1], c[2], f"C{chunk.id}", fontsize=7, ha="center", zorder=10,
-                bbox={"boxstyle": "round,pad=0.15", "fc": "white", "alpha": 0.7, "lw": 0})
+        top = mesh.vertices[np.argmax(mesh.vertices[:, 2] - 0.1 * np.linalg.norm(
+            mesh.vertices[:, :2] - c[:2], axis=1))]
+        r, g, b = colours[chunk.id][:3]
+        ink = "black" if 0.299 * r + 0.587 * g + 0.114 * b > 0.5 else "white"
+        ax.text(c[0], c[1], top[2], f"C{chunk.id}", fontsize=fontsize, ha="center",
+                va="bottom", zorder=1000, color=ink,
+                bbox={"boxstyle": "round,pad=0.15", "fc": colours[chunk.id], "alpha": 0.9,
+                      "ec": "black", "lw": 0.4})
     size = np.maximum(hi - lo, 1e-3)
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
@@ -54,11 +85,16 @@ def render_chunks(plan: Plan, meshes: dict[int, trimesh.Trimesh], path: Path) ->
     ax.set_xlabel("x east (m)")
     ax.set_ylabel("y north (m)")
     ax.set_zlabel("z up (m)")
-    seeds = sum(c.seed for c in plan.chunks)
-    ax.set_title(f"{plan.mission_name}: {len(plan.chunks)} chunks ({seeds} seeds), "
-                 f"{len(plan.planes)} planes")
+    ax.set_title(chunks_title(plan, mesh_name))
     fig.savefig(path)
     return path
+
+
+def chunks_title(plan: Plan, mesh_name: str = "") -> str:
+    """The picture's title: the mesh planned (with the mission whose settings were used)."""
+    seeds = sum(c.seed for c in plan.chunks)
+    name = f"{mesh_name} ({plan.mission_name})" if mesh_name else plan.mission_name
+    return f"{name}: {len(plan.chunks)} chunks ({seeds} seeds), {len(plan.planes)} planes"
 
 
 def _layout(node: dict, depth: int, leaves: list[int], pos: dict[int, tuple[float, float]],

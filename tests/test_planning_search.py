@@ -1,0 +1,67 @@
+"""The search on shells and its stability: the tank plans with the paper's loads, a multi-start
+gives the same plan for the mesh shifted by 1 mm, and a fleet too small gets actionable advice."""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from groundstation.errors import PlanningError
+from groundstation.mission import load_mission
+from groundstation.planning import plan_mission
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "missions" / "meshes"))
+from generate import tank  # noqa: E402
+
+
+def _with_search(mission, **changes):
+    return dataclasses.replace(mission, search=dataclasses.replace(mission.search, **changes))
+
+
+def test_the_tank_plans_with_the_papers_loads(tmp_path) -> None:
+    """A 1.5 m radius, 1 m high tank with 0.1 m walls (1.5 m^3) and loads of 0.06 m^3: the
+    paper's heuristic keeps rewarding seed slivers, the fit-first fallback finishes."""
+    mesh = tank(1.5, 1.0, 0.1, 32)
+    path = tmp_path / "tank.stl"
+    mesh.export(path)
+    mission = _with_search(load_mission(ROOT / "missions/paper_rectangle.toml"), max_cuts=30)
+    result = plan_mission(mission, mesh_path=path)
+    volumes = [c.volume_m3 for c in result.plan.chunks]
+    assert max(volumes) < 0.06
+    assert min(volumes) >= mission.search.min_chunk_volume
+    assert sum(volumes) == pytest.approx(mesh.volume, rel=1e-6)
+    assert all(m.is_watertight for m in result.chunk_meshes.values())
+
+
+def test_multi_start_is_stable_under_a_1_mm_shift(tmp_path) -> None:
+    mission = _with_search(load_mission(ROOT / "missions/quick_demo.toml"), restarts=3)
+    base = plan_mission(mission)
+    shifted_mission = dataclasses.replace(
+        mission, mesh=dataclasses.replace(mission.mesh, offset=(0.001, 0.0, 0.0)))
+    shifted = plan_mission(shifted_mission)
+    assert any("restarts" in n for n in base.notes)
+    assert len(shifted.plan.planes) == len(base.plan.planes)
+    assert sorted(c.volume_m3 for c in shifted.plan.chunks) == pytest.approx(
+        sorted(c.volume_m3 for c in base.plan.chunks), rel=1e-5)
+    assert [n for n in base.notes if "restarts" in n] == [
+        n for n in shifted.notes if "restarts" in n]   # the same seed won
+    # planes at the same height are ordered by offset, which the shift changes: compare sets
+    np.testing.assert_allclose(sorted(p.normal for p in shifted.plan.planes),
+                               sorted(p.normal for p in base.plan.planes), atol=1e-9)
+
+
+def test_no_plan_says_what_to_change() -> None:
+    mission = load_mission(ROOT / "missions/quick_demo.toml")
+    fleet = dataclasses.replace(mission.fleet, uavs=[
+        dataclasses.replace(u, material_m3=1e-4) for u in mission.fleet.uavs])
+    mission = _with_search(dataclasses.replace(mission, fleet=fleet), max_cuts=3, normals=8)
+    with pytest.raises(PlanningError) as err:
+        plan_mission(mission)
+    text = err.value.message
+    assert "needs at least" in text and "chunks" in text
+    assert "material_m3" in text and "max_cuts" in text
