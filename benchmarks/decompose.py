@@ -3,7 +3,11 @@
 Plans the paper mission (hollow rectangle, 64 normals, planes every 0.05 m, W = 4/4) and a
 generated hemispherical dome shell of about 52k triangles with the same search settings, and
 prints one JSON line at the end: wall times, candidate cuts evaluated per second (only cuts that
-meet at least one chunk are counted) and the process's peak resident memory.
+meet at least one chunk are counted) and the process's peak resident memory. The large case, a
+dome shell of about 390k triangles (candidates scored on a simplified proxy, the chosen cuts made
+on the full mesh), runs in a child process of its own so its wall time and peak memory are its
+own: ``large_triangles``, ``large_wall_s`` (mesh file to plan, loading included),
+``large_peak_rss_mb``. ``--large-only`` runs just that case.
 """
 
 from __future__ import annotations
@@ -11,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import resource
+import subprocess
 import sys
 import tempfile
 import time
@@ -62,7 +67,35 @@ def run(mission, mesh_path=None) -> dict:
     }
 
 
+LARGE_SEGMENTS = 880  # about 389k triangles
+
+
+def scaled_mission(paper, mesh, name: str):
+    """The paper's search with loads scaled to the mesh volume (as many chunks as the paper)."""
+    scale = float(mesh.volume) / 0.38
+    fleet = dataclasses.replace(paper.fleet, uavs=[
+        dataclasses.replace(u, material_m3=u.material_m3 * scale) for u in paper.fleet.uavs])
+    return dataclasses.replace(paper, name=name, fleet=fleet)
+
+
+def large_case() -> dict:
+    """Plan the ~390k-triangle dome shell from its file; run in a child process."""
+    paper = load_mission(ROOT / "missions" / "paper_rectangle.toml")
+    with tempfile.TemporaryDirectory() as tmp:
+        mesh = dome_shell(1.0, 0.1, LARGE_SEGMENTS)
+        path = Path(tmp) / "large_dome.stl"
+        mesh.export(path)
+        mission = scaled_mission(paper, mesh, "large_dome")
+        del mesh
+        figures = run(mission, path)
+    figures["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    return figures
+
+
 def main() -> None:
+    if "--large-only" in sys.argv:
+        print(json.dumps(large_case()), flush=True)
+        return
     compile_s = warm_up()
     paper = load_mission(ROOT / "missions" / "paper_rectangle.toml")
     paper_figures = run(paper)
@@ -72,13 +105,14 @@ def main() -> None:
         dome_path = Path(tmp) / "dome.stl"
         dome.export(dome_path)
         # Same search; loads scaled with the volume so the fleet asks for as many chunks.
-        scale = float(dome.volume) / 0.38
-        fleet = dataclasses.replace(paper.fleet, uavs=[
-            dataclasses.replace(u, material_m3=u.material_m3 * scale) for u in paper.fleet.uavs])
-        dome_mission = dataclasses.replace(paper, name="dome_shell", fleet=fleet)
+        dome_mission = scaled_mission(paper, dome, "dome_shell")
         dome_figures = run(dome_mission, dome_path)
         print("dome shell:", dome_figures, flush=True)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    child = subprocess.run([sys.executable, __file__, "--large-only"], capture_output=True,
+                           text=True, check=True)
+    large = json.loads(child.stdout.strip().splitlines()[-1])
+    print("large dome shell:", large, flush=True)
     print(json.dumps({
         "benchmark": "decompose",
         "kernel_compile_or_cache_load_s": round(compile_s, 3),
@@ -93,6 +127,11 @@ def main() -> None:
         "dome_planes": dome_figures["planes"],
         "dome_chunks": dome_figures["chunks"],
         "peak_rss_mb": round(peak_mb, 1),
+        "large_triangles": large["triangles"],
+        "large_wall_s": large["wall_s"],
+        "large_peak_rss_mb": large["peak_rss_mb"],
+        "large_planes": large["planes"],
+        "large_chunks": large["chunks"],
     }))
 
 

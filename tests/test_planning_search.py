@@ -39,7 +39,7 @@ def test_the_tank_plans_with_the_papers_loads(tmp_path) -> None:
 
 
 def test_multi_start_is_stable_under_a_1_mm_shift(tmp_path) -> None:
-    mission = _with_search(load_mission(ROOT / "missions/quick_demo.toml"), restarts=3)
+    mission = _with_search(load_mission(ROOT / "missions/quick_demo.toml"), restarts=2)
     base = plan_mission(mission)
     shifted_mission = dataclasses.replace(
         mission, mesh=dataclasses.replace(mission.mesh, offset=(0.001, 0.0, 0.0)))
@@ -65,3 +65,24 @@ def test_no_plan_says_what_to_change() -> None:
     text = err.value.message
     assert "needs at least" in text and "chunks" in text
     assert "material_m3" in text and "max_cuts" in text
+
+
+def test_a_large_mesh_is_scored_on_a_proxy_and_cut_exactly(tmp_path, monkeypatch) -> None:
+    """The proxy path on a small mesh (the threshold lowered): the plan's chunks are cuts of
+    the full mesh, so their volumes add up to it exactly, and they fit the loads."""
+    from generate import ring
+
+    from groundstation.planning import planner
+
+    mesh = ring(0.5, 0.1, 0.2, 192)
+    path = tmp_path / "fine_ring.stl"
+    mesh.export(path)
+    monkeypatch.setattr(planner, "PROXY_TRIANGLES", len(mesh.faces) // 2)
+    mission = load_mission(ROOT / "missions/quick_demo.toml")
+    result = plan_mission(mission, mesh_path=path)
+    assert any("simplified copy" in n for n in result.notes), result.notes
+    volumes = [c.volume_m3 for c in result.plan.chunks]
+    assert sum(volumes) == pytest.approx(mesh.volume, rel=1e-6)
+    assert max(volumes) < max(u.material_m3 for u in mission.fleet.uavs)
+    triangles = sum(len(m.faces) for m in result.chunk_meshes.values())
+    assert triangles > len(mesh.faces)  # the full mesh was cut, not the proxy

@@ -130,7 +130,12 @@ def plan_mission(mission: Mission, mesh_path: Path | str | None = None, seed: in
         raise PlanningError("the fleet has no UAV to print with")
     use_seed = search.seed if seed is None else int(seed)
     seeds = [use_seed + i for i in range(search.restarts)]
-    if len(seeds) == 1:
+    proxy, proxy_note = _proxy(solid, mesh)
+    if proxy is not None:
+        beam, result, planes, notes = _proxy_search(mission, mesh, solid, proxy, use_seed,
+                                                    progress)
+        notes.insert(0, proxy_note)
+    elif len(seeds) == 1:
         beam, result, planes, notes = _search(mission, mesh, solid, use_seed, progress)
     else:
         beam, result, planes, notes = _multi_start(mission, path, unit, mesh, solid, seeds)
@@ -178,6 +183,52 @@ def _search_setup(mission: Mission, mesh: trimesh.Trimesh, solid, seed: int,
                             search.min_chunk_volume, tolerance)
     _set_threads(search.workers)
     return BeamSearch(solid, planes, weights, settings, progress), planes
+
+
+PROXY_TRIANGLES = 20000    # above this, candidates are scored on a simplified copy of the mesh
+PROXY_TOLERANCE = 1.5e-3   # simplification tolerance, as a fraction of the mesh's extent
+PROXY_MARGIN = 0.02        # loads and sliver limit tightened by this fraction on the proxy
+
+
+def _proxy(solid, mesh: trimesh.Trimesh):
+    """A simplified copy of a large solid to score candidates on, and a note; (None, None)
+    when the mesh is small or the copy is not faithful (volume off by more than 0.5 %)."""
+    if solid.num_tri() <= PROXY_TRIANGLES:
+        return None, None
+    proxy = solid.simplify(PROXY_TOLERANCE * float(np.max(mesh.extents)))
+    error = abs(proxy.volume() - solid.volume()) / solid.volume()
+    if proxy.is_empty() or error > 0.005 or proxy.num_tri() >= solid.num_tri():
+        return None, None
+    return proxy, (f"candidates scored on a simplified copy ({proxy.num_tri()} of "
+                   f"{solid.num_tri()} triangles, volume within {100 * error:.2g} %); the "
+                   "chosen cuts were made on the full mesh")
+
+
+def _proxy_search(mission: Mission, mesh: trimesh.Trimesh, solid, proxy, seed: int,
+                  progress: ProgressCallback | None
+                  ) -> tuple[BeamSearch, SearchResult, CandidatePlanes, list[str]]:
+    """Search on the proxy with loads and sliver limit tightened by a margin, then cut the
+    full mesh by the chosen planes; if the exact chunks break a limit anyway, search the full
+    mesh (slow, but never a plan that does not fit)."""
+    tight = dataclasses.replace(
+        mission,
+        fleet=dataclasses.replace(mission.fleet, uavs=[
+            dataclasses.replace(u, material_m3=u.material_m3 * (1 - PROXY_MARGIN))
+            for u in mission.fleet.uavs]),
+        search=dataclasses.replace(mission.search, min_chunk_volume=(
+            mission.search.min_chunk_volume * (1 + PROXY_MARGIN))))
+    start = time.perf_counter()
+    _, coarse, planes, notes = _search(tight, mesh, proxy, seed, progress)
+    full, _ = _search_setup(mission, mesh, solid, seed)
+    best = full.replay(coarse.best.plane_ids)
+    fits = best.terminal and min(c.volume for c in best.chunks) >= mission.search.min_chunk_volume
+    if not fits:
+        beam, result, planes, more = _search(mission, mesh, solid, seed, progress)
+        return beam, result, planes, notes + more + [
+            "the proxy's plan did not fit once cut exactly; searched the full mesh"]
+    result = dataclasses.replace(coarse, best=best, beam=(best,),
+                                 wall_time_s=time.perf_counter() - start)
+    return full, result, planes, notes
 
 
 def _seed_outcome(mission: Mission, path: Path, unit: str, seed: int
