@@ -49,11 +49,14 @@ def warm_up() -> float:
 
 def run(mission, mesh_path=None) -> dict:
     start = time.perf_counter()
+    cpu = time.process_time()
     result = plan_mission(mission, mesh_path=mesh_path)
     wall = time.perf_counter() - start
+    cpu = time.process_time() - cpu
     s = result.search
     return {
         "wall_s": round(wall, 3),
+        "cpu_s": round(cpu, 3),  # every thread of this process: the cost on a busy machine
         "search_s": round(s.wall_time_s, 3),
         "candidates": s.candidates_evaluated,
         "candidates_per_s": round(s.candidates_evaluated / max(s.wall_time_s, 1e-9)),
@@ -117,18 +120,21 @@ def main() -> None:
         "benchmark": "decompose",
         "kernel_compile_or_cache_load_s": round(compile_s, 3),
         "paper_wall_s": paper_figures["wall_s"],
+        "paper_cpu_s": paper_figures["cpu_s"],
         "paper_candidates_per_s": paper_figures["candidates_per_s"],
         "paper_candidates": paper_figures["candidates"],
         "paper_planes": paper_figures["planes"],
         "paper_chunks": paper_figures["chunks"],
         "dome_triangles": dome_figures["triangles"],
         "dome_wall_s": dome_figures["wall_s"],
+        "dome_cpu_s": dome_figures["cpu_s"],
         "dome_candidates_per_s": dome_figures["candidates_per_s"],
         "dome_planes": dome_figures["planes"],
         "dome_chunks": dome_figures["chunks"],
         "peak_rss_mb": round(peak_mb, 1),
         "large_triangles": large["triangles"],
         "large_wall_s": large["wall_s"],
+        "large_cpu_s": large["cpu_s"],
         "large_peak_rss_mb": large["peak_rss_mb"],
         "large_planes": large["planes"],
         "large_chunks": large["chunks"],
