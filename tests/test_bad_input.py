@@ -18,6 +18,8 @@ DEMO = ROOT / "missions/quick_demo.toml"
 RING = ROOT / "missions/meshes/small_ring.stl"
 GROUNDSTATION = str(Path(sys.executable).parent / "groundstation")
 MESH, MISSION, PLANNING, GCODE = 3, 2, 4, 6  # the exit codes of groundstation.errors
+# the fixture starts 33 CLI processes; on the shared 2 cores at load 40 each takes 10-20 s
+pytestmark = pytest.mark.timeout(900)
 
 
 def _box(extents=(0.5, 0.5, 0.5)) -> trimesh.Trimesh:
@@ -169,7 +171,7 @@ def results(tmp_path_factory) -> dict[str, subprocess.CompletedProcess]:
 
     def run(args):
         return subprocess.run([GROUNDSTATION, *args], capture_output=True, text=True,
-                              timeout=120, cwd=d)
+                              timeout=300, cwd=d)
 
     with ThreadPoolExecutor(max_workers=3) as pool:
         done = dict(zip(commands, pool.map(run, commands.values())))
