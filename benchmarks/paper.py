@@ -2,8 +2,8 @@
 
 ``python benchmarks/paper.py [MISSION] [--timeout S] [--out DIR]`` runs
 ``groundstation run MISSION`` (default missions/paper_rectangle.toml) as a subprocess with a wall
-time limit (Ctrl-C at the limit, which lands the fleet and closes the log; killed a minute later
-if it has not ended), then prints one JSON line measured from the run's own files:
+time limit (Ctrl-C at the limit, which lands the fleet and closes the log; killed three minutes
+later if it has not ended), then prints one JSON line measured from the run's own files:
 
 * chunks printed / planned, the run's errors and exit code, completed;
 * extruder-tip p95 tracking error per axis (cm) while extruding (summary.json);
@@ -41,6 +41,7 @@ from groundstation.recording.replay import open_replay  # noqa: E402
 MARKER_TOLERANCE = 0.05  # m outside the chunk's bounds
 TIP_P95_MAX = 0.03  # m per axis
 SPEED_MIN = 8.0  # x real time
+LANDING_GRACE = 180.0  # wall s after Ctrl-C for the fleet to land and the log to close
 
 
 def fly(mission: Path, out: Path, timeout: float) -> tuple[int, Path | None, bool, float]:
@@ -58,7 +59,7 @@ def fly(mission: Path, out: Path, timeout: float) -> tuple[int, Path | None, boo
         timed_out = True
         proc.send_signal(signal.SIGINT)
         try:
-            _, err = proc.communicate(timeout=60.0)
+            _, err = proc.communicate(timeout=LANDING_GRACE)
         except subprocess.TimeoutExpired:
             proc.kill()
             _, err = proc.communicate()
@@ -105,6 +106,14 @@ def main() -> int:
     if summary_path is None or not summary_path.is_file():
         result.update(errors=["no summary.json: the run did not finish its log"],
                       targets_met=False)
+        if run_dir is not None:  # what the (possibly truncated) log shows of the print so far
+            result["run_dir"] = os.path.relpath(run_dir, ROOT)
+            try:
+                markers, outside, worst = markers_outside(run_dir)
+                result.update(markers=markers, markers_outside_5cm=outside,
+                              marker_worst_outside_cm=round(100 * worst, 2))
+            except Exception as exc:  # noqa: BLE001 - reported, the figures are partial
+                result["log_problem"] = str(exc)
         print(json.dumps(result))
         return 1
     s = json.loads(summary_path.read_text())
