@@ -66,7 +66,7 @@ def path() -> LayeredPerimeter:
 
 
 def test_a_long_print_stays_within_a_few_centimetres_all_along(path: LayeredPerimeter) -> None:
-    """128 s extruding, mass falling by a quarter, gusts, a 0.05 s odometry-to-setpoint
+    """128 s extruding until the load is gone (mass down by a third), gusts, a 0.05 s setpoint
     latency: every 10 s window within the bound, and the last no worse than the first."""
     rec = fly(path, path.duration, vehicle=FAST_DEPLETION, delay=0.05,
               extrude=lambda t: True)
