@@ -23,7 +23,7 @@ from .errors import SitlNetworkError
 from .link import FROM_VEHICLE, TO_VEHICLE, LinkModel
 from .modes import FlightMode, mode_from_px4, px4_mode_name
 from .params import Parameters
-from .signing import SignatureCheck, Verdict, enable_outgoing
+from .signing import SignatureCheck, Verdict, advance_outgoing, enable_outgoing
 from .vehicle import EmulatedVehicle
 
 FORCE_MAGIC = 21196  # param2 of ARM_DISARM that forces it (PX4)
@@ -93,6 +93,8 @@ class VehicleEndpoint:
     def send(self, msg: Any) -> None:
         if self.vehicle.rebooting:
             return
+        if self.signature_check is not None:
+            advance_outgoing(self.encoder)
         buf = msg.pack(self.encoder)
         self.encoder.seq = (self.encoder.seq + 1) % 256
         if self.link.admit(FROM_VEHICLE, buf, self.vehicle.time):

@@ -94,3 +94,15 @@ def enable_outgoing(encoder: Any, key: bytes, link_id: int = 0) -> None:
     encoder.signing.link_id = link_id
     encoder.signing.timestamp = signing_timestamp()
     encoder.signing.sign_outgoing = True
+
+
+def advance_outgoing(encoder: Any) -> None:
+    """Bring the encoder's signing clock up to the wall clock before it signs a frame.
+
+    pymavlink adds one (10 us) per signed frame and never looks at the clock again, so a
+    stream of fewer than 100,000 frames a second falls behind real time (232 s behind after
+    234 s here), and a verifier that starts later, such as ``groundstation estop``, takes
+    the stream for a replay. The spec asks for the wall clock; pymavlink's increment then
+    keeps the stamps strictly increasing even within one 10 us tick.
+    """
+    encoder.signing.timestamp = max(encoder.signing.timestamp, signing_timestamp())

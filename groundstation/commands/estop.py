@@ -1,9 +1,11 @@
 """``groundstation estop [RUN_DIR]``: emergency stop of a running print from another terminal.
 
-Two independent paths, so that one stuck part cannot keep the fleet printing: the running
-ground station is signalled (SIGUSR1: its runner switches the extruders off and lands every
-vehicle in place), and every vehicle is sent extruder-off and land over MAVLink directly, with
-one line per vehicle saying whether it acknowledged.
+The running ground station is asked first (a request file and SIGUSR1): it switches the
+extruders off and lands every vehicle in place over its own links, and writes back what each
+vehicle answered. Its MAVLink ports stay its own: taking them would make it lose its links in
+the middle of the stop. Only when no ground station runs (``--force``), or it does not answer
+within ``--timeout``, is every vehicle sent extruder-off and land over MAVLink directly. One
+line per vehicle says whether it acknowledged.
 """
 
 from __future__ import annotations
@@ -15,8 +17,15 @@ import sys
 from pathlib import Path
 
 from ..errors import UserError
-from ..fleet.live_run import LiveRun, find_live, read_live, stale_error
-from ..fleet.mavlink_estop import stop_vehicles
+from ..fleet.live_run import (
+    LiveRun,
+    find_live,
+    read_live,
+    request_estop,
+    stale_error,
+    wait_estop_answer,
+)
+from ..fleet.mavlink_estop import STOP_COMMANDS, StopResult, stop_vehicles
 from ..mission import load_mission
 from ..mission.schema import SecuritySettings
 
@@ -46,11 +55,13 @@ def run(args: argparse.Namespace) -> int:
     live = _locate(args, mission)
     ok = True
     if live.alive():
-        try:
-            os.kill(live.pid, signal.SIGUSR1)
-            print(f"ground station (pid {live.pid}): emergency stop signalled")
-        except OSError as exc:  # it ended a moment ago
-            print(f"ground station (pid {live.pid}): cannot signal it ({exc.strerror})")
+        answers = _through_ground_station(live, args.timeout)
+        if answers is not None:
+            for r in answers:
+                print(r.line())
+            return 0 if all(r.acked for r in answers) else 1
+        print(f"ground station (pid {live.pid}) gave no answer in {args.timeout:g} s; "
+              "stopping the vehicles directly")
     elif args.force:
         print(f"ground station (pid {live.pid}) is not running; stopping the vehicles directly")
     else:
@@ -66,6 +77,30 @@ def run(args: argparse.Namespace) -> int:
     for r in results:
         print(r.line())
     return 0 if ok and all(r.acked for r in results) else 1
+
+
+def _through_ground_station(live: LiveRun, timeout: float) -> list[StopResult] | None:
+    """Ask the running ground station to stop its fleet and report its vehicles' answers:
+    it holds their MAVLink ports, and taking them from it would make it lose its links in
+    the middle of the stop. None when it did not answer (then the vehicles are stopped
+    directly)."""
+    token = request_estop(live.run_dir)
+    try:
+        os.kill(live.pid, signal.SIGUSR1)
+    except OSError as exc:  # it ended a moment ago
+        print(f"ground station (pid {live.pid}): cannot signal it ({exc.strerror})")
+        return None
+    print(f"ground station (pid {live.pid}): emergency stop signalled")
+    answers = wait_estop_answer(live.run_dir, token, timeout)
+    if answers is None:
+        return None
+    results = []
+    for a in answers:
+        r = StopResult(str(a.get("name")), "", note="through the ground station")
+        for command, what in STOP_COMMANDS.items():
+            r.answers[command] = str(a.get(what, "no answer"))
+        results.append(r)
+    return results
 
 
 def _locate(args: argparse.Namespace, mission: object | None) -> LiveRun:

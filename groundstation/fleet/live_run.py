@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import secrets
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -193,3 +194,53 @@ def _mtime(path: Path) -> float:
         return path.stat().st_mtime
     except OSError:
         return 0.0
+
+
+# -- emergency stop through the running ground station --------------------------------------------
+# ``groundstation estop`` must not take the running ground station's MAVLink ports (it would
+# make the ground station declare its links lost in the middle of the stop): it writes a
+# request, signals the ground station, and reads the vehicles' answers the ground station
+# writes back. The files are in the run folder, next to live.json, and hold no secret.
+ESTOP_REQUEST = "estop.request"
+ESTOP_ANSWER = "estop.answer.json"
+
+
+def request_estop(run_dir: Path) -> str:
+    """Leave a fresh request (a random token) for the ground station; returns the token."""
+    token = secrets.token_hex(8)
+    path = Path(run_dir) / ESTOP_REQUEST
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(token + "\n")
+    os.replace(tmp, path)
+    return token
+
+
+def read_estop_request(run_dir: Path) -> str | None:
+    """The token of the pending request, if ``groundstation estop`` left one."""
+    try:
+        return (Path(run_dir) / ESTOP_REQUEST).read_text().strip() or None
+    except OSError:
+        return None
+
+
+def write_estop_answer(run_dir: Path, token: str | None, vehicles: list[dict]) -> Path:
+    """The ground station's answer: per vehicle ``{"name", "extruder off", "land"}``, each
+    "acked" or why not."""
+    path = Path(run_dir) / ESTOP_ANSWER
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps({"token": token, "vehicles": vehicles}, indent=2) + "\n")
+    os.replace(tmp, path)
+    return path
+
+
+def wait_estop_answer(run_dir: Path, token: str, timeout: float) -> list[dict] | None:
+    """The vehicles' answers to request ``token``, or None when none came within ``timeout``."""
+    path = Path(run_dir) / ESTOP_ANSWER
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with contextlib.suppress(OSError, ValueError, TypeError):
+            data = json.loads(path.read_text())
+            if data.get("token") == token:
+                return list(data["vehicles"])
+        time.sleep(0.05)
+    return None

@@ -169,6 +169,9 @@ class _VehicleStop:
                 continue
             msg = stop_command(command, self.result.sysid, self.confirmation[command])
             self.confirmation[command] = min(255, self.confirmation[command] + 1)
+            if self.key is not None:  # the spec's clock: wall time, strictly increasing
+                self.encoder.signing.timestamp = max(self.encoder.signing.timestamp,
+                                                     signing_timestamp())
             with contextlib.suppress(OSError):
                 self.sock.sendto(msg.pack(self.encoder), self.peer)
             self.sent[command] = now

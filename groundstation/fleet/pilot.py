@@ -34,6 +34,8 @@ from .vehicle_state import Odometry
 
 log = logging.getLogger(__name__)
 
+STALE_AFTER_WALL = 1.5  # s; longer than the link monitor's loss floor, which acts first
+
 
 @dataclass
 class PilotStats:
@@ -74,11 +76,15 @@ class Pilot:
                                             mission.nmpc.disturbance_gain,
                                             mission.nmpc.disturbance_limit)
         self.leg: Leg | None = None
+        self.print_chunk: int | None = None  # the chunk of the last print leg (its deposit)
         self.layer = -1
         self.extruder_commanded = False
         self.extruder_confirmed: bool | None = False
         self.yaw = float("nan")  # heading held during the flight (ENU), set on the first sample
         self.stale_after = 0.2  # s of vehicle time flown without a fresh setpoint
+        # s of wall time without a fresh setpoint: the vehicle clock as we see it may have
+        # stopped (no believable odometry), yet the vehicle flies on its last attitude
+        self.stale_after_wall = STALE_AFTER_WALL
         self.resend_for = 0.2  # s of wall time the last setpoint may be repeated
         speed = mission.sitl.speed if mission.sitl.enabled else 1.0
         self.keepalive = max(0.01, 0.5 * self.dt / speed)  # s of wall time
@@ -120,6 +126,8 @@ class Pilot:
         loop = asyncio.get_running_loop()
         self._leg_done = loop.create_future()
         leg.t0 = None  # set by the next odometry sample, on the vehicle clock
+        if leg.kind == "print":
+            self.print_chunk = leg.chunk_id
         self.leg = leg
         try:
             await self._leg_done
@@ -403,28 +411,37 @@ class Pilot:
           has stalled while the vehicle flew on; offboard is stopped and the vehicle holds.
           Judged on the vehicle clock, so a sped-up emulator that waits for us (lockstep) does
           not count as a stall, and a 10x one is not given ten times longer.
+        * Also on the wall clock (``stale_after_wall``): when no believable odometry arrives
+          the vehicle clock as we know it stands still, yet the vehicle flies on.
         * The vehicle left offboard by itself (failsafe, operator, disarm): the leg ends.
         """
         period = self.keepalive
         left_offboard_wall: float | None = None
+        last = smooth_since = time.monotonic()
         while True:
             await asyncio.sleep(period)
+            now = time.monotonic()
+            if now - last > max(0.25, 10 * period):
+                smooth_since = now  # this process stalled: its own stall is no one's silence
+            last = now
             if not self.offboard_active:
                 left_offboard_wall = None
                 continue
-            now = time.monotonic()
             age = now - self._last_setpoint_wall
             if self.keepalive < age <= self.resend_for:
                 self.link.resend_attitude()
             flown = (self._now() - self._last_setpoint_t
                      if self._last_setpoint_t is not None else 0.0)
-            if flown > self.stale_after:
+            silent = now - max(self._last_setpoint_wall, smooth_since)
+            if flown > self.stale_after or silent > self.stale_after_wall:
                 self.stats.watchdog_trips += 1
                 self.offboard_active = False
                 self.streaming = False
+                why = (f"{flown:.2f} s of vehicle time" if flown > self.stale_after
+                       else f"{silent:.2f} s of wall time")
                 self.log.event(self._now(), "error", self.name,
-                               f"setpoints stale ({flown:.2f} s of vehicle time without a "
-                               "fresh one): offboard stopped, vehicle holds")
+                               f"setpoints stale ({why} without a fresh one): offboard "
+                               "stopped, vehicle holds")
                 self.abort_leg("setpoints went stale (controller stalled)")
                 with contextlib.suppress(Exception):
                     await self.link.stop_offboard()

@@ -25,6 +25,7 @@ import numpy as np
 
 from ..errors import FleetError
 from ..mission import Mission
+from . import live_run
 from .allocation import Allocator, Assignment, Job, UavRecord, UavState
 from .deconfliction import (
     LiveUav,
@@ -34,6 +35,7 @@ from .deconfliction import (
     make_conflict_predicate,
     uav_distance,
 )
+from .deposit_check import DepositCheck
 from .deposition import MarkerStore
 from .legs import Leg, PolylinePath
 from .pilot import Pilot
@@ -52,6 +54,8 @@ IDLE_HOVER_MAX = 15.0  # s of vehicle time an idle UAV hovers for the next chunk
 MONITOR_PERIOD = 0.02  # s of wall time between link and geofence checks
 DECONFLICT_PERIOD = 0.05  # s of wall time between two live deconfliction checks
 LOOKAHEAD = 2.0  # s of each UAV's reference checked ahead by the live rule (vehicle time)
+REJECTIONS_LOGGED = 10  # implausible odometry samples logged one by one per UAV
+OFF_CHUNK_TOLERANCE = 0.15  # m: a marker farther than this from its chunk's tip path is off
 LINK_LOST_FLOOR = 0.75  # s of wall time: a sped-up emulator may wait 0.5 s for us (lockstep)
 
 
@@ -121,6 +125,9 @@ class MissionRunner:
         self.state = RunState()
         self.uavs: dict[str, UavRuntime] = {}
         self.deposited = MarkerStore()
+        self.deposit_check = DepositCheck(OFF_CHUNK_TOLERANCE, mission.extruder.spray_offset)
+        for c in chunks:
+            self.deposit_check.add_chunk(c.chunk_id, c.tip_points)
         self._uav_deposits: dict[str, MarkerStore] = {}
         self.chunk_records: dict[int, dict] = {}
         self.allocator = Allocator(
@@ -129,6 +136,7 @@ class MissionRunner:
             policy=mission.run.allocation, battery_reserve=mission.run.battery_reserve)
         self._stop = asyncio.Event()
         self._estop = False
+        self._estop_tasks: set[asyncio.Task] = set()
         self._changed = asyncio.Event()
         self._cloud_t = -1e9
         self._wall_start = time.monotonic()
@@ -187,7 +195,44 @@ class MissionRunner:
                     + ", ".join(names))
         self._stop.set()
         self._changed.set()
+        for u in self.uavs.values():  # no print leg may switch an extruder on again
+            u.pilot.extruder_commanded = False
+            u.pilot.abort_leg("emergency stop")
+            u.pilot.hold_here()
+        token = live_run.read_estop_request(self.run_dir)
+        with contextlib.suppress(RuntimeError):  # no running loop: nothing flies either
+            task = asyncio.get_running_loop().create_task(self._estop_now(token),
+                                                          name="emergency-stop")
+            self._estop_tasks.add(task)
+            task.add_done_callback(self._estop_tasks.discard)
         return names
+
+    async def _estop_now(self, token: str | None) -> None:
+        """Extruder off and land, to every vehicle at once, without waiting for the sorties
+        to unwind; the answers go to ``groundstation estop`` (live_run), which therefore
+        never needs the vehicles' ports while this ground station holds them."""
+        async def one(u: UavRuntime) -> dict:
+            answer = {"name": u.name}
+            for what, command in (("extruder off", lambda: u.link.set_extruder(False)),
+                                  ("land", u.link.land)):
+                try:
+                    await asyncio.wait_for(command(), timeout=5.0)
+                    answer[what] = "acked"
+                    if what == "extruder off":
+                        u.pilot.extruder_confirmed = False
+                        u.pilot.emitter.reset()
+                except TimeoutError:
+                    answer[what] = "no answer"
+                except FleetError as exc:
+                    answer[what] = f"refused ({exc.message})"
+            return answer
+
+        answers = await asyncio.gather(*(one(u) for u in self.uavs.values()))
+        with contextlib.suppress(OSError):
+            live_run.write_estop_answer(self.run_dir, token, list(answers))
+        for a in answers:
+            self._event("info", f"{a['name']}: emergency stop: extruder off {a['extruder off']}, "
+                                f"land {a['land']}")
 
     def pause(self, name: str) -> None:
         self.uavs[name].paused = True
@@ -235,6 +280,9 @@ class MissionRunner:
                     with contextlib.suppress(BaseException):
                         await task
             self.state.phase = "done"
+            for task in list(self._estop_tasks):
+                with contextlib.suppress(BaseException):
+                    await task
             for u in self.uavs.values():
                 await u.link.close()
         return self.summary()
@@ -255,6 +303,8 @@ class MissionRunner:
             link.on_status_text = lambda sev, text, n=s.name: self._event(
                 "warning" if sev in ("warning", "error", "critical", "emergency", "alert")
                 else "info", f"{n}: {text}")
+            link.on_odometry_rejected = lambda reason, detail, n, name=s.name: (
+                self._on_odometry_rejected(name, reason, detail, n))
             self.state.uavs[s.name] = UavView(s.name, link="up")
             return UavRuntime(i, s.name, np.asarray(s.base, dtype=float), link, pilot, record)
 
@@ -672,7 +722,8 @@ class MissionRunner:
                 smooth_since = now
             last = now
             for u in self.uavs.values():
-                rx = max(u.link.last_rx_wall, u.link.status.last_odometry_wall)
+                # the last *accepted* sample: a stream of implausible ones is no link
+                rx = u.link.last_accepted_rx_wall
                 if rx <= 0.0:
                     continue
                 if not u.link_lost and now - max(rx, smooth_since) > self.link_timeout_wall:
@@ -701,6 +752,14 @@ class MissionRunner:
         if u.parked_lost:
             u.record.state = UavState.INACTIVE
         self._changed.set()
+
+    def _on_odometry_rejected(self, name: str, reason: str, detail: str, count: int) -> None:
+        """An implausible odometry sample (odometry_gate): in the log, the first few in full,
+        then one line per hundred so that a flood cannot flood the log too."""
+        if count <= REJECTIONS_LOGGED or count % 100 == 0:
+            more = "" if count <= REJECTIONS_LOGGED else f" ({count} rejected so far)"
+            self._event("warning", f"{name}: odometry sample REJECTED ({reason}): {detail}; "
+                                   f"the last believable state is kept{more}")
 
     def _on_link_back(self, u: UavRuntime, now: float) -> None:
         lost_for = now - (u.lost_wall or now)
@@ -873,6 +932,12 @@ class MissionRunner:
         self.log.event(t, level, "runner", text)
 
     def _on_markers(self, uav: str, pts: np.ndarray) -> None:
+        u = self.uavs.get(uav)
+        chunk = u.pilot.print_chunk if u is not None else None
+        off_before = self.deposit_check.total_off
+        if self.deposit_check.check(chunk, pts) and off_before == 0:
+            self._event("error", f"{uav}: markers laid off chunk {chunk} (more than "
+                                 f"{self.deposit_check.tolerance:.2f} m from its tip path)")
         self.deposited.add(pts)
         store = self._uav_deposits.get(uav)
         if store is None:
@@ -927,6 +992,8 @@ class MissionRunner:
             per_uav[u.name] = {
                 "odometry_received": s.odometry_received, "odometry_lost": s.odometry_gaps,
                 "odometry_reordered": s.odometry_reordered,
+                "odometry_rejected": u.link.odometry_rejected,
+                "odometry_rejected_by_reason": dict(u.link.gate.counters.by_reason),
                 "setpoints_sent": u.link.setpoints_sent, "setpoints_logged": s.setpoints_logged,
                 "control_steps": s.control_steps, "solver_failures": s.solver_failures,
                 "markers": s.markers, "watchdog_trips": s.watchdog_trips,
@@ -945,11 +1012,14 @@ class MissionRunner:
         st = np.array(solve) if solve else np.array([np.nan])
         wall = time.monotonic() - self._wall_start
         sim = self._now()
+        # the outcome tells the truth: material off its chunk is an error of the print, and a
+        # print with material where the structure is not was not completed
+        errors = list(self.errors) + self.deposit_check.errors()
         return {
             "mission": self.mission.name,
-            "completed": self.allocator.finished,
+            "completed": self.allocator.finished and self.deposit_check.total_off == 0,
             "chunks_done": self.state.chunks_done, "chunks_total": len(self.state.chunks),
-            "errors": list(self.errors),
+            "errors": errors,
             "makespan_s": (max(ends) - min(starts)) if ends and starts else None,
             "vehicle_time_s": sim, "wall_time_s": wall,
             "realtime_factor": sim / wall if wall > 0 else None,
@@ -959,6 +1029,7 @@ class MissionRunner:
                                   "p95": float(np.nanpercentile(st, 95)),
                                   "max": float(np.nanmax(st)), "count": len(solve)},
             "markers": self.state.markers,
+            "markers_off_chunk": self.deposit_check.summary(),
             "links": list(self.link_events),
             "min_separation_m": (None if not np.isfinite(self.min_separation)
                                  else round(self.min_separation, 3)),

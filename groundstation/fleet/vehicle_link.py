@@ -30,6 +30,7 @@ from mavsdk.plugins.offboard import Attitude
 from ..errors import FleetError
 from ..mission import Mission
 from . import frames
+from .odometry_gate import ACCEPTED, REORDERED, OdometryGate
 from .signing import SigningBridge, connect_signed
 from .vehicle_state import Odometry, VehicleStatus
 
@@ -38,7 +39,8 @@ EXTRUDER_ACTUATOR_INDEX = 1  # MAV_CMD_DO_SET_ACTUATOR param1: the extruder (see
 EXTRUDER_ON_SLOT, MATERIAL_LEFT_SLOT, MATERIAL_FRACTION_SLOT = 0, 1, 2
 BODY_NED_FRAME = 8  # velocity already in NED world axes (MAVSDK's Odometry.MavFrame.BODY_NED)
 
-OdometryCallback = Callable[[Odometry, bool], None]  # (sample, newest of its batch)
+OdometryCallback = Callable[[Odometry, bool], None]  # (sample, newest accepted of its batch)
+RejectedCallback = Callable[[str, str, int], None]  # (reason, detail, rejections so far)
 
 
 class VehicleLink:
@@ -49,18 +51,21 @@ class VehicleLink:
     dropped before MAVSDK sees it, and every command and setpoint is signed.
     """
 
-    def __init__(self, name: str, address: str, signing_key: bytes | None = None) -> None:
+    def __init__(self, name: str, address: str, signing_key: bytes | None = None,
+                 speed: float = 1.0) -> None:
         self.name = name
         self.address = address
         self._signing_key = signing_key
         self.bridge: SigningBridge | None = None
         self.status = VehicleStatus()
-        self.latest: Odometry | None = None
+        self.latest: Odometry | None = None  # the newest *accepted* sample (see odometry_gate)
+        self.gate = OdometryGate(speed)
         self.on_odometry: OdometryCallback | None = None
+        self.on_odometry_rejected: RejectedCallback | None = None
         self.on_status_text: Callable[[str, str], None] | None = None
         self.setpoints_sent = 0
         self.last_rx_wall = 0.0  # wall clock of the last odometry sample MAVSDK handed us
-        self.odometry_reordered = 0  # samples older than one already received
+        self.last_accepted_rx_wall = 0.0  # wall clock at which the newest accepted one came
         self._mavsdk: Mavsdk | None = None
         self._system = None
         self._plugins: dict[str, object] = {}
@@ -75,8 +80,9 @@ class VehicleLink:
     @classmethod
     def for_mission(cls, mission: Mission, index: int, address: str) -> VehicleLink:
         """The link to UAV ``index`` of ``mission``, signed when the mission has a key."""
+        speed = mission.sitl.speed if mission.sitl.enabled else 1.0
         return cls(mission.fleet.uavs[index].name, address,
-                   signing_key=mission.security.signing_key())
+                   signing_key=mission.security.signing_key(), speed=speed)
 
     def __repr__(self) -> str:
         return (f"VehicleLink({self.name!r}, {self.address!r}, "
@@ -203,23 +209,20 @@ class VehicleLink:
 
         def drain() -> None:
             scheduled.clear()
-            # a backlog (a loaded machine) is logged sample by sample, but only its newest
-            # sample is worth a control step; samples arriving meanwhile wait for the next drain
-            count = len(queue)
-            for i in range(count):
-                raw = queue.popleft()
-                if not self._closed:
-                    self._on_odometry(raw, latest=i == count - 1)
+            # samples arriving meanwhile wait for the next drain
+            batch = [queue.popleft() for _ in range(len(queue))]
+            if not self._closed:
+                self._on_odometry_batch(batch)
             if queue and not scheduled.is_set():
                 scheduled.set()
                 loop.call_soon(drain)
 
         def c_callback(c, _ud: object) -> None:
             try:
-                self.last_rx_wall = time.monotonic()  # on MAVSDK's thread: the link's pulse
+                rx = self.last_rx_wall = time.monotonic()  # on MAVSDK's thread: the pulse
                 pb, q, vb = c.position_body, c.q, c.velocity_body
                 queue.append((c.time_usec, (pb.x_m, pb.y_m, pb.z_m), (q.w, q.x, q.y, q.z),
-                              (vb.x_m_s, vb.y_m_s, vb.z_m_s), c.child_frame_id))
+                              (vb.x_m_s, vb.y_m_s, vb.z_m_s), c.child_frame_id, rx))
                 destroy(ctypes.byref(c))
                 if not scheduled.is_set():
                     scheduled.set()
@@ -232,26 +235,57 @@ class VehicleLink:
         tel._subscriptions[handle] = (callback, lib.mavsdk_telemetry_unsubscribe_odometry)
         self._subscriptions.append((tel, "odometry", handle))
 
+    def _on_odometry_batch(self, batch: list[tuple]) -> None:
+        """Judge every sample of a batch in arrival order; hand each believable one to the
+        pilot, the newest accepted one marked as the one to control on.
+
+        A backlog (a loaded machine, network jitter) is logged sample by sample, but only its
+        newest accepted sample is worth a control step. Which one that is can only be known
+        once the whole batch has been judged: a late sample at the end of a batch must not
+        take the control step away from the newer one before it (stamps [1.01, 1.02, 0.95]).
+        """
+        judged = [self._judge(raw) for raw in batch]
+        newest = max((i for i, (_, v) in enumerate(judged) if v == ACCEPTED), default=-1)
+        for i, (sample, verdict) in enumerate(judged):
+            if sample is not None and verdict in (ACCEPTED, REORDERED) \
+                    and self.on_odometry is not None:
+                self.on_odometry(sample, i == newest)
+
     def _on_odometry(self, raw: tuple, latest: bool = True) -> None:
-        time_usec, pos, q_ned, vel, child_frame = raw
+        """One sample on its own (a batch of one)."""
+        self._on_odometry_batch([raw])
+
+    def _judge(self, raw: tuple) -> tuple[Odometry | None, str]:
+        """The sample in our frames and the gate's verdict (None: not even a sample)."""
+        time_usec, pos, q_ned, vel, child_frame, rx = raw
         if not all(map(math.isfinite, q_ned)) or sum(c * c for c in q_ned) < 0.25:
-            return  # a sample without attitude is useless to the controller
+            return None, "attitude"  # a sample without attitude is useless to the controller
         if not all(map(math.isfinite, pos + vel)):
-            return
+            return None, "not finite"
         p, v, q, roll, pitch, yaw = frames.odometry_sample_to_enu(
             pos, q_ned, vel, vel_in_body=int(child_frame) != BODY_NED_FRAME)
         sample = Odometry(t=time_usec * 1e-6, position=p, velocity=v, q_enu_flu=q,
                           roll=roll, pitch=pitch, yaw=yaw)
-        self.status.last_odometry_wall = time.monotonic()
-        self.status.odometry_count += 1
-        if self.latest is not None and sample.t <= self.latest.t:
-            # overtaken on the network (jitter): recorded, but never the state we control on
-            self.odometry_reordered += 1
-            latest = False
-        else:
+        verdict, detail = self.gate.judge(sample, rx)
+        if verdict == ACCEPTED:
             self.latest = sample
-        if self.on_odometry is not None:
-            self.on_odometry(sample, latest)
+            self.last_accepted_rx_wall = rx
+            self.status.last_odometry_wall = rx
+            self.status.odometry_count += 1
+        elif verdict != REORDERED and self.on_odometry_rejected is not None:
+            # implausible: never the state, never the clock; reported, then forgotten
+            self.on_odometry_rejected(verdict, detail, self.gate.counters.rejected)
+        return sample, verdict
+
+    @property
+    def odometry_reordered(self) -> int:
+        """Samples older than one already accepted (overtaken on the network)."""
+        return self.gate.counters.reordered
+
+    @property
+    def odometry_rejected(self) -> int:
+        """Implausible samples: a clock jump, an unreachable position or velocity."""
+        return self.gate.counters.rejected
 
     def _on_battery(self, b: object) -> None:
         if getattr(b, "id", 0) == 0:
