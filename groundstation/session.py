@@ -75,8 +75,15 @@ class RunSession:
         self._stop_requested = False
 
     def request_stop(self, reason: str = "stop requested") -> None:
+        """Stop printing, everyone home (Ctrl-C). Asked again while the fleet is still coming
+        home, it becomes the emergency stop: Ctrl-C twice always lands the fleet now."""
+        again = self._stop_requested
         self._stop_requested = True
-        if self.runner is not None:
+        if self.runner is None:
+            return
+        if again:
+            self.runner.emergency_stop()
+        else:
             self.runner.request_stop(reason)
 
     def emergency_stop(self) -> None:
@@ -171,6 +178,9 @@ class RunSession:
                            self.mission.source.read_bytes())
         rec.metadata("run", {"mission": self.mission.name, "run_dir": str(self.run_dir),
                              "speed": str(self.mission.sitl.speed)})
+        from .fleet.resume import slicer_record
+
+        rec.metadata("slicer", slicer_record(self.mission))  # what a resume must match
         for c in chunks:
             run_log.chunk_mesh(0.0, c.chunk_id, c.mesh_vertices, c.mesh_faces, c.order)
             if len(c.tip_points):

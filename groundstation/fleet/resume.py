@@ -8,12 +8,15 @@ messages tell which layer was being printed, and that layer is printed again fro
 (a half-printed layer is finished by reprinting it, never skipped).
 
 The new run must use the same plan and the same slicing, or layer numbers mean something else:
-the plan's settings hash and the ``[slicer]`` section of the mission attached to the old log
-are compared with the current mission.
+the plan's settings hash and the resolved ``[slicer]`` settings recorded in the old log are
+compared with the current mission's. A resumed run logs the chunks it inherited (``done``, or
+``interrupted`` at their layer), so a resume of a resume knows them too. A run still flying is
+never resumed.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,6 +40,7 @@ class ResumePoint:
 def resume_point(run_dir: Path, mission: Mission) -> ResumePoint:
     """Read ``run_dir``'s log and plan; MissionError when it cannot be resumed with ``mission``."""
     run_dir = Path(run_dir)
+    _refuse_if_flying(run_dir)
     log_path = run_dir / "run.mcap"
     plan_path = run_dir / "plan" / "plan.json"
     if not log_path.is_file():
@@ -50,7 +54,7 @@ def resume_point(run_dir: Path, mission: Mission) -> ResumePoint:
                             "settings; resume it with the mission it was flown with"],
                            source=f"--resume {run_dir}")
     log = read_log(log_path)
-    _check_slicing(log.attachments, mission, run_dir)
+    _check_slicing(log, mission, run_dir)
     done: set[int] = set()
     interrupted: dict[int, int] = {}
     started: set[int] = set()
@@ -80,18 +84,61 @@ def resume_point(run_dir: Path, mission: Mission) -> ResumePoint:
     return ResumePoint(run_dir, frozenset(done), next_layer, log.loss_note())
 
 
-def _check_slicing(attachments: dict[str, bytes], mission: Mission, run_dir: Path) -> None:
-    """The old run's [slicer] section must be the current one (layers are numbered by it)."""
-    if mission.source is None:
-        return
-    old = attachments.get(mission.source.name)
+def slicer_record(mission: Mission) -> dict[str, str]:
+    """The resolved ``[slicer]`` settings as the log keeps them (metadata ``slicer``): every
+    value, defaults included, so that a renamed mission file or a value spelled out where it
+    was defaulted before does not matter, and any changed value does."""
+    return {k: repr(v) for k, v in sorted(dataclasses.asdict(mission.slicer).items())}
+
+
+def _check_slicing(log: object, mission: Mission, run_dir: Path) -> None:
+    """The old run's slicer settings must be the current ones (layers are numbered by them).
+
+    Compared value by value: from the log's ``slicer`` metadata, or, for a log written before
+    that record existed, from the ``[slicer]`` table of the mission file attached to it
+    (whatever its name)."""
+    where = f"--resume {run_dir}"
+    new = slicer_record(mission)
+    old = log.metadata.get("slicer")
     if old is None:
-        return  # a mission file of another name: the plan hash check has to do
+        old = _attached_slicer(log.attachments, run_dir)
+    if old is None:
+        raise MissionError(["that run's log does not say which [slicer] settings it used, so "
+                            "its layers cannot be matched"], source=where)
+    changed = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+    if changed:
+        raise MissionError([f"the [slicer] settings changed since that run ({', '.join(changed)}"
+                            "); layers would not match"], source=where)
+
+
+def _attached_slicer(attachments: dict[str, bytes], run_dir: Path) -> dict[str, str] | None:
+    """The resolved [slicer] settings of the mission file attached to an older log."""
+    from ..mission.schema import SlicerSettings
+    from ..mission.typed_toml import read_typed
+
+    for name, data in attachments.items():
+        if not name.endswith(".toml"):
+            continue
+        try:
+            raw = tomllib.loads(data.decode())
+        except (UnicodeDecodeError, tomllib.TOMLDecodeError):
+            continue
+        slicer, problems = read_typed(SlicerSettings, raw.get("slicer", {}), run_dir)
+        if slicer is not None and not problems:
+            return {k: repr(v) for k, v in sorted(dataclasses.asdict(slicer).items())}
+    return None
+
+
+def _refuse_if_flying(run_dir: Path) -> None:
+    """A run whose ground station still runs (live.json, its process alive) is not resumed:
+    two ground stations would print the same chunks at once."""
+    from .live_run import NoLiveRunError, read_live
+
     try:
-        old_slicer = tomllib.loads(old.decode()).get("slicer", {})
-        new_slicer = tomllib.loads(mission.source.read_text()).get("slicer", {})
-    except (UnicodeDecodeError, tomllib.TOMLDecodeError, OSError):
+        live = read_live(run_dir)
+    except NoLiveRunError:
         return
-    if old_slicer != new_slicer:
-        raise MissionError(["the [slicer] section changed since that run; layers would "
-                            "not match"], source=f"--resume {run_dir}")
+    if live.alive():
+        raise MissionError([f"that run is still flying (ground station pid {live.pid}); stop "
+                            "it first (Ctrl-C there, or `groundstation estop`), then resume"],
+                           source=f"--resume {run_dir}")

@@ -54,6 +54,7 @@ IDLE_HOVER_MAX = 15.0  # s of vehicle time an idle UAV hovers for the next chunk
 MONITOR_PERIOD = 0.02  # s of wall time between link and geofence checks
 DECONFLICT_PERIOD = 0.05  # s of wall time between two live deconfliction checks
 LOOKAHEAD = 2.0  # s of each UAV's reference checked ahead by the live rule (vehicle time)
+INHERITED = "earlier run"  # the "uav" of a chunk event a resumed run inherited
 REJECTIONS_LOGGED = 10  # implausible odometry samples logged one by one per UAV
 OFF_CHUNK_TOLERANCE = 0.15  # m: a marker farther than this from its chunk's tip path is off
 LINK_LOST_FLOOR = 0.75  # s of wall time: a sped-up emulator may wait 0.5 s for us (lockstep)
@@ -167,17 +168,21 @@ class MissionRunner:
             self._apply_resume(resume)
 
     def _apply_resume(self, resume: ResumePoint) -> None:
-        """Chunks an earlier run finished are done; those it started go on at their layer."""
+        """Chunks an earlier run finished are done; those it started go on at their layer.
+        Both are logged here again, so that resuming this run knows them too (a chain of
+        resumes never reprints)."""
         for cid in resume.done:
             if cid in self.chunks:
                 self.allocator.complete(cid)
                 self.state.chunks[cid].status = "done"
+                self.log.chunk_event(0.0, cid, INHERITED, "done", -1)
         for cid, layer in resume.next_layer.items():
             chunk = self.chunks.get(cid)
             if chunk is not None and layer in chunk.path.layers():
                 self._hand_back(chunk, layer)
                 self.state.chunks[cid].status = "interrupted"
                 self.state.chunks[cid].layer = layer
+                self.log.chunk_event(0.0, cid, INHERITED, "interrupted", layer)
 
     # -- operator commands -----------------------------------------------------------------------
     def request_stop(self, reason: str = "stop requested") -> None:
