@@ -15,7 +15,9 @@ import asyncio
 import collections
 import contextlib
 import ctypes
+import errno
 import math
+import socket
 import threading
 import time
 from collections.abc import Callable
@@ -31,7 +33,7 @@ from ..errors import FleetError
 from ..mission import Mission
 from . import frames
 from .odometry_gate import ACCEPTED, REORDERED, OdometryGate
-from .signing import SigningBridge, connect_signed
+from .signing import SigningBridge, connect_signed, parse_udpin
 from .vehicle_state import Odometry, VehicleStatus
 
 EXTRUDER_ACTUATOR_INDEX = 1  # MAV_CMD_DO_SET_ACTUATOR param1: the extruder (see docs/sitl.md)
@@ -43,6 +45,31 @@ OdometryCallback = Callable[[Odometry, bool], None]  # (sample, newest accepted 
 RejectedCallback = Callable[[str, str, int], None]  # (reason, detail, rejections so far)
 
 
+def refuse_if_listened(name: str, address: str) -> None:
+    """One ground station per fleet: a ``udpin`` port someone already listens on is refused.
+
+    MAVSDK (and the signing bridge) bind with SO_REUSEADDR, so a second ground station on the
+    same port would bind too and take the telemetry, and the first would lose its links in the
+    middle of a print. A bind *without* that option fails while any other socket holds the
+    port, which is exactly the test wanted.
+    """
+    if not address.startswith("udpin://"):
+        return
+    host, port = parse_udpin(address)
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        probe.bind((host, port))
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            raise FleetError(
+                f"{name}: {address} is already in use: another ground station (or a running "
+                "print) listens for this vehicle. One ground station per fleet: stop the other "
+                "one first") from None
+        raise FleetError(f"{name}: cannot listen on {address}: {exc.strerror or exc}") from None
+    finally:
+        probe.close()
+
+
 class VehicleLink:
     """A connection to one vehicle; create, ``await connect()``, use, ``await close()``.
 
@@ -52,9 +79,11 @@ class VehicleLink:
     """
 
     def __init__(self, name: str, address: str, signing_key: bytes | None = None,
-                 speed: float = 1.0) -> None:
+                 speed: float = 1.0, system_id: int | None = None) -> None:
         self.name = name
         self.address = address
+        self.system_id = system_id  # the autopilot to connect to; None: the first one heard
+        self.ignored_ids: set[int] = set()  # other autopilots heard on this address
         self._signing_key = signing_key
         self.bridge: SigningBridge | None = None
         self.status = VehicleStatus()
@@ -81,8 +110,9 @@ class VehicleLink:
     def for_mission(cls, mission: Mission, index: int, address: str) -> VehicleLink:
         """The link to UAV ``index`` of ``mission``, signed when the mission has a key."""
         speed = mission.sitl.speed if mission.sitl.enabled else 1.0
-        return cls(mission.fleet.uavs[index].name, address,
-                   signing_key=mission.security.signing_key(), speed=speed)
+        uav = mission.fleet.uavs[index]
+        return cls(uav.name, address, signing_key=mission.security.signing_key(), speed=speed,
+                   system_id=uav.system_id or index + 1)
 
     def __repr__(self) -> str:
         return (f"VehicleLink({self.name!r}, {self.address!r}, "
@@ -97,6 +127,7 @@ class VehicleLink:
     async def connect(self, timeout: float = 20.0) -> None:
         """Open the MAVLink connection and wait for the autopilot's heartbeat."""
         self._loop = asyncio.get_running_loop()
+        refuse_if_listened(self.name, self.address)
         config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         self._mavsdk = Mavsdk(config)
         try:
@@ -110,7 +141,7 @@ class VehicleLink:
         except Exception as exc:  # noqa: BLE001 - MAVSDK raises its own connection errors
             self._release()
             raise FleetError(f"{self.name}: cannot open {self.address}: {exc}") from None
-        system = await self._mavsdk.first_autopilot(timeout_s=timeout)
+        system = await self._autopilot(timeout)
         if system is None:
             hint = self._silence_hint()
             self._release()
@@ -130,8 +161,33 @@ class VehicleLink:
         self._subscribe()
         self.status.connected = True
 
+    async def _autopilot(self, timeout: float) -> object | None:
+        """The autopilot with the expected system id (any, without one); heartbeats of other
+        ids on this address are noted and ignored, never connected to."""
+        if self.system_id is None:
+            return await self._mavsdk.first_autopilot(timeout_s=timeout)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for system in await self._mavsdk.get_systems():
+                try:
+                    if not system._system.has_autopilot():
+                        continue
+                    sid = system._system.get_system_id()
+                except Exception:  # noqa: BLE001 - a system MAVSDK is still setting up
+                    continue
+                if sid == self.system_id:
+                    return system
+                self.ignored_ids.add(sid)
+            await asyncio.sleep(0.05)
+        return None
+
     def _silence_hint(self) -> str:
         """Why nothing was heard, as far as the link can tell (never shows the key)."""
+        if self.ignored_ids:
+            ids = ", ".join(str(i) for i in sorted(self.ignored_ids)[:8])
+            more = "..." if len(self.ignored_ids) > 8 else ""
+            return (f"heard only autopilots with other system ids ({ids}{more}), expected "
+                    f"{self.system_id}: set [[fleet.uavs]] system_id, or check the address")
         bridge = self.bridge
         if bridge is None:
             return "is the vehicle or the emulator running?"

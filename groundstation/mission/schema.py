@@ -62,6 +62,9 @@ class UavSettings:
     hover_thrust: float = setting(0.5, gt=0, lt=1, doc="normalised throttle that hovers")
     address: str = setting("", doc="MAVLink address of a real vehicle, e.g. udpin://0.0.0.0:14540; "
                                     "empty: the bundled emulator provides it")
+    system_id: int = setting(0, ge=0, le=255, doc="the vehicle's MAVLink system id; heartbeats "
+                             "of other ids on its address are ignored (0: its place in the "
+                             "fleet, 1 for the first UAV, as the emulator numbers them)")
 
 
 @dataclass(frozen=True)
@@ -80,6 +83,12 @@ class FleetSettings:
             if load >= 0.8 * u.mass_kg:
                 problems.append(f"{path}.uavs[{i}].mass_kg: {u.mass_kg} kg cannot carry "
                                 f"{load:.2f} kg of material (material_m3 x material_density)")
+        ids = [u.system_id or i + 1 for i, u in enumerate(self.uavs)]
+        addresses = [u.address for u in self.uavs]
+        for i, (sid, addr) in enumerate(zip(ids, addresses)):
+            if any(ids[j] == sid and addresses[j] == addr for j in range(i)):
+                problems.append(f"{path}.uavs[{i}].system_id: {sid} on the same address as an "
+                                "earlier UAV: two UAVs would be the same vehicle")
         names = [u.name for u in self.uavs]
         for i, name in enumerate(names):
             if names.index(name) != i:
