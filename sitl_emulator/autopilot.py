@@ -310,7 +310,8 @@ class Autopilot:
             if now - self.landed_since >= p["COM_DISARM_LAND"] and (
                     self.mode is not FlightMode.OFFBOARD or self.thrust_sp <= IDLE_THRUST * 2):
                 self._disarm("Disarmed after landing")
-        elif now - self.armed_at >= p["COM_DISARM_PRFLT"] and self.thrust_sp < 0.3:
+        elif (p["COM_DISARM_PRFLT"] > 0.0  # PX4: zero or negative switches it off
+              and now - self.armed_at >= p["COM_DISARM_PRFLT"] and self.thrust_sp < 0.3):
             self._disarm("Disarmed: no takeoff after arming")
 
     def _check_offboard(self, now: float) -> None:

@@ -324,3 +324,17 @@ def test_return_flies_home_and_lands_but_not_from_the_ground():
     s.run(15.0)
     assert math.hypot(*v.plant.position[:2]) < 0.4
     assert v.plant.on_ground and not ap.armed
+
+
+@pytest.mark.parametrize("timeout, armed_after_15_s", [(10.0, False), (0.0, True), (-1.0, True)])
+def test_com_disarm_prflt_as_px4_defines_it(timeout: float, armed_after_15_s: bool):
+    """Armed on the ground without taking off: disarmed after COM_DISARM_PRFLT seconds, and
+    never when it is 0 or less (PX4: off), not at once."""
+    fleet = EmulatedFleet(fleet_of(1), network=False)
+    ap = fleet.vehicles[0].autopilot
+    assert fleet.vehicles[0].params.set("COM_DISARM_PRFLT", timeout)
+    assert ap.arm().name == "ACCEPTED"
+    fleet.step(int(0.5 * fleet.config.physics_rate))
+    assert ap.armed  # never at once
+    fleet.step(int(15.0 * fleet.config.physics_rate))
+    assert ap.armed is armed_after_15_s

@@ -120,17 +120,23 @@ class SlicerSettings:
     """Chunks to G-code to timed paths (paper Sec. 'UAV Execution')."""
 
     backend: Literal["builtin", "cura", "prusa"] = setting("builtin", doc="which slicer")
-    layer_height: float = setting(0.02, gt=0, doc="layer height (m), one world-z grid")
-    bead_width: float = setting(0.025, gt=0, doc="extruded bead width (m)")
+    layer_height: float = setting(0.02, gt=0, le=0.2, doc="layer height (m), one world-z grid")
+    bead_width: float = setting(0.025, gt=0, le=0.3, doc="extruded bead width (m)")
     perimeters: int = setting(1, ge=1, le=20, doc="closed perimeters per layer")
     infill_density: float = setting(0.0, ge=0, le=1, doc="infill density 0..1")
     infill_angle: float = setting(math.radians(45.0), angle=True, doc="infill direction")
-    print_speed: float = setting(0.1, gt=0, doc="constant tip speed while extruding (m/s)")
-    travel_speed: float = setting(0.3, gt=0, doc="speed of non-extruding moves (m/s)")
-    max_acceleration: float = setting(0.5, gt=0, doc="acceleration limit of the path (m/s^2)")
-    travel_lift: float = setting(0.05, ge=0, doc="lift above printed material on travel (m)")
-    safe_height: float = setting(1.0, gt=0, doc="approach/departure height above the chunk (m)")
-    layer_hover: float = setting(1.0, ge=0, doc="hover time at each layer change (s)")
+    # the upper limits are what a print UAV can track while extruding; beyond them the paths
+    # overshoot their corners by metres and nothing useful is printed
+    print_speed: float = setting(0.1, gt=0, le=1.0,
+                                 doc="constant tip speed while extruding (m/s)")
+    travel_speed: float = setting(0.3, gt=0, le=3.0, doc="speed of non-extruding moves (m/s)")
+    max_acceleration: float = setting(0.5, gt=0, le=5.0,
+                                      doc="acceleration limit of the path (m/s^2)")
+    travel_lift: float = setting(0.05, ge=0, le=1.0,
+                                 doc="lift above printed material on travel (m)")
+    safe_height: float = setting(1.0, gt=0, le=10.0,
+                                 doc="approach/departure height above the chunk (m)")
+    layer_hover: float = setting(1.0, ge=0, le=60.0, doc="hover time at each layer change (s)")
     infill_alternate: bool = setting(True, doc="turn the infill direction 90 deg every layer")
     infill_overlap: float = setting(0.15, ge=0, le=1,
                                     doc="infill overlap with the innermost perimeter (beads)")
