@@ -92,7 +92,7 @@ def main() -> dict:
             pilot._next_control_t = None
             pilot._on_odometry(od, latest=True)
         per_step = (time.perf_counter() - start) / STEPS
-        solve = float(np.median(pilot.stats.solve_times))
+        solve = pilot.stats.solve_times.median()
         log.close()
     two_uavs_10x = 2 * 10 * (100 * per_sample + 20 * per_step)
     return {

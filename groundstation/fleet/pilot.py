@@ -28,7 +28,7 @@ from ..mission import Mission
 from . import frames
 from .deposition import MarkerEmitter
 from .legs import Leg, PolylinePath
-from .tracking import AxisErrors
+from .tracking import AxisErrors, SolveTimes
 from .vehicle_link import VehicleLink
 from .vehicle_state import Odometry
 
@@ -43,7 +43,7 @@ class PilotStats:
 
     body_errors: AxisErrors = field(default_factory=AxisErrors)
     tip_errors: AxisErrors = field(default_factory=AxisErrors)
-    solve_times: list[float] = field(default_factory=list)
+    solve_times: SolveTimes = field(default_factory=SolveTimes)
     solver_failures: int = 0
     control_steps: int = 0
     odometry_received: int = 0

@@ -975,7 +975,7 @@ class MissionRunner:
             v.reference = tuple(float(x) for x in u.pilot.reference)
         v.paused = u.paused
         if u.pilot.stats.solve_times:
-            v.solve_time_ms = 1e3 * float(np.median(u.pilot.stats.solve_times[-40:]))
+            v.solve_time_ms = 1e3 * float(np.median(u.pilot.stats.solve_times.recent(40)))
         if u.link.latest is not None:
             v.position = tuple(float(x) for x in u.link.latest.position)
         self.state.vehicle_time = self._now()
@@ -984,16 +984,16 @@ class MissionRunner:
 
     def summary(self) -> dict:
         """The run's metrics (summary.json)."""
-        from .tracking import AxisErrors
+        from .tracking import AxisErrors, SolveTimes
 
         body, tip = AxisErrors(), AxisErrors()
-        solve: list[float] = []
+        solve = SolveTimes()
         per_uav = {}
         for u in self.uavs.values():
             s = u.pilot.stats
             body.merge(s.body_errors)
             tip.merge(s.tip_errors)
-            solve.extend(s.solve_times)
+            solve.merge(s.solve_times)
             per_uav[u.name] = {
                 "odometry_received": s.odometry_received, "odometry_lost": s.odometry_gaps,
                 "odometry_reordered": s.odometry_reordered,
@@ -1014,7 +1014,6 @@ class MissionRunner:
                            "sorties": rec["sorties"]})
         starts = [c["start"] for c in chunks if c["start"] is not None]
         ends = [c["end"] for c in chunks if c["end"] is not None]
-        st = np.array(solve) if solve else np.array([np.nan])
         wall = time.monotonic() - self._wall_start
         sim = self._now()
         # the outcome tells the truth: material off its chunk is an error of the print, and a
@@ -1030,9 +1029,8 @@ class MissionRunner:
             "realtime_factor": sim / wall if wall > 0 else None,
             "chunks": chunks,
             "tracking": {"uav": body.summary(), "extruder_tip": tip.summary()},
-            "nmpc_solve_time_s": {"median": float(np.nanmedian(st)),
-                                  "p95": float(np.nanpercentile(st, 95)),
-                                  "max": float(np.nanmax(st)), "count": len(solve)},
+            "nmpc_solve_time_s": {"median": solve.median(), "p95": solve.percentile(95.0),
+                                  "max": solve.maximum(), "count": len(solve)},
             "markers": self.state.markers,
             "markers_off_chunk": self.deposit_check.summary(),
             "links": list(self.link_events),
