@@ -1,14 +1,14 @@
 """Stop vehicles over MAVLink without the ground station: extruder off, land where you are.
 
-Why it takes over the ground station's port: a PX4-like vehicle (and the emulator) answers on
-one link only, to the ground station's ``udpin`` address; a second sender's commands are
-obeyed but their COMMAND_ACKs go to the ground station. ``groundstation estop`` therefore binds
-the same address with SO_REUSEADDR, as MAVSDK and the signing bridge do; on Linux the newest
-socket then receives the port's datagrams, so it hears the vehicle (and learns where it sends
-from), commands it and reads the acks, and gives the port back as soon as the acks are in
-(typically well under the ground station's 1 s link timeout). If the ground station has died,
-the port is simply free. Commands are signed when the run signs (link id 1, so the stream
-does not collide with the ground station's own).
+Used by ``groundstation estop`` only when no ground station answers (it is gone, or hung): a
+running one is asked through its run folder instead (live_run), so that its ports stay its own.
+A PX4-like vehicle (and the emulator) answers on one link only, to the ground station's
+``udpin`` address; a second sender's commands are obeyed but their COMMAND_ACKs go to that
+address. So this binds the same address with SO_REUSEADDR, as MAVSDK and the signing bridge
+do; on Linux the newest socket then receives the port's datagrams, so it hears the vehicle (and
+learns where it sends from), commands it and reads the acks, and gives the port back as soon as
+the acks are in. Commands are signed when the run signs (link id 1, so the stream does not
+collide with the ground station's own), stamped from the wall clock.
 """
 
 from __future__ import annotations
