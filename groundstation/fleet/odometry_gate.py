@@ -22,8 +22,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from .vehicle_state import Odometry
 
 MAX_SPEED = 20.0  # m/s: no print UAV flies faster (position and velocity bound)
@@ -89,8 +87,11 @@ class OdometryGate:
     def _verdict(self, s: Odometry, rx_wall: float) -> tuple[str, str]:
         if not math.isfinite(s.t):
             return "clock", "time stamp is not finite"
-        if float(np.linalg.norm(s.velocity)) > self.max_speed + VELOCITY_SLACK:
-            return "velocity", f"speed {np.linalg.norm(s.velocity):.1f} m/s is not physical"
+        # scalar math: this runs for every sample, at up to 100 Hz x speed per vehicle
+        vel = s.velocity.tolist()
+        speed = math.hypot(*vel)
+        if speed > self.max_speed + VELOCITY_SLACK:
+            return "velocity", f"speed {speed:.1f} m/s is not physical"
         last = self.last
         if last is None:
             return ACCEPTED, ""
@@ -101,12 +102,12 @@ class OdometryGate:
                 return "clock", (f"time stamp jumps {dt:.3g} s ahead, but at most "
                                  f"{bound:.2f} s of vehicle time can have passed")
         # a late sample must also have been where the vehicle could be: it is logged
-        moved = float(np.linalg.norm(s.position - last.position))
+        moved = math.dist(s.position.tolist(), last.position.tolist())
         reach = self.max_speed * abs(dt) + POSITION_SLACK
         if moved > reach:
             return "position", (f"{moved:.2f} m from the last accepted position, at most "
                                 f"{reach:.2f} m is reachable in {dt:.3f} s")
-        dv = float(np.linalg.norm(s.velocity - last.velocity))
+        dv = math.dist(vel, last.velocity.tolist())
         dv_max = self.max_accel * abs(dt) + VELOCITY_SLACK
         if dv > dv_max:
             return "velocity", (f"velocity changed {dv:.1f} m/s in {abs(dt):.3f} s (at most "
