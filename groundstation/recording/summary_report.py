@@ -18,8 +18,10 @@ def render_report(summary: dict) -> str:
     s = summary
     out = [f"# Run report: {s['mission']}", ""]
     status = "completed" if s.get("completed") else "NOT completed"
+    off = s.get("markers_off_chunk", {}).get("off")
     out.append(f"**{status}**: {s['chunks_done']} of {s['chunks_total']} chunks printed, "
-               f"{s.get('markers', 0)} deposition markers.")
+               f"{s.get('markers', 0)} deposition markers"
+               + (f", {off} of them off their chunk." if off else "."))
     out.append("")
     out.append(f"- vehicle time {_fmt(s.get('vehicle_time_s'), ' s')}, wall time "
                f"{_fmt(s.get('wall_time_s'), ' s')}, real-time factor "
@@ -45,12 +47,13 @@ def render_report(summary: dict) -> str:
                    f"{_fmt(c['start'], '', 1, 5)} | {_fmt(c['end'], '', 1, 5)} | "
                    f"{c['layers']} |")
     out += ["", "## Links and messages", "",
-            "| UAV | odometry received | odometry lost | setpoints sent | markers | "
-            "solver failures | watchdog trips |", "| --- | --- | --- | --- | --- | --- | --- |"]
+            "| UAV | odometry received | odometry lost | odometry rejected | setpoints sent | "
+            "markers | solver failures | watchdog trips |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, u in s.get("uavs", {}).items():
         out.append(f"| {name} | {u['odometry_received']} | {u['odometry_lost']} | "
-                   f"{u['setpoints_sent']} | {u['markers']} | {u['solver_failures']} | "
-                   f"{u['watchdog_trips']} |")
+                   f"{u.get('odometry_rejected', 'n/a')} | {u['setpoints_sent']} | "
+                   f"{u['markers']} | {u['solver_failures']} | {u['watchdog_trips']} |")
     return "\n".join(out) + "\n"
 
 
