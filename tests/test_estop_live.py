@@ -71,3 +71,4 @@ def test_estop_of_a_running_signed_print_goes_through_the_ground_station(tmp_pat
     assert state["p"][2] < 0.2  # landed where it was
     assert log.on("/uav/uav1/status")[-1].payload["armed"] is False
     assert not s["completed"]
+    assert any(e.startswith("emergency stop") for e in s["errors"]), s["errors"]

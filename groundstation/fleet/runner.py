@@ -195,6 +195,8 @@ class MissionRunner:
     def emergency_stop(self) -> list[str]:
         """Extruders off and every vehicle lands where it is, now; returns the vehicles."""
         names = list(self.uavs)
+        if not self._estop:  # the outcome says why the print did not complete
+            self.errors.append("emergency stop: extruders off, every UAV landed where it was")
         self._estop = True
         self._event("error", "EMERGENCY STOP: extruders off, landing in place: "
                     + ", ".join(names))
