@@ -1,4 +1,4 @@
-"""Odometry plausibility (fleet.odometry_gate) and the link's batch handling, without a vehicle.
+"""Odometry plausibility (fleet.link.odometry_gate) and the link's batch handling, no vehicle.
 
 The samples go through the link's real batch path (the one MAVSDK's callback thread feeds):
 every sample is judged, the believable ones reach the pilot, and the newest accepted one of a
@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from groundstation.fleet.odometry_gate import ACCEPTED, REORDERED, OdometryGate
-from groundstation.fleet.vehicle_link import BODY_NED_FRAME, VehicleLink
-from groundstation.fleet.vehicle_state import Odometry
+from groundstation.fleet.link.odometry_gate import ACCEPTED, REORDERED, OdometryGate
+from groundstation.fleet.link.vehicle_link import BODY_NED_FRAME, VehicleLink
+from groundstation.fleet.link.vehicle_state import Odometry
 
 LEVEL = (1.0, 0.0, 0.0, 0.0)  # NED/FRD quaternion, level
 
@@ -99,7 +99,7 @@ def test_velocity_bounds() -> None:
 
 
 def test_markers_off_their_chunk_are_counted_and_reported() -> None:
-    from groundstation.fleet.deposit_check import DepositCheck
+    from groundstation.fleet.flight.deposit_check import DepositCheck
 
     check = DepositCheck(tolerance=0.15, spray_offset=0.1)
     # chunk 3 extrudes one 1 m segment along x at tip height 1.1 m: markers sit at z = 1.0

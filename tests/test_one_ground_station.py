@@ -16,7 +16,7 @@ import pytest
 from test_attack_support import heartbeat_datagram, send_udp
 
 from groundstation.errors import FleetError
-from groundstation.fleet.vehicle_link import VehicleLink
+from groundstation.fleet.link.vehicle_link import VehicleLink
 from sitl_emulator import EmulatedFleet, FleetConfig, VehicleConfig
 from sitl_emulator.ports import free_udp_port_block
 

@@ -17,9 +17,9 @@ from pathlib import Path
 import pytest
 
 from groundstation.errors import MissionError
-from groundstation.fleet.live_run import write_live
-from groundstation.fleet.resume import resume_point
-from groundstation.fleet.runner import MissionRunner, PreparedChunk
+from groundstation.fleet.link.estop_marker import write_live
+from groundstation.fleet.run.resume import resume_point
+from groundstation.fleet.run.runner import MissionRunner, PreparedChunk
 from groundstation.mission import load_mission
 from groundstation.recording import read_log
 from groundstation.recording.run_log import RunLog

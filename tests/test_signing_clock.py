@@ -16,8 +16,8 @@ import time
 
 import pytest
 
-from groundstation.fleet.live_run import LiveVehicle
-from groundstation.fleet.mavlink_estop import stop_vehicles
+from groundstation.fleet.link.estop_marker import LiveVehicle
+from groundstation.fleet.link.mavlink_estop import stop_vehicles
 from sitl_emulator import EmulatedFleet, FleetConfig, VehicleConfig
 from sitl_emulator.ports import free_udp_port_block
 from sitl_emulator.signing import EPOCH_2015, signing_timestamp

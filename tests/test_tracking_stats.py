@@ -1,11 +1,11 @@
-"""Tracking-error and solve-time statistics in bounded memory (fleet.tracking)."""
+"""Tracking-error and solve-time statistics in bounded memory (fleet.flight.tracking)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from groundstation.fleet.tracking import ERROR_BIN, AxisErrors, SolveTimes
+from groundstation.fleet.flight.tracking import ERROR_BIN, AxisErrors, SolveTimes
 
 
 def test_error_statistics_match_the_exact_ones_to_a_bin() -> None:

@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 from ..errors import UserError
-from ..fleet.live_run import (
+from ..fleet.link.estop_marker import (
     LiveRun,
     find_live,
     read_live,
@@ -25,7 +25,7 @@ from ..fleet.live_run import (
     stale_error,
     wait_estop_answer,
 )
-from ..fleet.mavlink_estop import STOP_COMMANDS, StopResult, stop_vehicles
+from ..fleet.link.mavlink_estop import STOP_COMMANDS, StopResult, stop_vehicles
 from ..mission import load_mission
 from ..mission.schema import SecuritySettings
 

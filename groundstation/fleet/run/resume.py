@@ -21,10 +21,10 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import MissionError
-from ..mission import Mission
-from ..planning import plan_settings_hash, read_plan
-from ..recording import read_log
+from ...errors import MissionError
+from ...mission import Mission
+from ...planning import plan_settings_hash, read_plan
+from ...recording import read_log
 
 
 @dataclass(frozen=True)
@@ -113,8 +113,8 @@ def _check_slicing(log: object, mission: Mission, run_dir: Path) -> None:
 
 def _attached_slicer(attachments: dict[str, bytes], run_dir: Path) -> dict[str, str] | None:
     """The resolved [slicer] settings of the mission file attached to an older log."""
-    from ..mission.schema import SlicerSettings
-    from ..mission.typed_toml import read_typed
+    from ...mission.schema import SlicerSettings
+    from ...mission.typed_toml import read_typed
 
     for name, data in attachments.items():
         if not name.endswith(".toml"):
@@ -132,7 +132,7 @@ def _attached_slicer(attachments: dict[str, bytes], run_dir: Path) -> dict[str, 
 def _refuse_if_flying(run_dir: Path) -> None:
     """A run whose ground station still runs (live.json, its process alive) is not resumed:
     two ground stations would print the same chunks at once."""
-    from .live_run import NoLiveRunError, read_live
+    from ..link.estop_marker import NoLiveRunError, read_live
 
     try:
         live = read_live(run_dir)

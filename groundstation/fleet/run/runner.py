@@ -23,11 +23,17 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FleetError
-from ..mission import Mission
-from . import live_run
-from .allocation import Allocator, Assignment, Job, UavRecord, UavState
-from .deconfliction import (
+from ...errors import FleetError
+from ...mission import Mission
+from ...run_state import ChunkView, RunState, UavView
+from ..flight.deposit_check import DepositCheck
+from ..flight.deposition import MarkerStore
+from ..flight.legs import Leg, PolylinePath
+from ..flight.pilot import Pilot
+from ..link import estop_marker
+from ..link.vehicle_link import VehicleLink
+from ..scheduling.allocation import Allocator, Assignment, Job, UavRecord, UavState
+from ..scheduling.deconfliction import (
     LiveUav,
     UavShape,
     WorkingVolume,
@@ -35,13 +41,7 @@ from .deconfliction import (
     make_conflict_predicate,
     uav_distance,
 )
-from .deposit_check import DepositCheck
-from .deposition import MarkerStore
-from .legs import Leg, PolylinePath
-from .pilot import Pilot
 from .resume import ResumePoint
-from .run_state import ChunkView, RunState, UavView
-from .vehicle_link import VehicleLink
 
 log = logging.getLogger(__name__)
 
@@ -206,7 +206,7 @@ class MissionRunner:
             u.pilot.extruder_commanded = False
             u.pilot.abort_leg("emergency stop")
             u.pilot.hold_here()
-        token = live_run.read_estop_request(self.run_dir)
+        token = estop_marker.read_estop_request(self.run_dir)
         with contextlib.suppress(RuntimeError):  # no running loop: nothing flies either
             task = asyncio.get_running_loop().create_task(self._estop_now(token),
                                                           name="emergency-stop")
@@ -216,7 +216,7 @@ class MissionRunner:
 
     async def _estop_now(self, token: str | None) -> None:
         """Extruder off and land, to every vehicle at once, without waiting for the sorties
-        to unwind; the answers go to ``groundstation estop`` (live_run), which therefore
+        to unwind; the answers go to ``groundstation estop`` (estop_marker), which therefore
         never needs the vehicles' ports while this ground station holds them."""
         async def one(u: UavRuntime) -> dict:
             answer = {"name": u.name}
@@ -236,7 +236,7 @@ class MissionRunner:
 
         answers = await asyncio.gather(*(one(u) for u in self.uavs.values()))
         with contextlib.suppress(OSError):
-            live_run.write_estop_answer(self.run_dir, token, list(answers))
+            estop_marker.write_estop_answer(self.run_dir, token, list(answers))
         for a in answers:
             self._event("info", f"{a['name']}: emergency stop: extruder off {a['extruder off']}, "
                                 f"land {a['land']}")
@@ -986,7 +986,7 @@ class MissionRunner:
 
     def summary(self) -> dict:
         """The run's metrics (summary.json)."""
-        from .tracking import AxisErrors, SolveTimes
+        from ..flight.tracking import AxisErrors, SolveTimes
 
         body, tip = AxisErrors(), AxisErrors()
         solve = SolveTimes()
