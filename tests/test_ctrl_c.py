@@ -49,10 +49,11 @@ def test_ctrl_c_ends_the_run_after_a_future_stamped_sample(tmp_path: Path) -> No
             found = list(out.glob("*-quick_demo/live.json"))
             live = json.loads(found[0].read_text()) if found else None
         assert live is not None, "the run never flew"
-        time.sleep(8.0)  # taking off / on its way
+        time.sleep(1.0)  # connected, about to take off
         port = int(live["vehicles"][0]["address"].rsplit(":", 1)[1])
         send_udp(port, odometry_datagram(10**15, -1.5, -1.5, -1.0))
-        time.sleep(1.0)
+        time.sleep(2.0)
+        assert proc.poll() is None, "the run ended before Ctrl-C"
         os.killpg(proc.pid, signal.SIGINT)
         sent = time.monotonic()
         try:
