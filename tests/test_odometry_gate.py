@@ -80,6 +80,9 @@ def test_a_vehicle_back_from_a_long_silence_is_believed_where_it_could_have_flow
     # a stamp 1000 s ahead after 0.1 s of wall time at 5x is not the vehicle's clock
     assert gate.judge(od(1043.0, 3.0), rx_wall=101.8)[0] == "clock"
     assert gate.judge(od(43.01, 3.0), rx_wall=101.81)[0] == ACCEPTED
+    # a loaded machine: the last sample reached us 4 s late behind a backlog, the next one
+    # (20 s of vehicle time later) on time, one second of wall time after it
+    assert gate.judge(od(63.01, 3.5), rx_wall=102.81)[0] == ACCEPTED
 
 
 def test_velocity_bounds() -> None:

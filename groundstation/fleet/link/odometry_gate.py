@@ -6,8 +6,9 @@ and the watchdogs measured on the corrupted clock. A mocap glitch does the same 
 attacker. So every sample is judged against the last *accepted* one before anything uses it:
 
 * its time stamp must advance, and by no more than the vehicle clock can have run since then
-  (``speed`` times the wall time elapsed between the two receptions, with slack). A jump is
-  rejected and never adopted as the new clock; the real clock simply goes on past it.
+  (``speed`` times the wall time elapsed between the two receptions, with slack for a backlog
+  that delayed the earlier reception). A jump is rejected and never adopted as the new clock;
+  the real clock simply goes on past it.
 * its position must be reachable from the last accepted one at ``max_speed``, and its velocity
   within ``max_speed`` and reachable at ``max_accel``.
 
@@ -27,7 +28,12 @@ from .vehicle_state import Odometry
 MAX_SPEED = 20.0  # m/s: no print UAV flies faster (position and velocity bound)
 MAX_ACCEL = 40.0  # m/s^2: about 4 g, beyond any multirotor (velocity change bound)
 CLOCK_RATE_MARGIN = 2.0  # the vehicle clock may run this much faster than speed x wall
-CLOCK_SLACK_WALL = 0.2  # s of wall time added to the clock bound (scheduling jitter)
+# s of wall time added to the clock bound: the last accepted sample may itself have reached us
+# late, behind a backlog (a loaded machine drains MAVSDK's and the socket's queues seconds late),
+# so the wall time between two receptions can be far shorter than between the two sendings.
+# Measured on a machine at load 50: genuine jumps up to 4 s of wall time beyond 2x the
+# reception interval; 10 s keeps a margin and still rejects any stamp minutes ahead.
+CLOCK_SLACK_WALL = 10.0
 CLOCK_SLACK = 0.1  # s of vehicle time added to the clock bound
 POSITION_SLACK = 0.3  # m (mocap noise, one sample of latency)
 VELOCITY_SLACK = 1.5  # m/s (mocap velocity noise)
