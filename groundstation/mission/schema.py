@@ -66,6 +66,9 @@ class UavSettings(Section):
     hover_thrust: float = setting(0.5, gt=0, lt=1, doc="normalised throttle that hovers")
     address: str = setting("", doc="MAVLink address of a real vehicle, e.g. udpin://0.0.0.0:14540; "
                                     "empty: the bundled emulator provides it")
+    system_id: int = setting(0, ge=0, le=255, doc="the vehicle's MAVLink system id; heartbeats "
+                             "of other ids on its address are ignored (0: its place in the "
+                             "fleet, 1 for the first UAV, as the emulator numbers them)")
 
 
 @section
@@ -84,6 +87,12 @@ class FleetSettings(Section):
             if load >= 0.8 * u.mass_kg:
                 problems.append((f"uavs[{i}].mass_kg", f"{u.mass_kg} kg cannot carry "
                                  f"{load:.2f} kg of material (material_m3 x material_density)"))
+        ids = [u.system_id or i + 1 for i, u in enumerate(self.uavs)]
+        addresses = [u.address for u in self.uavs]
+        for i, (sid, addr) in enumerate(zip(ids, addresses)):
+            if any(ids[j] == sid and addresses[j] == addr for j in range(i)):
+                problems.append((f"uavs[{i}].system_id", f"{sid} on the same address as an "
+                                 "earlier UAV: two UAVs would be the same vehicle"))
         names = [u.name for u in self.uavs]
         for i, name in enumerate(names):
             if names.index(name) != i:
@@ -117,17 +126,23 @@ class SlicerSettings(Section):
     """Chunks to G-code to timed paths (paper Sec. 'UAV Execution')."""
 
     backend: Literal["builtin", "cura", "prusa"] = setting("builtin", doc="which slicer")
-    layer_height: float = setting(0.02, gt=0, doc="layer height (m), one world-z grid")
-    bead_width: float = setting(0.025, gt=0, doc="extruded bead width (m)")
+    layer_height: float = setting(0.02, gt=0, le=0.2, doc="layer height (m), one world-z grid")
+    bead_width: float = setting(0.025, gt=0, le=0.3, doc="extruded bead width (m)")
     perimeters: int = setting(1, ge=1, le=20, doc="closed perimeters per layer")
     infill_density: float = setting(0.0, ge=0, le=1, doc="infill density 0..1")
     infill_angle: float = setting(math.radians(45.0), angle=True, doc="infill direction")
-    print_speed: float = setting(0.1, gt=0, doc="constant tip speed while extruding (m/s)")
-    travel_speed: float = setting(0.3, gt=0, doc="speed of non-extruding moves (m/s)")
-    max_acceleration: float = setting(0.5, gt=0, doc="acceleration limit of the path (m/s^2)")
-    travel_lift: float = setting(0.05, ge=0, doc="lift above printed material on travel (m)")
-    safe_height: float = setting(1.0, gt=0, doc="approach/departure height above the chunk (m)")
-    layer_hover: float = setting(1.0, ge=0, doc="hover time at each layer change (s)")
+    # the upper limits are what a print UAV can track while extruding; beyond them the paths
+    # overshoot their corners by metres and nothing useful is printed
+    print_speed: float = setting(0.1, gt=0, le=1.0,
+                                 doc="constant tip speed while extruding (m/s)")
+    travel_speed: float = setting(0.3, gt=0, le=3.0, doc="speed of non-extruding moves (m/s)")
+    max_acceleration: float = setting(0.5, gt=0, le=5.0,
+                                      doc="acceleration limit of the path (m/s^2)")
+    travel_lift: float = setting(0.05, ge=0, le=1.0,
+                                 doc="lift above printed material on travel (m)")
+    safe_height: float = setting(1.0, gt=0, le=10.0,
+                                 doc="approach/departure height above the chunk (m)")
+    layer_hover: float = setting(1.0, ge=0, le=60.0, doc="hover time at each layer change (s)")
     infill_alternate: bool = setting(True, doc="turn the infill direction 90 deg every layer")
     infill_overlap: float = setting(0.15, ge=0, le=1,
                                     doc="infill overlap with the innermost perimeter (beads)")
