@@ -3,8 +3,12 @@
 ``python benchmarks/mission.py [MISSION]`` (default: missions/quick_demo.toml; the paper mission
 is missions/paper_rectangle.toml, about 45 simulated minutes) flies the mission with its default
 disturbances and prints one JSON line: completion, extruder-tip and body p95 error per axis,
-the real-time factor reached, odometry samples lost, setpoints sent and logged, watchdog trips,
+the deposition score (coverage of the G-code beads, overspray, markers outside their chunk; see
+groundstation/reporting/deposition_score.py), the real-time factor reached, odometry samples
+lost, setpoints sent and logged, watchdog trips,
 NMPC solve times, how long the emulator's lockstep clock waited for the controllers, wall time.
+Targets (issue 17): tip p95 at most 2 cm per axis, coverage at least 0.95, no marker outside its
+chunk.
 """
 
 from __future__ import annotations
@@ -32,12 +36,19 @@ def main(mission_path: str) -> dict:
         lines = sitl_log.read_text().splitlines() if sitl_log.is_file() else []
         lockstep = next((ln for ln in reversed(lines) if "lockstep" in ln), "")
     tip, body = s["tracking"]["extruder_tip"], s["tracking"]["uav"]
+    dep = s.get("deposition") or {}
+    tip_cm = {a: round(100 * tip[a]["p95"], 2) for a in tip}
     return {
         "benchmark": "mission",
         "mission": mission.name,
         "completed": s["completed"],
         "chunks": f"{s['chunks_done']}/{s['chunks_total']}",
-        "tip_p95_cm": {a: round(100 * tip[a]["p95"], 2) for a in tip},
+        "tip_p95_cm": tip_cm,
+        "coverage": dep.get("coverage"),
+        "overspray": dep.get("overspray"),
+        "markers_outside_chunk": dep.get("markers_outside_chunk"),
+        "marker_deviation_p95_cm": _cm(dep.get("marker_deviation_m", {}).get("p95")),
+        "coverage_per_chunk": {c: v["coverage"] for c, v in dep.get("chunks", {}).items()},
         "uav_p95_cm": {a: round(100 * body[a]["p95"], 2) for a in body},
         "realtime_factor": round(s["realtime_factor"] or 0.0, 2),
         "speed_requested": mission.sitl.speed,
@@ -53,7 +64,14 @@ def main(mission_path: str) -> dict:
         "watchdog_trips": sum(u["watchdog_trips"] for u in s["uavs"].values()),
         "emulator": lockstep,
         "errors": s["errors"],
+        "target_met": bool(s["completed"] and tip_cm and max(tip_cm.values()) <= 2.0
+                           and (dep.get("coverage") or 0.0) >= 0.95
+                           and dep.get("markers_outside_chunk") == 0),
     }
+
+
+def _cm(x: float | None) -> float | None:
+    return None if x is None else round(100 * x, 2)
 
 
 if __name__ == "__main__":

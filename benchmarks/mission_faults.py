@@ -3,9 +3,12 @@
 Flies the quick-demo mission (two emulated UAVs, the real runner over MAVLink/MAVSDK) with 5 %
 packet loss both ways, 50 ms of jitter, one 3 s link drop of uav1 while it prints and a battery
 sag on uav2, all from the mission's ``[faults]`` section. Prints one JSON line: chunks completed,
-markers laid and markers outside their chunk (bounds plus 5 cm), odometry samples lost per UAV,
-setpoints sent, link losses with their recovery times, sortie failures, wall time.
-Target: every chunk completed and no marker outside its chunk.
+markers laid, the deposition score of summary.json (coverage of the G-code beads, overspray,
+markers outside their chunk's bounds plus 5 cm, see groundstation/reporting/deposition_score.py),
+the extruder-tip p95 error, odometry samples lost per UAV, setpoints sent, link losses with their
+recovery times, sortie failures, wall time.
+Targets (issue 17): every chunk completed, tip p95 at most 3 cm per axis, coverage at least 0.9,
+no marker outside its chunk.
 """
 
 from __future__ import annotations
@@ -20,12 +23,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[0] = str(ROOT)  # never let this folder shadow a standard module
 
-import numpy as np  # noqa: E402
-import trimesh  # noqa: E402
-
 from groundstation.mission import load_mission  # noqa: E402
-from groundstation.planning import read_plan  # noqa: E402
-from groundstation.recording.replay import open_replay  # noqa: E402
 from groundstation.session import RunSession  # noqa: E402
 
 FAULTS = """
@@ -58,32 +56,30 @@ def main() -> dict:
         session = RunSession(load_mission(path), out_root=Path(out) / "runs")
         s = asyncio.run(session.run())
         wall = time.monotonic() - start
-        run_dir = Path(s["run_dir"])
-        model = open_replay(run_dir / "run.mcap")
-        plan = read_plan(run_dir / "plan")
-        outside = int(np.sum(model.marker_chunk < 0))
-        for chunk in plan.chunks:
-            pts = model.marker_xyz[model.marker_chunk == chunk.id]
-            lo, hi = trimesh.load(chunk.mesh_path, force="mesh").bounds
-            inside = np.all((pts >= lo - 0.05) & (pts <= hi + 0.05), axis=1)
-            outside += int(np.sum(~inside))
+    dep = s.get("deposition") or {}
+    outside = dep.get("markers_outside_chunk")
+    tip_cm = {a: round(100 * v["p95"], 2) for a, v in s["tracking"]["extruder_tip"].items()}
     return {
         "benchmark": "mission_faults",
         "completed": s["completed"],
         "chunks": f"{s['chunks_done']}/{s['chunks_total']}",
         "markers": s["markers"],
         "markers_outside_their_chunk": outside,
+        "coverage": dep.get("coverage"),
+        "overspray": dep.get("overspray"),
+        "coverage_per_chunk": {c: v["coverage"] for c, v in dep.get("chunks", {}).items()},
         "odometry_lost": {n: u["odometry_lost"] for n, u in s["uavs"].items()},
         "odometry_received": {n: u["odometry_received"] for n, u in s["uavs"].items()},
         "setpoints_sent": {n: u["setpoints_sent"] for n, u in s["uavs"].items()},
         "link_events": s["links"],
         "sortie_failures": len(s["errors"]),
         "errors": s["errors"],
-        "tip_p95_cm": {a: round(100 * v["p95"], 2)
-                       for a, v in s["tracking"]["extruder_tip"].items()},
+        "tip_p95_cm": tip_cm,
         "realtime_factor": round(s["realtime_factor"] or 0.0, 2),
         "wall_s": round(wall, 1),
-        "target_met": bool(s["completed"] and outside == 0),
+        "target_met": bool(s["completed"] and outside == 0 and tip_cm
+                           and max(tip_cm.values()) <= 3.0
+                           and (dep.get("coverage") or 0.0) >= 0.9),
     }
 
 

@@ -143,12 +143,30 @@ class RunSession:
             run_log.close()
             if emulator is not None:
                 emulator.stop()
+        summary["deposition"] = self._deposition_score()
         summary["run_dir"] = str(self.run_dir)
         summary["plan_cached"] = self.prepared.cached
         write_summary(summary, self.run_dir)
         write_report(summary, self.run_dir)
         self.summary = summary
         return summary
+
+    def _deposition_score(self) -> dict | None:
+        """The markers laid scored against the G-code beads (reporting.deposition_score)."""
+        from .reporting.deposition_score import extruding_segments, score_deposition
+
+        if self.runner is None or self.prepared is None:
+            return None
+        targets = {s.chunk_id: extruding_segments(s.toolpath.start, s.toolpath.end,
+                                                  s.toolpath.extrude)
+                   for s in self.prepared.slices.slices}
+        bounds = {c.id: c.bounds for c in self.prepared.plan.chunks}
+        stores = self.runner.chunk_deposits
+        ids = sorted(stores)
+        markers = np.vstack([stores[c].points for c in ids] or [np.zeros((0, 3))])
+        chunk = np.concatenate([np.full(len(stores[c]), c) for c in ids] or [np.zeros(0, int)])
+        return score_deposition(targets, bounds, markers, chunk,
+                                self.mission.slicer.bead_width).as_dict()
 
     def _prepared_chunk(self, cls: type, s: object) -> object:
         chunk = self.prepared.plan.chunk(s.chunk_id)

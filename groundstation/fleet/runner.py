@@ -122,6 +122,8 @@ class MissionRunner:
         self.uavs: dict[str, UavRuntime] = {}
         self.deposited = MarkerStore()
         self._uav_deposits: dict[str, MarkerStore] = {}
+        # markers by the chunk being printed when they were laid (-1: none), for the score
+        self.chunk_deposits: dict[int, MarkerStore] = {}
         self.chunk_records: dict[int, dict] = {}
         self.allocator = Allocator(
             {c.chunk_id: Job(c.chunk_id, c.order, c.depends_on, c.material_m3,
@@ -878,6 +880,8 @@ class MissionRunner:
         if store is None:
             store = self._uav_deposits[uav] = MarkerStore()
         store.add(pts)
+        chunk = self.uavs[uav].record.current_chunk if uav in self.uavs else None
+        self.chunk_deposits.setdefault(-1 if chunk is None else chunk, MarkerStore()).add(pts)
         self.state.markers += len(pts)
         t = self._now()
         if t - self._cloud_t >= self.mission.logging.snapshot_interval:

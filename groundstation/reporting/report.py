@@ -10,6 +10,9 @@ import numpy as np
 from ..errors import UserError
 from ..recording.replay import ReplayModel
 from . import figures
+from .deposition_figure import FIGURE as DEPOSITION_FIGURE
+from .deposition_figure import deviation_figure, score_replay
+from .deposition_score import DepositionScore
 from .metrics import Tracking, busiest_uav, chunk_records, default_window, solve_times, tracking
 
 
@@ -54,7 +57,11 @@ def write_run_report(model: ReplayModel, out_dir: Path, window: tuple[float, flo
     f["tracking"] = figures.tracking_histograms(model, out_dir)
     f["battery"] = figures.battery_plot(model, out_dir)
     f["solve_time"] = figures.solve_time_plot(model, out_dir)
-    result.markdown.write_text(render_markdown(model, result, uav, (t0, t1)))
+    # the score needs the G-code and bead width of the run folder the log sits in
+    score = score_replay(model, Path(model.path).parent)
+    if score is not None:
+        f["deposition"] = deviation_figure(score, out_dir)
+    result.markdown.write_text(render_markdown(model, result, uav, (t0, t1), score))
     return result
 
 
@@ -67,7 +74,7 @@ def _s(x: float | None) -> str:
 
 
 def render_markdown(model: ReplayModel, result: ReportResult, uav: str | None,
-                    window: tuple[float, float]) -> str:
+                    window: tuple[float, float], score: DepositionScore | None = None) -> str:
     """The report text: what the log holds, how well the fleet tracked, and the figures."""
     name = model.metadata.get("run", {}).get("mission", model.path.stem)
     records = chunk_records(model)
@@ -111,8 +118,30 @@ def render_markdown(model: ReplayModel, result: ReportResult, uav: str | None,
     for r in records:
         lines.append(f"| {r.order} | C{r.chunk} | {r.status} | {', '.join(r.uavs) or '-'} | "
                      f"{_s(r.start)} | {_s(r.end)} | {r.markers} |")
-    lines += ["", "## Battery and NMPC", "", "![battery](battery.png)", "",
+    lines += [""] + _deposition_lines(score)
+    lines += ["## Battery and NMPC", "", "![battery](battery.png)", "",
               "![NMPC solve time](nmpc_solve_time.png)", ""]
     lines += ["## Warnings and errors", ""]
     lines += [f"- {t:.1f} s, {level}: {text}" for t, level, text in warnings] or ["- none"]
     return "\n".join(lines) + "\n"
+
+
+def _deposition_lines(score: DepositionScore | None) -> list[str]:
+    """The deposition score section: figures per chunk and the deviation figure."""
+    if score is None:
+        return ["## Deposition against the G-code", "",
+                "Not scored: the log's folder holds no `slices/*.gcode` or no bead width in "
+                "`summary.json`.", ""]
+    t = score.total
+    lines = ["## Deposition against the G-code", "",
+             f"Coverage {100 * t.coverage:.1f} % of {t.target_length_m:.2f} m of bead (a marker "
+             f"within {100 * score.bead_width / 2:.1f} cm), overspray {t.overspray} of "
+             f"{t.markers} markers, {t.markers_outside_chunk} outside their chunk (bounds + "
+             f"{100 * score.chunk_margin:.0f} cm); marker deviation p95 "
+             f"{_cm(score.deviation_p95)}.", "",
+             "| chunk | coverage | bead (m) | markers | overspray | outside |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for cid, c in sorted(score.chunks.items()):
+        lines.append(f"| C{cid} | {100 * c.coverage:.1f} % | {c.target_length_m:.2f} | "
+                     f"{c.markers} | {c.overspray} | {c.markers_outside_chunk} |")
+    return lines + ["", f"![deposition deviation]({DEPOSITION_FIGURE})", ""]
