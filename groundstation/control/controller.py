@@ -9,12 +9,15 @@ rate limit.
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..mission.schema import NmpcSettings
+from .anticipation import feedforward_reference, predict_forward, thrust_axes
 from .errors import ControlError
+from .presets import effective
 from .problem import NmpcProblem
 from .reference import ReferenceTrajectory, horizon_reference
 from .solution import ExitStatus, NmpcSolution, NmpcSolver, SolverStats
@@ -48,6 +51,7 @@ class NmpcController:
     """Receding-horizon NMPC for one UAV (no I/O)."""
 
     def __init__(self, settings: NmpcSettings, solver: NmpcSolver | None = None) -> None:
+        settings = effective(settings)
         self.settings = settings
         self.problem = NmpcProblem.from_settings(settings)
         self.solver = solver if solver is not None else make_solver(settings, self.problem)
@@ -71,6 +75,7 @@ class NmpcController:
             raise ControlError("NmpcController.reset: u_last must be 3 finite numbers "
                                "[T, roll_ref, pitch_ref]")
         self._u_last = u_last.copy()
+        self._sent: deque[tuple[float, np.ndarray]] = deque(maxlen=16)  # (t, u) for the delay
         self._u_warm: np.ndarray | None = None
         self._y_warm: np.ndarray | None = None
         self._penalty: float | None = None
@@ -96,8 +101,9 @@ class NmpcController:
         p = self.problem
         if not np.all(np.isfinite(x)) or not np.isfinite(t):
             return self._fallback(ExitStatus.INVALID_INPUT)
-        x_ref = horizon_reference(reference, float(t), p.model.dt, p.horizon)
+        t = float(t)
         u_ref = p.hover_input
+        d = np.zeros(3)
         if disturbance is not None:
             d = np.asarray(disturbance, dtype=float).reshape(3)
             if not np.all(np.isfinite(d)):
@@ -108,6 +114,21 @@ class NmpcController:
             setter(d)
             u_ref = u_ref.copy()
             u_ref[0] = float(np.clip(p.model.gravity - d[2], p.u_min[0], p.u_max[0]))
+        t_meas = t
+        delay = self.settings.delay
+        if delay > 0.0:  # plan from where the vehicle will be when this input acts
+            x = predict_forward(x, self._in_flight(t, delay), delay, p.model, d)
+            t = t + delay
+        x_ref = horizon_reference(reference, t, p.model.dt, p.horizon)
+        tip = self.settings.tip_length
+        if self.settings.feedforward or tip > 0.0:
+            angles, u_ff = feedforward_reference(reference, t, p.model.dt, p.horizon, p.model,
+                                                 d, p.u_min, p.u_max)
+            if self.settings.feedforward:
+                x_ref[:, 6:8] = angles
+                u_ref = u_ff
+            if tip > 0.0:  # the body where the tilted extruder puts its tip on the reference
+                x_ref[:, 0:3] += tip * (thrust_axes(angles) - np.array([0.0, 0.0, 1.0]))
         try:
             solution = self.solver.solve(x, self._u_last, x_ref, u_ref,
                                          u_init=self._u_warm, y_init=self._y_warm,
@@ -122,7 +143,23 @@ class NmpcController:
         u = solution.first_input
         self._remember(solution)
         self._u_last = u.copy()
+        if delay > 0.0:
+            self._sent.append((t_meas, u.copy()))
         return ControlOutput(u=u, solution=solution, stats=solution.stats)
+
+    def _in_flight(self, t: float, delay: float) -> list[tuple[float, np.ndarray]]:
+        """Inputs acting over the next ``delay`` (offset from ``t`` each starts acting, u): one
+        sent at ``t_j`` acts from ``t_j + delay``; the history is dropped when the clock jumps
+        (a new leg restarts its relative time)."""
+        sent = self._sent
+        if sent and not (0.0 < t - sent[-1][0] < 0.5):
+            sent.clear()
+        if not sent:
+            return [(0.0, self._u_last)]
+        out = [(tj + delay - t, u) for tj, u in sent if tj + delay - t > 0.0]
+        older = [u for tj, u in sent if tj + delay - t <= 0.0]
+        first = older[-1] if older else sent[0][1]
+        return [(0.0, first)] + out
 
     def _remember(self, solution: NmpcSolution) -> None:
         inputs = solution.inputs

@@ -21,8 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..control.disturbance import DisturbanceObserver
-from ..control.model import ModelParameters
+from ..control.presets import make_estimator
 from ..errors import FleetError
 from ..mission import Mission
 from . import frames
@@ -70,9 +69,9 @@ class Pilot:
         self.l_ex = mission.extruder.length
         self.gravity = mission.nmpc.gravity
         self.emitter = MarkerEmitter(mission.extruder.marker_radius, mission.extruder.spray_offset)
-        self.observer = DisturbanceObserver(ModelParameters.from_settings(mission.nmpc),
-                                            mission.nmpc.disturbance_gain,
-                                            mission.nmpc.disturbance_limit)
+        self.observer = make_estimator(mission.nmpc)  # [nmpc] estimator
+        # an estimator that can use every odometry sample, not only the control steps
+        self._observe = getattr(self.observer, "observe", None)
         self.leg: Leg | None = None
         self.layer = -1
         self.extruder_commanded = False
@@ -224,6 +223,8 @@ class Pilot:
         if not in_order:
             return
         self._deposit(od, tip, (-ax, -ay, -az))
+        if self._observe is not None and self.streaming:
+            self._observe(od.t, od.model_state())
         if od.t - self._status_t >= 0.5:
             self._log_status(od.t)
         due = self._next_control_t is None or od.t + 1e-9 >= self._next_control_t

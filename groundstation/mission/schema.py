@@ -170,6 +170,27 @@ class NmpcSettings:
     disturbance_gain: float = setting(0.05, ge=0, le=1, doc="offset-free tracking: observer "
                                       "gain per control step, 0 = the paper's plain NMPC")
     disturbance_limit: float = setting(6.0, ge=0, doc="largest estimated disturbance (m/s^2)")
+    preset: Literal["none", "paper"] = setting("none", doc="\"paper\": the paper's controller "
+                                               "exactly, whatever the other [nmpc] settings say")
+    estimator: Literal["integrator", "kalman"] = setting(
+        "integrator", doc="disturbance estimate: the integrating observer (disturbance_gain) or "
+                          "the Kalman filter with a gust model (gust_*, bias_rate...)")
+    gust_std: float = setting(0.3, gt=0, doc="kalman: stationary std of the gust acceleration "
+                                             "(m/s^2)")
+    gust_time: float = setting(1.5, gt=0, doc="kalman: correlation time of the gusts (s)")
+    bias_rate: float = setting(0.05, ge=0, doc="kalman: random walk of the slow disturbance "
+                                               "(m/s^2 per sqrt(s))")
+    accel_noise: float = setting(0.01, gt=0, doc="kalman: unmodelled acceleration noise "
+                                                "(m/s^2 per sqrt(Hz))")
+    velocity_noise: float = setting(0.01, gt=0, doc="kalman: std of a measured velocity (m/s)")
+    feedforward: bool = setting(False, doc="attitude and thrust references from the reference "
+                                           "acceleration and the disturbance (not level hover)")
+    tip_length: float = setting(0.0, ge=0, le=5, doc="tip compensation: the tracked point "
+                                                     "hangs this far along the thrust axis (m; "
+                                                     "the extruder length), 0: the body")
+    delay: float = setting(0.0, ge=0, le=0.5, doc="delay compensation: the state is predicted "
+                                                  "this far forward, measurement to input "
+                                                  "acting (s)")
     max_outer_iterations: int = setting(10, ge=1, le=100, doc="ALM outer iterations per solve")
     initial_tolerance: float = setting(1e-4, gt=0,
                                        doc="PANOC tolerance of the first ALM inner problem")
