@@ -168,7 +168,7 @@ def true_disturbance(v: EmulatedVehicle, settings: object, thrust: float) -> np.
     roll, pitch = frames.model_roll_pitch(np.array(p.attitude))
     x = np.array([*p.position, *p.velocity, roll, pitch])
     a = np.array(p.acceleration) - np.array([0.0, 0.0, 9.80665])
-    return a - model_acceleration(ModelParameters.from_settings(settings), x, thrust)
+    return a - np.array(model_acceleration(ModelParameters.from_settings(settings), x, thrust))
 
 
 def main() -> None:

@@ -46,18 +46,24 @@ class GustModel:
     input_delay: float = 0.0  # s from sending an input to the vehicle flying it
 
 
-def model_acceleration(model: ModelParameters, x: np.ndarray, thrust: float) -> np.ndarray:
+def model_acceleration(model: ModelParameters, x: np.ndarray,
+                       thrust: float) -> tuple[float, float, float]:
     """Equation (1)'s acceleration for state ``x`` and mass-normalised thrust (no disturbance)."""
-    roll, pitch = x[6], x[7]
-    return np.array([
-        thrust * math.sin(pitch) * math.cos(roll) - model.drag[0] * x[3],
-        -thrust * math.sin(roll) - model.drag[1] * x[4],
-        thrust * math.cos(pitch) * math.cos(roll) - model.gravity - model.drag[2] * x[5],
-    ])
+    roll, pitch = float(x[6]), float(x[7])
+    cr = math.cos(roll)
+    drag = model.drag
+    return (thrust * math.sin(pitch) * cr - drag[0] * float(x[3]),
+            -thrust * math.sin(roll) - drag[1] * float(x[4]),
+            thrust * math.cos(pitch) * cr - model.gravity - drag[2] * float(x[5]))
 
 
 class KalmanDisturbanceEstimator:
-    """Three independent per-axis Kalman filters of ``[v, b, g]``; see the module docstring."""
+    """Three per-axis Kalman filters of ``[v, b, g]``; see the module docstring.
+
+    The axes share the transition, the noises and hence the covariance (it does not depend on
+    the measurements), so one symmetric 3x3 covariance serves all three; written out in scalar
+    arithmetic because it runs on every odometry sample (about 10 us instead of 0.5 ms with
+    numpy's per-call overhead on 3x3 matrices)."""
 
     def __init__(self, model: ModelParameters, tuning: GustModel) -> None:
         self.model = model
@@ -65,37 +71,37 @@ class KalmanDisturbanceEstimator:
         self.reset()
 
     def reset(self) -> None:
-        self.s = np.zeros((3, 3))  # per axis: v, b, g
-        self.p = np.tile(np.diag([1e-2, 1.0, self.tuning.gust_std ** 2]), (3, 1, 1))
+        self.v = [0.0, 0.0, 0.0]
+        self.b = [0.0, 0.0, 0.0]
+        self.g = [0.0, 0.0, 0.0]
+        # covariance entries p00 p01 p02 p11 p12 p22 (v, b, g)
+        self.p = [1e-2, 0.0, 0.0, 1.0, 0.0, self.tuning.gust_std ** 2]
         self._t: float | None = None
         self._x: np.ndarray | None = None
-        self._inputs: deque[tuple[float, float]] = deque(maxlen=64)  # (t acting, thrust)
+        self._inputs: deque[tuple[float, float]] = deque(maxlen=16)  # (t acting, thrust)
 
     @property
     def d(self) -> np.ndarray:
         """The current estimate ``b + g`` (ENU, m/s^2), limited."""
         lim = self.tuning.limit
-        return np.clip(self.s[:, 1] + self.s[:, 2], -lim, lim)
+        return np.clip(np.add(self.b, self.g), -lim, lim)
 
     def applied(self, t: float, x: np.ndarray, u: np.ndarray) -> None:
         """Input ``u`` was sent at ``t`` (acts from ``t + input_delay``)."""
         self._inputs.append((float(t) + self.tuning.input_delay, float(u[0])))
 
     def thrust_at(self, t: float) -> float | None:
-        """The thrust the vehicle was flying at ``t`` (None before the first input)."""
-        thrust = None
-        for t_act, value in self._inputs:
-            if t_act > t + 1e-9:
-                break
-            thrust = value
-        return thrust
+        """The thrust the vehicle was flying at ``t`` (None before the first input acts)."""
+        for t_act, value in reversed(self._inputs):
+            if t_act <= t + 1e-9:
+                return value
+        return None
 
     def observe(self, t: float, x: np.ndarray) -> None:
         """Filter one measured state (every odometry sample may be given)."""
-        x = np.asarray(x, dtype=float)
         if self._t is not None and t <= self._t:
             return  # old or repeated sample
-        if self._t is None or t - self._t > MAX_GAP or not self._inputs:
+        if self._t is None or t - self._t > MAX_GAP:
             self._restart(t, x)
             return
         dt = t - self._t
@@ -103,43 +109,52 @@ class KalmanDisturbanceEstimator:
         if thrust is None:
             self._restart(t, x)
             return
-        a = 0.5 * (model_acceleration(self.model, self._x, thrust)
-                   + model_acceleration(self.model, x, thrust))
-        self._predict(dt, a)
-        self._update(x[3:6])
-        self._t, self._x = t, x.copy()
+        a0 = model_acceleration(self.model, self._x, thrust)
+        a1 = model_acceleration(self.model, x, thrust)
+        self._step(dt, (0.5 * (a0[0] + a1[0]), 0.5 * (a0[1] + a1[1]), 0.5 * (a0[2] + a1[2])),
+                   (float(x[3]), float(x[4]), float(x[5])))
+        self._t, self._x = t, x
 
     def estimate(self, t: float, x: np.ndarray) -> np.ndarray:
         """Update with the state measured at ``t``; returns the disturbance estimate d."""
         self.observe(t, x)
-        return self.d.copy()
+        return self.d
 
     # -- the filter ------------------------------------------------------------------------------
     def _restart(self, t: float, x: np.ndarray) -> None:
         """Keep the disturbance, re-seat the velocity on the measurement."""
-        self.s[:, 0] = x[3:6]
-        self.p[:, 0, :] = 0.0
-        self.p[:, :, 0] = 0.0
-        self.p[:, 0, 0] = self.tuning.velocity_noise ** 2
-        self._t, self._x = t, x.copy()
+        self.v = [float(x[3]), float(x[4]), float(x[5])]
+        p = self.p
+        self.p = [self.tuning.velocity_noise ** 2, 0.0, 0.0, p[3], p[4], p[5]]
+        self._t, self._x = t, x
 
-    def _predict(self, dt: float, a: np.ndarray) -> None:
+    def _step(self, dt: float, a: tuple[float, float, float],
+              v_meas: tuple[float, float, float]) -> None:
+        """Predict over ``dt`` with the model acceleration ``a``, then update with ``v_meas``."""
         tu = self.tuning
         phi = math.exp(-dt / tu.gust_time)
-        # v gains dt * b and the integral of g over the step
-        f = np.array([[1.0, dt, tu.gust_time * (1.0 - phi)],
-                      [0.0, 1.0, 0.0],
-                      [0.0, 0.0, phi]])
-        q = np.diag([tu.accel_noise ** 2 * dt, tu.bias_rate ** 2 * dt,
-                     tu.gust_std ** 2 * (1.0 - phi * phi)])
-        self.s = self.s @ f.T
-        self.s[:, 0] += dt * a
-        self.p = f @ self.p @ f.T + q
-
-    def _update(self, v: np.ndarray) -> None:
-        r = self.tuning.velocity_noise ** 2
-        innovation = v - self.s[:, 0]
-        s = self.p[:, 0, 0] + r  # (3,)
-        k = self.p[:, :, 0] / s[:, None]  # (3, 3) gain per axis
-        self.s += k * innovation[:, None]
-        self.p -= k[:, :, None] * self.p[:, 0, None, :]
+        c = tu.gust_time * (1.0 - phi)  # v gains dt * b and the integral of g over the step
+        p00, p01, p02, p11, p12, p22 = self.p
+        # F P F^T + Q with F = [[1, dt, c], [0, 1, 0], [0, 0, phi]]
+        a00 = p00 + dt * p01 + c * p02
+        a01 = p01 + dt * p11 + c * p12
+        a02 = p02 + dt * p12 + c * p22
+        n00 = a00 + dt * a01 + c * a02 + tu.accel_noise ** 2 * dt
+        n01 = a01
+        n02 = phi * a02
+        n11 = p11 + tu.bias_rate ** 2 * dt
+        n12 = phi * p12
+        n22 = phi * phi * p22 + tu.gust_std ** 2 * (1.0 - phi * phi)
+        # measurement of v: gain K = P H^T / (H P H^T + r)
+        s = n00 + tu.velocity_noise ** 2
+        k0, k1, k2 = n00 / s, n01 / s, n02 / s
+        self.p = [n00 - k0 * n00, n01 - k0 * n01, n02 - k0 * n02,
+                  n11 - k1 * n01, n12 - k1 * n02, n22 - k2 * n02]
+        v, b, g = self.v, self.b, self.g
+        for i in range(3):
+            pred = v[i] + dt * (a[i] + b[i]) + c * g[i]
+            g_pred = phi * g[i]
+            innovation = v_meas[i] - pred
+            v[i] = pred + k0 * innovation
+            b[i] += k1 * innovation
+            g[i] = g_pred + k2 * innovation
