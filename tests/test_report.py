@@ -74,3 +74,36 @@ def test_bad_requests_are_user_errors(tmp_path: Path, logs: tuple[Path, Path, Tr
 def test_chunk_groups() -> None:
     assert chunk_groups([0, 1, 2, 3, 4], 3) == [[0, 1, 2], [3, 4]]
     assert chunk_groups([], 3) == []
+
+
+def test_report_scores_the_deposition_against_the_run_folders_gcode(
+        tmp_path: Path, logs: tuple[Path, Path, Truth]) -> None:
+    """With the G-code and the summary beside the log, the deviation figure is drawn and the
+    markdown gives the coverage per chunk; the figures agree with the score of the markers."""
+    import json
+    import shutil
+
+    from groundstation.reporting.deposition_figure import score_replay
+
+    run = tmp_path / "run"
+    (run / "slices").mkdir(parents=True)
+    shutil.copyfile(logs[0], run / "run.mcap")
+    # one straight bead per chunk along its box's x extent, at mid-height (mm in G-code)
+    for cid, (lo, hi, _l, _d) in {0: ((-0.4, -0.2, 0.0), (0.0, 0.2, 0.1), 0, 0)}.items():
+        z = 1000 * (lo[2] + hi[2]) / 2
+        (run / "slices" / f"chunk_{cid:03d}.gcode").write_text(
+            f"G21\nG90\nM83\nG0 X{1000 * lo[0]:.1f} Y0 Z{z:.1f}\n"
+            f"G1 X{1000 * hi[0]:.1f} Y0 E10\n")
+    (run / "summary.json").write_text(json.dumps({"deposition": {"bead_width_m": 0.1}}))
+    out = tmp_path / "rep"
+    assert main(["report", str(run / "run.mcap"), "--out", str(out)]) == 0
+    data = (out / "deposition_deviation.png").read_bytes()
+    assert data[:8] == PNG and len(data) > 5000
+    md = (out / "report.md").read_text()
+    assert "## Deposition against the G-code" in md and "| C0 |" in md
+    assert "![deposition deviation](deposition_deviation.png)" in md
+    score = score_replay(open_replay(run / "run.mcap"), run)
+    assert score is not None and score.total.target_length_m == pytest.approx(0.4, rel=1e-6)
+    assert f"Coverage {100 * score.total.coverage:.1f} %" in md
+    # a chunk without G-code has no target: its coverage is not a number, shown as n/a
+    assert score.chunks[1].target_length_m == 0.0 and "| C1 | n/a | 0.00 |" in md

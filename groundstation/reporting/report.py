@@ -142,6 +142,7 @@ def _deposition_lines(score: DepositionScore | None) -> list[str]:
              "| chunk | coverage | bead (m) | markers | overspray | outside |",
              "| --- | --- | --- | --- | --- | --- |"]
     for cid, c in sorted(score.chunks.items()):
-        lines.append(f"| C{cid} | {100 * c.coverage:.1f} % | {c.target_length_m:.2f} | "
+        cov = "n/a" if not np.isfinite(c.coverage) else f"{100 * c.coverage:.1f} %"
+        lines.append(f"| C{cid} | {cov} | {c.target_length_m:.2f} | "
                      f"{c.markers} | {c.overspray} | {c.markers_outside_chunk} |")
     return lines + ["", f"![deposition deviation]({DEPOSITION_FIGURE})", ""]
