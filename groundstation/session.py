@@ -160,6 +160,9 @@ class RunSession:
         targets = {s.chunk_id: extruding_segments(s.toolpath.start, s.toolpath.end,
                                                   s.toolpath.extrude)
                    for s in self.prepared.slices.slices}
+        resumed = self.runner.resume_point
+        if resumed is not None:  # chunks an earlier run finished were laid in its log
+            targets = {c: t for c, t in targets.items() if c not in resumed.done}
         bounds = {c.id: c.bounds for c in self.prepared.plan.chunks}
         stores = self.runner.chunk_deposits
         ids = sorted(stores)
