@@ -198,3 +198,17 @@ def test_emergency_stop_lands_every_vehicle_where_it_is(tmp_path: Path) -> None:
     assert math.dist(state["p"][:2], (-1.5, -1.5)) > 0.3
     for name in ("uav1", "uav2"):
         assert log.on(f"/uav/{name}/status")[-1].payload["armed"] is False
+
+
+def test_summary_scores_the_deposition_against_the_gcode(demo_run: RunSession) -> None:
+    """summary.json's ``deposition``: every marker and chunk scored, the print mostly on its
+    beads (the issue-17 targets are benchmarks; this guards the wiring and gross failures)."""
+    summary = demo_run.summary
+    dep = summary["deposition"]
+    plan = read_plan(Path(summary["run_dir"]) / "plan")
+    assert dep["markers"] == summary["markers"]
+    assert set(dep["chunks"]) == {str(c.id) for c in plan.chunks}
+    assert sum(c["markers"] for c in dep["chunks"].values()) <= dep["markers"]
+    assert dep["bead_width_m"] == demo_run.mission.slicer.bead_width
+    assert dep["coverage"] > 0.9
+    assert dep["markers_outside_chunk"] <= 0.01 * dep["markers"]
