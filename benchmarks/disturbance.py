@@ -32,8 +32,8 @@ import numpy as np  # noqa: E402
 
 from groundstation.control import NmpcController  # noqa: E402
 from groundstation.control.presets import make_estimator  # noqa: E402
-from groundstation.fleet import frames  # noqa: E402
-from groundstation.fleet.emulator_process import emulator_config  # noqa: E402
+from groundstation.fleet.link import frames  # noqa: E402
+from groundstation.fleet.link.emulator_process import emulator_config  # noqa: E402
 from groundstation.mission import load_mission  # noqa: E402
 from groundstation.session import prepare  # noqa: E402
 from sitl_emulator.autopilot import Result  # noqa: E402

@@ -21,15 +21,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..control.presets import make_estimator
-from ..errors import FleetError
-from ..mission import Mission
-from . import frames
+from ...control.presets import make_estimator
+from ...errors import FleetError
+from ...mission import Mission
+from ..link import frames
+from ..link.vehicle_link import VehicleLink
+from ..link.vehicle_state import Odometry
 from .deposition import MarkerEmitter
 from .legs import Leg, PolylinePath
 from .tracking import AxisErrors
-from .vehicle_link import VehicleLink
-from .vehicle_state import Odometry
 
 log = logging.getLogger(__name__)
 
