@@ -69,7 +69,7 @@ def test_kalman_finds_a_constant_disturbance_at_any_rate() -> None:
 def test_kalman_estimate_does_not_depend_on_the_control_rate() -> None:
     """Odometry at 100 Hz, control at 20 or 50 Hz: the same estimate at the common instants
     (the filter's tuning is per second and it sees every sample); the integrating observer's
-    gain is per control step, so its estimate moves 2.5 times faster at 50 Hz."""
+    bandwidth is per second too, so its estimate rises as fast at 50 Hz as at 20 Hz."""
     d0 = np.array([0.5, -0.2, 0.3])
     runs = {rate: open_loop(kalman(), lambda _t: d0, 100.0, 3.0, seed=3, control_rate=rate)
             for rate in (20.0, 50.0)}
@@ -79,10 +79,12 @@ def test_kalman_estimate_does_not_depend_on_the_control_rate() -> None:
     at20 = np.isin(np.round(t20, 6), np.round(t50, 6))
     assert at20.sum() == 30
     np.testing.assert_allclose(e50[at50], e20[at20], atol=1e-12)
-    obs = {rate: open_loop(DisturbanceObserver(MODEL, 0.05, 6.0), lambda _t: d0, 100.0, 3.0,
+    obs = {rate: open_loop(DisturbanceObserver(MODEL, 1.0, 6.0), lambda _t: d0, 100.0, 3.0,
                            seed=3, control_rate=rate) for rate in (20.0, 50.0)}
-    half = {rate: r[0][np.argmax(r[1][:, 0] > 0.5 * d0[0])] for rate, r in obs.items()}
-    assert half[20.0] > 2.0 * half[50.0]
+    reached = {rate: r[1][:, 0] > 0.5 * d0[0] for rate, r in obs.items()}
+    assert all(r.any() for r in reached.values())
+    half = {rate: obs[rate][0][np.argmax(r)] for rate, r in reached.items()}
+    assert abs(half[20.0] - half[50.0]) <= 0.1 * half[20.0]
 
 
 def test_kalman_tracks_a_sinusoidal_gust_better_than_the_paper_observer() -> None:
@@ -153,7 +155,8 @@ def test_predict_forward_follows_the_inputs_in_flight() -> None:
 
 
 def test_paper_preset_reproduces_the_paper_controller_inputs() -> None:
-    """Same states in, same inputs out as the controller before issue 17 (tests/data)."""
+    """Same states in, same inputs out as the paper's plain NMPC of the code before issues 16, 17
+    and 21 (tests/data, computed with that code and no disturbance estimate)."""
     golden = np.load(GOLDEN)
     tuned = NmpcSettings(time_budget=10.0, horizon=20, q_x=[30] * 8, estimator="kalman",
                          feedforward=True, delay=0.03, disturbance_bandwidth=6.0)

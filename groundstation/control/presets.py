@@ -2,7 +2,7 @@
 
 Why one place: the pilot, the benchmarks and the tests must build the same estimator and
 controller from the same settings. ``preset = "paper"`` restores the paper's controller exactly
-(its horizon, weights, bounds and rate limit, the integrating observer at 1.0 per second (0.05 per step at 20 Hz), no
+(its horizon, weights, bounds and rate limit, no disturbance estimate (the paper's model has none: bandwidth 0), no
 feed-forward, no delay compensation) whatever else the section sets, so a tuned mission can be
 flown as the paper did with one line.
 """
@@ -16,12 +16,12 @@ from .disturbance import DisturbanceObserver
 from .disturbance_kalman import GustModel, KalmanDisturbanceEstimator
 from .model import ModelParameters
 
-# the paper's NMPC (ICRA 2024) and the observer this project flew it with
+# the paper's NMPC (ICRA 2024): its model, weights, bounds and rate limit, no disturbance estimate
 PAPER = {
     "dt": 0.05, "horizon": 40, "q_x": [15, 15, 25, 4, 4, 4, 8, 8], "q_u": [3, 15, 15],
     "q_du": [3, 15, 15], "u_min": [3.0, -0.2, -0.2], "u_max": [15.5, 0.2, 0.2],
     "rate_max": 0.04, "drag": [0.1, 0.1, 0.2], "tau_roll": 0.4, "tau_pitch": 0.47,
-    "k_roll": 1.0, "k_pitch": 1.0, "gravity": 9.81, "disturbance_bandwidth": 1.0,
+    "k_roll": 1.0, "k_pitch": 1.0, "gravity": 9.81, "disturbance_bandwidth": 0.0,
     "disturbance_limit": 6.0, "estimator": "integrator", "feedforward": False, "delay": 0.0,
     "tip_length": 0.0,
 }
