@@ -145,6 +145,19 @@ class FleetConfig:
     lockstep_max_wait: float = _opt(0.5, gt=0, le=10,
                                     doc="wall time the clock waits for a late setpoint before "
                                         "it gives up and the offboard-loss failsafe may act (s)")
+    lockstep: bool = _opt(False, doc="strict lockstep: the clock never passes an odometry "
+                                     "sample's time plus lockstep_latency before the ground "
+                                     "station has answered it (docs/sitl.md); false: paced by "
+                                     "the wall clock, with lockstep_lead")
+    lockstep_latency: float = _opt(0.02, ge=0, le=1,
+                                   doc="strict lockstep: modelled controller latency, the "
+                                       "setpoint of sample t is applied at t + this (s)")
+    lockstep_timeout: float = _opt(3.0, gt=0, le=600,
+                                   doc="strict lockstep: wall time without an answer before a "
+                                       "vehicle reports it and runs on (s)")
+    lockstep_start_timeout: float = _opt(60.0, gt=0, le=3600,
+                                         doc="strict lockstep: wall time the clock waits at "
+                                             "the start for every vehicle's ground station (s)")
     service_time: float = _opt(0.0, ge=0, le=3600,
                                doc="a vehicle resting disarmed on the ground this long gets a "
                                    "fresh battery and a full material load (s); 0: never")

@@ -21,6 +21,7 @@ from .autopilot import Result, Severity
 from .config import FaultConfig
 from .errors import SitlNetworkError
 from .link import FROM_VEHICLE, TO_VEHICLE, LinkModel
+from .lockstep import BYE, NAME, LockstepGate
 from .modes import FlightMode, mode_from_px4, px4_mode_name
 from .params import Parameters
 from .signing import SignatureCheck, Verdict, enable_outgoing
@@ -34,6 +35,7 @@ RATES_IGNORE = 7
 MAX_DATAGRAMS_PER_POLL = 256
 FTP_NAK, FTP_ERROR_UNKNOWN_COMMAND = 129, 7
 REBOOT_AUTOPILOT = 1  # MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN param1
+ODOMETRY_ID = 331  # MAVLink message id, to spot a delayed ODOMETRY datagram leaving the link
 
 M = mavlink  # shorthand
 
@@ -43,7 +45,7 @@ class VehicleEndpoint:
 
     def __init__(self, vehicle: EmulatedVehicle, host: str, port: int, speed: float,
                  faults: FaultConfig | None = None, signing_key: bytes | None = None,
-                 seed: int = 0) -> None:
+                 seed: int = 0, lockstep_latency: float | None = None) -> None:
         self.vehicle = vehicle
         self.sysid = vehicle.sysid
         self.remote = (host, port)
@@ -72,6 +74,9 @@ class VehicleEndpoint:
         if signing_key:
             enable_outgoing(self.encoder, signing_key)
         self.signing_rejections = 0
+        # strict lockstep (docs/sitl.md): None when the clock is paced by the wall clock
+        self.gate = None if lockstep_latency is None else LockstepGate(lockstep_latency)
+        self._raw_setpoint: tuple | None = None  # last SET_ATTITUDE_TARGET, not yet answered
         self._signing_reported = False
         self._reboots_seen = vehicle.reboots
         self._reboot_requested = False
@@ -103,7 +108,18 @@ class VehicleEndpoint:
             self.sock.sendto(buf, self.remote)
             self.sent += 1
         except OSError:  # nobody listening yet, or the buffer is full: drop, as radios do
-            pass
+            return
+        if self.gate is not None and len(buf) >= 18 and buf[0] == 0xFD \
+                and int.from_bytes(buf[7:10], "little") == ODOMETRY_ID:
+            # the sample's capture time is ODOMETRY's first field (time_usec)
+            capture = int.from_bytes(buf[10:18], "little") * 1e-6
+            self.gate.on_sample_sent(capture, self.vehicle.time)
+
+    def apply_lockstep(self, now: float) -> None:
+        """Strict lockstep: the answered setpoints whose time has come reach the autopilot."""
+        if self.gate is not None and self.gate.pending:
+            for attitude, rates, thrust in self.gate.due(now):
+                self.vehicle.autopilot.offboard_setpoint(attitude, rates, thrust)
 
     def tick(self, now: float) -> None:
         """Deliver what the link held back, then send whatever is due at ``now``."""
@@ -165,6 +181,9 @@ class VehicleEndpoint:
         self.encoder.seq = 0
         self._reset_streams()
         self.vehicle.autopilot.outbox.clear()
+        if self.gate is not None:  # setpoints for the old autopilot die with it
+            self.gate.pending.clear()
+            self._raw_setpoint = None
 
     def feed(self, data: bytes) -> None:
         """Parse raw bytes; never raises, whatever they contain."""
@@ -371,7 +390,24 @@ class VehicleEndpoint:
                 return
             rates = frames.frd_to_flu(r)
         thrust = None if mask & THRUST_IGNORE else float(msg.thrust)
+        if self.gate is not None and self.gate.engaged:
+            # strict lockstep: applied when the answer that names its sample says so; the
+            # client's own repeats of it change nothing
+            self._raw_setpoint = (attitude, rates, thrust)
+            return
         self.vehicle.autopilot.offboard_setpoint(attitude, rates, thrust)
+
+    def _on_debug_vect(self, msg: Any) -> None:
+        """A strict-lockstep answer from the ground station (sitl_emulator/lockstep.py)."""
+        name = msg.name.decode(errors="replace") if isinstance(msg.name, bytes) else msg.name
+        if self.gate is None or name.rstrip("\x00") != NAME:
+            return
+        kind = int(round(msg.y)) if math.isfinite(msg.y) else -1
+        if not 0 <= kind <= BYE or not math.isfinite(msg.x):
+            return
+        stamp = msg.time_usec * 1e-6
+        setpoint, self._raw_setpoint = self._raw_setpoint, None
+        self.gate.on_answer(kind, stamp, stamp + float(msg.x), setpoint)
 
     def _param_value(self, params: Parameters, name: str) -> None:
         i = params.index[name]
@@ -458,6 +494,7 @@ _HANDLERS = {
     "COMMAND_LONG": VehicleEndpoint._on_command,
     "COMMAND_INT": VehicleEndpoint._on_command,
     "SET_ATTITUDE_TARGET": VehicleEndpoint._on_attitude_target,
+    "DEBUG_VECT": VehicleEndpoint._on_debug_vect,
     "PARAM_REQUEST_LIST": VehicleEndpoint._on_param_request_list,
     "PARAM_REQUEST_READ": VehicleEndpoint._on_param_request_read,
     "PARAM_SET": VehicleEndpoint._on_param_set,

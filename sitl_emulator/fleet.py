@@ -5,12 +5,18 @@ physics rate, sends what is due and reads the sockets between steps. The simulat
 advances in fixed steps and never runs ahead of ``speed`` x the wall clock; when the machine
 cannot keep up it runs as fast as it can and re-anchors, so it never bursts to catch up.
 
-Lockstep with the offboard controller (like PX4's lockstep SITL, where the simulator waits for
-the autopilot; here it waits for the ground station): while a vehicle flies in offboard, the
-clock does not run more than ``lockstep_lead`` past that vehicle's last setpoint. A sped-up run on
-a loaded machine then slows down instead of starving the controller; the speed reached is
-reported, not assumed. A controller that really stopped is released after ``lockstep_max_wait``
-of wall time, and the vehicle's offboard-loss failsafe then behaves exactly as without lockstep.
+Two ways to keep time with the ground station (docs/sitl.md):
+
+* strict lockstep (``lockstep = true``, what ``groundstation run`` uses for emulated runs):
+  like PX4's lockstep SITL, where the simulator waits for the autopilot at every step, the
+  clock waits for the ground station at every control step (sitl_emulator/lockstep.py). The
+  clock also stands still at the start until every vehicle's ground station has said hello.
+  The flight is then the same whatever the machine's load; only the speed reached changes. A
+  ground station silent for ``lockstep_timeout`` of wall time is reported (STATUSTEXT) and the
+  vehicle runs on: its offboard-loss failsafe acts as on a real vehicle.
+* paced by the wall clock: while a vehicle flies in offboard, the clock runs at most
+  ``lockstep_lead`` past that vehicle's last setpoint (0: real time, as a real vehicle). A
+  controller that really stopped is released after ``lockstep_max_wait`` of wall time.
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 
+from .autopilot import Severity
 from .config import FleetConfig
 from .endpoint import VehicleEndpoint
 from .errors import SitlConfigError
@@ -65,6 +72,10 @@ class EmulatedFleet:
         self._released: dict[int, float] = {}  # vehicle -> setpoint time given up on
         self._waiting_since: float | None = None
         self.verbose = False  # the CLI prints lockstep give-ups
+        self.strict = bool(config.lockstep)
+        self._started = not self.strict  # strict: the clock starts once everyone said hello
+        self._blocked_wall: dict[int, float] = {}  # strict: vehicle -> wall time it began
+        self._heartbeat_wall = 0.0
         self.error: BaseException | None = None
 
     # --- life cycle ------------------------------------------------------------------------------
@@ -76,7 +87,9 @@ class EmulatedFleet:
                     self.endpoints.append(VehicleEndpoint(
                         v, self.config.host, self.config.base_port + i, self.speed,
                         faults=self.config.faults, signing_key=self.config.signing_secret,
-                        seed=self.config.seed))
+                        seed=self.config.seed,
+                        lockstep_latency=(self.config.lockstep_latency if self.strict
+                                          else None)))
             except Exception:
                 self.close()
                 raise
@@ -147,6 +160,9 @@ class EmulatedFleet:
                 n = 0
                 while (self.time + self.dt <= target + 1e-12 and n < POLL_EVERY
                        and self.time < end - 1e-12):
+                    if self.strict and n and any(ep.gate.blocks(self.time + self.dt)
+                                                 for ep in self.endpoints):
+                        break  # the next loop turn waits for the answer
                     self._step()
                     n += 1
             if socks:
@@ -158,6 +174,8 @@ class EmulatedFleet:
 
     def _lockstep_holds(self) -> bool:
         """True while the next step would run past a late offboard setpoint (see module doc)."""
+        if self.strict:
+            return self._strict_holds()
         lead = self.config.lockstep_lead
         if lead <= 0 or math.isinf(self.speed):
             return False
@@ -190,6 +208,74 @@ class EmulatedFleet:
             return self._lockstep_holds()
         return True
 
+    def _strict_holds(self) -> bool:
+        """Strict lockstep: True while a vehicle's ground station has not answered the sample
+        the next step would pass (or, at the start, has not said hello yet)."""
+        gates = [ep.gate for ep in self.endpoints]
+        if not gates:
+            return False
+        now = self.clock()
+        if not self._started:
+            if self._waiting_since is None:
+                self._waiting_since = now
+            if all(g.engaged for g in gates):
+                self._started = True
+            elif now - self._waiting_since > self.config.lockstep_start_timeout:
+                self._started = True
+                self._say_all(f"{self.config.lockstep_start_timeout:g} s without every ground "
+                              "station's hello: clock started")
+            else:
+                self._wall_heartbeats(now)
+                return True
+            self._waiting_since = None
+            self._wall0, self._sim0 = now, self.time
+            return False
+        t_next = self.time + self.dt
+        blocked = False
+        for i, g in enumerate(gates):
+            if not g.blocks(t_next):
+                self._blocked_wall.pop(i, None)
+                continue
+            since = self._blocked_wall.setdefault(i, now)
+            if now - since > self.config.lockstep_timeout:
+                g.release()
+                self._blocked_wall.pop(i, None)
+                self.lockstep_releases += 1
+                text = (f"Lockstep: no answer for {self.config.lockstep_timeout:g} s of wall "
+                        "time, running on")
+                self.vehicles[i].autopilot.say(Severity.CRITICAL, text)
+                if self.verbose:
+                    print(f"lockstep: vehicle {i}: {text} at simulation time "
+                          f"{self.time:.2f} s", flush=True)
+                continue
+            blocked = True
+        if blocked:
+            if self._waiting_since is None:
+                self._waiting_since = now
+                self.lockstep_waits += 1
+            self._wall_heartbeats(now)
+            return True
+        if self._waiting_since is not None:  # go on at the set speed, no catch-up burst
+            self.lockstep_wait_wall += now - self._waiting_since
+            self._waiting_since = None
+            self._wall0, self._sim0 = now, self.time
+        return False
+
+    def _say_all(self, text: str) -> None:
+        for v in self.vehicles:
+            v.autopilot.say(Severity.WARNING, f"Lockstep: {text}")
+        if self.verbose:
+            print(f"lockstep: {text}", flush=True)
+
+    def _wall_heartbeats(self, now: float) -> None:
+        """While the clock stands still, a heartbeat per wall second keeps clients aware."""
+        if now - self._heartbeat_wall >= 1.0:
+            self._heartbeat_wall = now
+            with self.lock:
+                for ep in self.endpoints:
+                    ep.vehicle.autopilot.heartbeat_due = True
+                    ep.tick_heartbeat_now()
+
     def _wait(self, socks: list, by_sock: dict, timeout: float) -> None:
         if not socks:
             if timeout > 0:
@@ -211,6 +297,8 @@ class EmulatedFleet:
         self.steps += 1
         now = self.time
         dt = self.dt
+        for ep in self.endpoints:
+            ep.apply_lockstep(now)
         for v in self.vehicles:
             v.step(now, dt)
         for ep in self.endpoints:

@@ -82,6 +82,11 @@ def emulator_config(mission: Mission, base_port: int | None = None,
         "seed": s.seed,
         "base_port": s.base_port if base_port is None else base_port,
         "service_time": mission.run.service_time,
+        # strict lockstep, or paced by the wall clock alone as real vehicles are (docs/sitl.md)
+        "lockstep": s.lockstep,
+        "lockstep_latency": s.lockstep_latency,
+        "lockstep_timeout": s.lockstep_timeout,
+        "lockstep_lead": 0.12 if s.lockstep else 0.0,
         "mocap": {
             "rate": s.odometry_rate,
             "position_noise": s.mocap_position_noise,

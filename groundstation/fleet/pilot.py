@@ -8,11 +8,18 @@ last point of the previous leg; it always has something to track while in offboa
 A watchdog stops offboard when the vehicle's clock has run ``stale_after`` past the last fresh
 setpoint (the controller stalled while the vehicle flew on); the last setpoint is re-sent only
 briefly to bridge a late odometry sample, never indefinitely.
+
+Strict lockstep (emulated runs, docs/sitl.md): every sample due for control is answered to the
+emulator with its own time stamp, right after the setpoint computed from it, once everything it
+set off on this side has run (tasks woken, commands acknowledged). Samples arriving meanwhile
+wait their turn. The emulator's clock waits for that answer, so what the ground station does in
+response to a sample happens at the same vehicle time however loaded the machine is.
 """
 
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import logging
 import time
@@ -29,7 +36,7 @@ from . import frames
 from .deposition import MarkerEmitter
 from .legs import Leg, PolylinePath
 from .tracking import AxisErrors
-from .vehicle_link import VehicleLink
+from .vehicle_link import LOCKSTEP_HELLO, LOCKSTEP_SETPOINT, LOCKSTEP_TICK, VehicleLink
 from .vehicle_state import Odometry
 
 log = logging.getLogger(__name__)
@@ -50,6 +57,7 @@ class PilotStats:
     setpoints_logged: int = 0
     markers: int = 0
     watchdog_trips: int = 0
+    latencies: list[float] = field(default_factory=list)  # odometry received -> setpoint sent, s
 
 
 class Pilot:
@@ -105,6 +113,14 @@ class Pilot:
         self._extruder_task: asyncio.Task | None = None
         self._watchdog: asyncio.Task | None = None
         self.link.on_odometry = self._on_odometry
+        # strict lockstep: samples wait here while the answer to an earlier one is pending
+        self.lockstep = bool(getattr(link, "lockstep", False))
+        self._inbox: collections.deque = collections.deque()
+        self._answer: tuple[int, float] | None = None  # (kind, stamp) not yet sent
+        self._answer_hops = 0
+        self._time_waiters: list[tuple[float, asyncio.Future]] = []
+        if self.lockstep:
+            self.link.send_lockstep(LOCKSTEP_HELLO, 0.0, 0.0)
 
     # -- public ----------------------------------------------------------------------------------
     @property
@@ -160,12 +176,20 @@ class Pilot:
         if self._watchdog is None:
             self._watchdog = asyncio.create_task(self._watch(), name=f"watchdog-{self.name}")
 
+    async def wait_vehicle_time(self, seconds: float, timeout: float = 5.0) -> None:
+        """Sleep ``seconds`` of this vehicle's clock (at most ``timeout`` of wall time)."""
+        await self._wait_vehicle_time(seconds, timeout)
+
     async def _wait_vehicle_time(self, seconds: float, timeout: float = 5.0) -> None:
-        """Sleep until the vehicle clock has advanced by ``seconds`` (or ``timeout`` wall)."""
-        start = self._now()
-        deadline = time.monotonic() + timeout
-        while self._now() - start < seconds and time.monotonic() < deadline:
-            await asyncio.sleep(0.002)
+        """Sleep until the vehicle clock has advanced by ``seconds`` (or ``timeout`` wall).
+
+        Woken by the odometry sample that reaches the time, before it is answered in strict
+        lockstep, so the caller goes on at the same vehicle time on any machine."""
+        future = asyncio.get_running_loop().create_future()
+        self._time_waiters.append((self._now() + seconds, future))
+        with contextlib.suppress(asyncio.TimeoutError):
+            await asyncio.wait_for(future, timeout)
+        self._time_waiters = [w for w in self._time_waiters if w[1] is not future]
 
     async def stop(self) -> None:
         """Extruder off, setpoints and offboard off; the caller lands or holds the vehicle."""
@@ -197,6 +221,15 @@ class Pilot:
 
     # -- the loop --------------------------------------------------------------------------------
     def _on_odometry(self, od: Odometry, latest: bool = True) -> None:
+        if not self.lockstep:
+            self._sample(od, latest, self.link.sample_rx_wall)
+            return
+        self._inbox.append((od, self.link.sample_rx_wall))
+        while self._inbox and self._answer is None:
+            sample, rx = self._inbox.popleft()
+            self._sample(sample, True, rx)
+
+    def _sample(self, od: Odometry, latest: bool, rx_wall: float) -> None:
         st = self.stats
         st.odometry_received += 1
         in_order = self._last_odometry_t is None or od.t > self._last_odometry_t
@@ -226,16 +259,44 @@ class Pilot:
         self._deposit(od, tip, (-ax, -ay, -az))
         if od.t - self._status_t >= 0.5:
             self._log_status(od.t)
+        if self._time_waiters:
+            for t, future in self._time_waiters:
+                if od.t + 1e-9 >= t and not future.done():
+                    future.set_result(None)
         due = self._next_control_t is None or od.t + 1e-9 >= self._next_control_t
         if due and latest:
-            self._control(od, tip)
+            sent = self._control(od, tip, rx_wall)
             base = od.t if self._next_control_t is None else self._next_control_t
             self._next_control_t = max(base + self.dt, od.t + 0.5 * self.dt)
+            if self.lockstep:
+                self._answer = (LOCKSTEP_SETPOINT if sent else LOCKSTEP_TICK, od.t)
+                self._answer_hops = 0
+                asyncio.get_running_loop().call_soon(self._send_answer)
 
-    def _control(self, od: Odometry, tip: np.ndarray) -> None:
+    def _send_answer(self) -> None:
+        """Strict lockstep: answer the pending sample once this side has settled (see the
+        module docstring), then take the samples that waited."""
+        if self._answer is None:
+            return
+        if self.link.commands_in_flight > 0:
+            self.link.on_idle = lambda: asyncio.get_running_loop().call_soon(self._send_answer)
+            return
+        if self._answer_hops < MAX_ANSWER_HOPS and _others_ready(asyncio.get_running_loop()):
+            self._answer_hops += 1  # tasks woken by this sample run first
+            asyncio.get_running_loop().call_soon(self._send_answer)
+            return
+        kind, stamp = self._answer
+        self._answer = None
+        self.link.send_lockstep(kind, stamp, self._next_control_t - stamp)
+        while self._inbox and self._answer is None:
+            sample, rx = self._inbox.popleft()
+            self._sample(sample, True, rx)
+
+    def _control(self, od: Odometry, tip: np.ndarray, rx_wall: float = 0.0) -> bool:
+        """One NMPC step on ``od``; True when a setpoint was sent."""
         leg = self.leg
         if leg is None or not self.streaming:
-            return
+            return False
         if leg.t0 is None:
             leg.t0 = od.t
         elif self.held and self._prev_control_t is not None:
@@ -254,6 +315,8 @@ class Pilot:
         self._last_setpoint_wall = time.monotonic()
         self._last_setpoint_t = od.t
         st = self.stats
+        if rx_wall > 0.0:
+            st.latencies.append(self._last_setpoint_wall - rx_wall)
         st.control_steps += 1
         stats = out.stats
         st.solve_times.append(float(stats.solve_time))
@@ -284,6 +347,7 @@ class Pilot:
             if extrude != self.extruder_commanded:
                 self._switch_extruder(extrude)
         self._check_leg_done(leg, t_rel, od.position, p_ref)
+        return True
 
     def _check_leg_done(self, leg: Leg, t_rel: float, p: np.ndarray, p_ref: np.ndarray) -> None:
         if self._leg_done is None or self._leg_done.done():
@@ -442,6 +506,24 @@ class Pilot:
                     self.abort_leg(why)
             else:
                 left_offboard_wall = None
+
+
+MAX_ANSWER_HOPS = 50  # event-loop turns a lockstep answer waits for woken tasks, at most
+
+
+def _others_ready(loop: asyncio.AbstractEventLoop) -> bool:
+    """True when callbacks other than lockstep answers wait in the loop's ready queue.
+
+    Reads the loop's queue (an implementation detail of asyncio's base loop); without it the
+    answer waits the full MAX_ANSWER_HOPS turns, which is slower but still settled."""
+    ready = getattr(loop, "_ready", None)
+    if ready is None:
+        return True
+    for handle in ready:
+        callback = getattr(handle, "_callback", None)
+        if getattr(callback, "__func__", None) is not Pilot._send_answer:
+            return True
+    return False
 
 
 def _finite(x: float) -> float | None:

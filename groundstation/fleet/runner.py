@@ -269,7 +269,10 @@ class MissionRunner:
             if all(u.link.latest is not None and np.isfinite(u.link.status.battery_fraction)
                    for u in self.uavs.values()):
                 break
-            await asyncio.sleep(0.05)
+            # on the vehicle clock: in strict lockstep the checks pass at the same vehicle time
+            # on any machine (odometry may not have come yet: then wall time bounds it)
+            await asyncio.gather(*(u.pilot.wait_vehicle_time(0.05, timeout=0.05)
+                                   for u in self.uavs.values()))
         problems = []
         for u in self.uavs.values():
             checks = self.preflight_checks(u)

@@ -15,16 +15,18 @@ import asyncio
 import collections
 import contextlib
 import ctypes
+import json
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 from mavsdk import ComponentType, Configuration
 from mavsdk.asyncio import Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync
 from mavsdk.asyncio.plugins.param import ParamAsync
+from mavsdk.plugins.mavlink_direct.mavlink_direct import MavlinkDirect, MavlinkMessage
 from mavsdk.plugins.offboard import Attitude
 
 from ..errors import FleetError
@@ -39,6 +41,9 @@ EXTRUDER_ON_SLOT, MATERIAL_LEFT_SLOT, MATERIAL_FRACTION_SLOT = 0, 1, 2
 BODY_NED_FRAME = 8  # velocity already in NED world axes (MAVSDK's Odometry.MavFrame.BODY_NED)
 
 OdometryCallback = Callable[[Odometry, bool], None]  # (sample, newest of its batch)
+# strict lockstep answers (sitl_emulator/lockstep.py): a DEBUG_VECT of this name, y = the kind
+LOCKSTEP_NAME = "LOCKSTEP"
+LOCKSTEP_TICK, LOCKSTEP_SETPOINT, LOCKSTEP_HELLO, LOCKSTEP_BYE = 0, 1, 2, 3
 
 
 class VehicleLink:
@@ -49,8 +54,15 @@ class VehicleLink:
     dropped before MAVSDK sees it, and every command and setpoint is signed.
     """
 
-    def __init__(self, name: str, address: str, signing_key: bytes | None = None) -> None:
+    def __init__(self, name: str, address: str, signing_key: bytes | None = None,
+                 lockstep: bool = False) -> None:
         self.name = name
+        # strict lockstep with the bundled emulator: every control step is answered with the
+        # odometry time stamp it was computed from (docs/sitl.md); never for real vehicles
+        self.lockstep = lockstep
+        self.commands_in_flight = 0  # MAVSDK calls awaiting the vehicle's answer
+        self.on_idle: Callable[[], None] | None = None  # called when that falls to zero
+        self.sample_rx_wall = 0.0  # wall clock the sample being handed on arrived
         self.address = address
         self._signing_key = signing_key
         self.bridge: SigningBridge | None = None
@@ -76,7 +88,8 @@ class VehicleLink:
     def for_mission(cls, mission: Mission, index: int, address: str) -> VehicleLink:
         """The link to UAV ``index`` of ``mission``, signed when the mission has a key."""
         return cls(mission.fleet.uavs[index].name, address,
-                   signing_key=mission.security.signing_key())
+                   signing_key=mission.security.signing_key(),
+                   lockstep=mission.sitl.enabled and mission.sitl.lockstep)
 
     def __repr__(self) -> str:
         return (f"VehicleLink({self.name!r}, {self.address!r}, "
@@ -121,6 +134,8 @@ class VehicleLink:
             "offboard_async": offboard, "offboard": offboard._plugin,
             "param_async": ParamAsync(system),
         }
+        if self.lockstep:
+            self._plugins["direct"] = MavlinkDirect(system._system)
         self._subscribe()
         self.status.connected = True
 
@@ -137,6 +152,9 @@ class VehicleLink:
 
     async def close(self) -> None:
         """Unsubscribe and release MAVSDK; safe to call more than once."""
+        if self.lockstep and not self._closed:
+            with contextlib.suppress(Exception):  # the emulator runs on without us
+                self.send_lockstep(LOCKSTEP_BYE, 0.0, 0.0)
         self._closed = True
         self.on_odometry = None
         self.on_status_text = None
@@ -219,7 +237,8 @@ class VehicleLink:
                 self.last_rx_wall = time.monotonic()  # on MAVSDK's thread: the link's pulse
                 pb, q, vb = c.position_body, c.q, c.velocity_body
                 queue.append((c.time_usec, (pb.x_m, pb.y_m, pb.z_m), (q.w, q.x, q.y, q.z),
-                              (vb.x_m_s, vb.y_m_s, vb.z_m_s), c.child_frame_id))
+                              (vb.x_m_s, vb.y_m_s, vb.z_m_s), c.child_frame_id,
+                              self.last_rx_wall))
                 destroy(ctypes.byref(c))
                 if not scheduled.is_set():
                     scheduled.set()
@@ -233,7 +252,7 @@ class VehicleLink:
         self._subscriptions.append((tel, "odometry", handle))
 
     def _on_odometry(self, raw: tuple, latest: bool = True) -> None:
-        time_usec, pos, q_ned, vel, child_frame = raw
+        time_usec, pos, q_ned, vel, child_frame, *rx = raw
         if not all(map(math.isfinite, q_ned)) or sum(c * c for c in q_ned) < 0.25:
             return  # a sample without attitude is useless to the controller
         if not all(map(math.isfinite, pos + vel)):
@@ -251,6 +270,7 @@ class VehicleLink:
         else:
             self.latest = sample
         if self.on_odometry is not None:
+            self.sample_rx_wall = rx[0] if rx else time.monotonic()
             self.on_odometry(sample, latest)
 
     def _on_battery(self, b: object) -> None:
@@ -313,6 +333,30 @@ class VehicleLink:
         self._plugins["offboard"].set_attitude(self._last_attitude)
         self.setpoints_sent += 1
 
+    def send_lockstep(self, kind: int, stamp: float, next_in: float) -> None:
+        """Strict lockstep: answer the odometry sample of vehicle time ``stamp`` (s); the next
+        sample answered is the first at or after ``stamp + next_in``. Sent right after the
+        setpoint it names (``LOCKSTEP_SETPOINT``), over the same MAVLink link, so the emulator
+        pairs the two; see sitl_emulator/lockstep.py for the fields."""
+        direct = self._plugins.get("direct")
+        if direct is None:
+            return
+        fields = {"name": LOCKSTEP_NAME, "time_usec": max(0, int(round(stamp * 1e6))),
+                  "x": float(next_in), "y": float(kind), "z": 0.0}
+        direct.send_message(MavlinkMessage("DEBUG_VECT", 0, 0, 0, 0, json.dumps(fields)))
+
+    @contextlib.contextmanager
+    def _in_flight(self) -> Iterator[None]:
+        """Count a command awaiting the vehicle (strict lockstep answers wait for none)."""
+        self.commands_in_flight += 1
+        try:
+            yield
+        finally:
+            self.commands_in_flight -= 1
+            if self.commands_in_flight == 0 and self.on_idle is not None:
+                callback, self.on_idle = self.on_idle, None
+                callback()
+
     def resend_attitude(self) -> None:
         """Send the last setpoint again (keep-alive across a short odometry gap)."""
         if self._last_attitude is not None:
@@ -324,7 +368,8 @@ class VehicleLink:
         if plugin is None:
             raise FleetError(f"{self.name}: not connected")
         try:
-            await getattr(plugin, what)(*args)
+            with self._in_flight():
+                await getattr(plugin, what)(*args)
         except Exception as exc:  # noqa: BLE001 - MAVSDK's ActionError carries the reason
             raise FleetError(f"{self.name}: {what} refused: {exc}") from None
 
@@ -354,10 +399,11 @@ class VehicleLink:
 
     async def start_offboard(self) -> None:
         try:
-            await self._plugins["offboard_async"].start()
+            with self._in_flight():
+                await self._plugins["offboard_async"].start()
         except Exception as exc:  # noqa: BLE001
             raise FleetError(f"{self.name}: offboard refused: {exc}") from None
 
     async def stop_offboard(self) -> None:
-        with contextlib.suppress(Exception):
+        with contextlib.suppress(Exception), self._in_flight():
             await self._plugins["offboard_async"].stop()

@@ -212,6 +212,16 @@ class SitlSettings:
     drag_factor: float = setting(1.2, gt=0, doc="true drag / controller's nominal")
     wind_mean: Vec3 = setting((0.0, 0.0, 0.0), length=3, doc="mean wind, ENU (m/s)")
     wind_gust_std: float = setting(0.5, ge=0, doc="std of wind gusts (m/s)")
+    lockstep: bool = setting(True, doc="strict lockstep: the emulator's clock waits for every "
+                                       "control step, so load changes the speed, never the "
+                                       "flight (docs/sitl.md); false: paced by the wall clock "
+                                       "as a real vehicle is")
+    lockstep_latency: float = setting(0.02, ge=0, le=1, doc="strict lockstep: modelled "
+                                      "controller latency, odometry capture to the setpoint "
+                                      "taking effect (s)")
+    lockstep_timeout: float = setting(3.0, gt=0, le=600, doc="strict lockstep: wall time "
+                                      "without a control step before the emulator reports it "
+                                      "and the vehicle's failsafe may act (s)")
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,93 @@
+"""Strict lockstep with the ground station, one gate per vehicle (see docs/sitl.md).
+
+Why: a sped-up emulator on a loaded machine must not let a vehicle fly on while the controller
+is still thinking, or the flight depends on the machine's load. PX4's lockstep SITL makes the
+simulator wait for the autopilot at every step; here the emulator waits for the ground station
+at every control step. The ground station answers the odometry samples it controls on with a
+``DEBUG_VECT`` named ``LOCKSTEP`` right after the setpoint it computed from them:
+
+* ``time_usec``: capture time of the odometry sample answered (vehicle clock, us);
+* ``x``: vehicle time of the next sample it will answer (s, relative to ``time_usec``);
+* ``y``: what the answer is: ``TICK`` (no setpoint, e.g. on the ground), ``SETPOINT`` (the
+  SET_ATTITUDE_TARGET just before this message was computed from that sample), ``HELLO`` (the
+  ground station is ready: it answers the next sample sent), ``BYE`` (it stops answering).
+
+The setpoint of sample ``s`` is applied at vehicle time ``s + latency`` (a modelled, configured
+controller latency), never earlier, and the clock does not pass ``s + latency`` before it holds
+it. The flight is then a function of the seed alone; wall-clock load changes only the speed.
+A ground station that stops answering is released after ``timeout`` of wall time: the vehicle
+says so (STATUSTEXT) and runs on, and its offboard-loss failsafe acts as it would on a vehicle.
+"""
+
+from __future__ import annotations
+
+import collections
+from dataclasses import dataclass, field
+
+TICK, SETPOINT, HELLO, BYE = 0, 1, 2, 3
+NAME = "LOCKSTEP"  # DEBUG_VECT.name of the answers
+EPS = 1e-6  # s: time stamps travel in whole microseconds
+
+
+@dataclass
+class LockstepGate:
+    """One vehicle's side of strict lockstep: which sample is awaited, which setpoints wait."""
+
+    latency: float
+    engaged: bool = False  # the ground station has said hello and answers samples
+    promise: float | None = None  # it answers the first sample sent at or after this time
+    awaited: float | None = None  # capture time of that sample, once it has been sent
+    sent_at: float = 0.0  # vehicle time the awaited sample went out
+    answers: int = 0
+    releases: int = 0  # times the ground station was given up on
+    recent: collections.deque = field(default_factory=lambda: collections.deque(maxlen=64))
+    pending: collections.deque = field(default_factory=collections.deque)  # (apply at, setpoint)
+    _hello: bool = False  # hello received: the next sample sent is the awaited one
+
+    def on_sample_sent(self, capture: float, now: float) -> None:
+        """An ODOMETRY sample captured at ``capture`` left the vehicle at ``now``."""
+        self.recent.append(capture)
+        if not self.engaged or self.awaited is not None:
+            return
+        if self._hello or (self.promise is not None and capture >= self.promise - EPS):
+            self._hello = False
+            self.awaited, self.sent_at = capture, now
+
+    def on_answer(self, kind: int, stamp: float, next_t: float, setpoint: object | None) -> None:
+        """An answer from the ground station (see the module docstring)."""
+        self.answers += 1
+        if kind == BYE:
+            self.engaged, self.promise, self.awaited, self._hello = False, None, None, False
+            return
+        if kind == HELLO:
+            self.engaged, self._hello, self.promise, self.awaited = True, True, None, None
+            return
+        self.engaged = True
+        if kind == SETPOINT and setpoint is not None:
+            self.pending.append((stamp + self.latency, setpoint))
+        if self.awaited is not None and stamp < self.awaited - EPS:
+            return  # an answer to an older sample (overtaken on the network)
+        self.awaited, self._hello = None, False
+        self.promise = next_t
+        for capture in self.recent:  # the promised sample may have gone out already
+            if stamp + EPS < capture and capture >= next_t - EPS:
+                self.awaited, self.sent_at = capture, capture
+                break
+
+    def blocks(self, t_next: float) -> bool:
+        """True when stepping to ``t_next`` would pass the awaited sample's answer time."""
+        if not self.engaged or self.awaited is None:
+            return False
+        return t_next > max(self.awaited + self.latency, self.sent_at) + 1e-9
+
+    def due(self, now: float) -> list[object]:
+        """Setpoints whose application time has come, oldest first."""
+        out = []
+        while self.pending and self.pending[0][0] <= now + 1e-9:
+            out.append(self.pending.popleft()[1])
+        return out
+
+    def release(self) -> None:
+        """Give up on the ground station: run on until it answers again."""
+        self.releases += 1
+        self.engaged, self.promise, self.awaited, self._hello = False, None, None, False
