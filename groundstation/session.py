@@ -17,7 +17,7 @@ import gc
 import shutil
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -126,9 +126,9 @@ class RunSession:
                 addresses = emulator.addresses()
             elif not all(addresses):
                 raise FleetError("sitl.enabled is false but not every UAV has an address")
+            nmpc = _nmpc_settings(mission)
             self.runner = MissionRunner(mission, chunks, self.run_dir, run_log, addresses,
-                                        lambda: NmpcController(mission.nmpc), top,
-                                        resume=resume)
+                                        lambda: NmpcController(nmpc), top, resume=resume)
             if self._stop_requested:
                 self.runner.request_stop("stop requested before take-off")
             self.on_phase("flying")
@@ -175,3 +175,15 @@ class RunSession:
             run_log.chunk_mesh(0.0, c.chunk_id, c.mesh_vertices, c.mesh_faces, c.order)
             if len(c.tip_points):
                 run_log.toolpath(0.0, c.chunk_id, c.tip_points, c.order)
+
+
+LOCKSTEP_SOLVE_BUDGET = 1.0  # s: in strict lockstep only nmpc.max_iterations bounds a solve
+
+
+def _nmpc_settings(mission: Mission) -> object:
+    """The NMPC settings the run's controllers use. In strict lockstep (emulated runs) a solve
+    is bounded by its iteration count alone: a wall-time budget would let the machine's load
+    change the setpoints, and so the flight, which strict lockstep promises it never does."""
+    if mission.sitl.enabled and mission.sitl.lockstep:
+        return replace(mission.nmpc, time_budget=LOCKSTEP_SOLVE_BUDGET)
+    return mission.nmpc

@@ -19,7 +19,6 @@ response to a sample happens at the same vehicle time however loaded the machine
 from __future__ import annotations
 
 import asyncio
-import collections
 import contextlib
 import logging
 import time
@@ -35,6 +34,7 @@ from ..mission import Mission
 from . import frames
 from .deposition import MarkerEmitter
 from .legs import Leg, PolylinePath
+from .safety import SafetyLimits, SafetyMonitor, Stage
 from .tracking import AxisErrors
 from .vehicle_link import LOCKSTEP_HELLO, LOCKSTEP_SETPOINT, LOCKSTEP_TICK, VehicleLink
 from .vehicle_state import Odometry
@@ -57,6 +57,7 @@ class PilotStats:
     setpoints_logged: int = 0
     markers: int = 0
     watchdog_trips: int = 0
+    safety_events: int = 0  # safety monitor stages entered (extruder off, hold, abort)
     latencies: list[float] = field(default_factory=list)  # odometry received -> setpoint sent, s
 
 
@@ -82,6 +83,8 @@ class Pilot:
                                             mission.nmpc.disturbance_gain,
                                             mission.nmpc.disturbance_limit)
         self.leg: Leg | None = None
+        self.safety = SafetyMonitor(SafetyLimits.from_run(mission.run), on_event=self._safety_event)
+        self._tip_ref: np.ndarray | None = None  # where the tip should be, while extruding
         self.layer = -1
         self.extruder_commanded = False
         self.extruder_confirmed: bool | None = False
@@ -113,10 +116,9 @@ class Pilot:
         self._extruder_task: asyncio.Task | None = None
         self._watchdog: asyncio.Task | None = None
         self.link.on_odometry = self._on_odometry
-        # strict lockstep: samples wait here while the answer to an earlier one is pending
+        # strict lockstep: samples wait in the link while the answer to one is pending
         self.lockstep = bool(getattr(link, "lockstep", False))
-        self._inbox: collections.deque = collections.deque()
-        self._answer: tuple[int, float] | None = None  # (kind, stamp) not yet sent
+        self._answer: tuple[int | None, float] | None = None  # (kind, stamp) pending
         self._answer_hops = 0
         self._time_waiters: list[tuple[float, asyncio.Future]] = []
         if self.lockstep:
@@ -136,6 +138,7 @@ class Pilot:
         loop = asyncio.get_running_loop()
         self._leg_done = loop.create_future()
         leg.t0 = None  # set by the next odometry sample, on the vehicle clock
+        self.safety.reset()
         self.leg = leg
         try:
             await self._leg_done
@@ -180,11 +183,17 @@ class Pilot:
         """Sleep ``seconds`` of this vehicle's clock (at most ``timeout`` of wall time)."""
         await self._wait_vehicle_time(seconds, timeout)
 
+    async def wait_until(self, t: float, timeout: float = 5.0) -> None:
+        """Sleep until this vehicle's clock reads ``t`` (at most ``timeout`` of wall time)."""
+        await self._wait_vehicle_time(t - self._now(), timeout)
+
     async def _wait_vehicle_time(self, seconds: float, timeout: float = 5.0) -> None:
         """Sleep until the vehicle clock has advanced by ``seconds`` (or ``timeout`` wall).
 
         Woken by the odometry sample that reaches the time, before it is answered in strict
         lockstep, so the caller goes on at the same vehicle time on any machine."""
+        if seconds <= 0.0 and self.link.latest is not None:
+            return
         future = asyncio.get_running_loop().create_future()
         self._time_waiters.append((self._now() + seconds, future))
         with contextlib.suppress(asyncio.TimeoutError):
@@ -221,15 +230,9 @@ class Pilot:
 
     # -- the loop --------------------------------------------------------------------------------
     def _on_odometry(self, od: Odometry, latest: bool = True) -> None:
-        if not self.lockstep:
-            self._sample(od, latest, self.link.sample_rx_wall)
-            return
-        self._inbox.append((od, self.link.sample_rx_wall))
-        while self._inbox and self._answer is None:
-            sample, rx = self._inbox.popleft()
-            self._sample(sample, True, rx)
-
-    def _sample(self, od: Odometry, latest: bool, rx_wall: float) -> None:
+        rx_wall = self.link.sample_rx_wall
+        if self.lockstep:
+            latest = True  # the emulator waits for us: every due sample is controlled on
         st = self.stats
         st.odometry_received += 1
         in_order = self._last_odometry_t is None or od.t > self._last_odometry_t
@@ -256,6 +259,10 @@ class Pilot:
                           od.pitch, od.yaw, tip)
         if not in_order:
             return
+        if self.lockstep:  # the next sample waits until this side has settled on this one
+            self._answer, self._answer_hops = (None, od.t), 0
+            self.link.holding = True
+            asyncio.get_running_loop().call_soon(self._send_answer)
         self._deposit(od, tip, (-ax, -ay, -az))
         if od.t - self._status_t >= 0.5:
             self._log_status(od.t)
@@ -268,14 +275,12 @@ class Pilot:
             sent = self._control(od, tip, rx_wall)
             base = od.t if self._next_control_t is None else self._next_control_t
             self._next_control_t = max(base + self.dt, od.t + 0.5 * self.dt)
-            if self.lockstep:
+            if self.lockstep:  # due: the emulator waits for this answer
                 self._answer = (LOCKSTEP_SETPOINT if sent else LOCKSTEP_TICK, od.t)
-                self._answer_hops = 0
-                asyncio.get_running_loop().call_soon(self._send_answer)
 
     def _send_answer(self) -> None:
-        """Strict lockstep: answer the pending sample once this side has settled (see the
-        module docstring), then take the samples that waited."""
+        """Strict lockstep: once this side has settled on a sample (see the module
+        docstring), answer it if it was due, then take the next sample that waited."""
         if self._answer is None:
             return
         if self.link.commands_in_flight > 0:
@@ -287,10 +292,10 @@ class Pilot:
             return
         kind, stamp = self._answer
         self._answer = None
-        self.link.send_lockstep(kind, stamp, self._next_control_t - stamp)
-        while self._inbox and self._answer is None:
-            sample, rx = self._inbox.popleft()
-            self._sample(sample, True, rx)
+        if kind is not None:
+            self.link.send_lockstep(kind, stamp, self._next_control_t - stamp)
+        self.link.holding = False
+        self.link.release_held()
 
     def _control(self, od: Odometry, tip: np.ndarray, rx_wall: float = 0.0) -> bool:
         """One NMPC step on ``od``; True when a setpoint was sent."""
@@ -299,8 +304,9 @@ class Pilot:
             return False
         if leg.t0 is None:
             leg.t0 = od.t
-        elif self.held and self._prev_control_t is not None:
-            # held: the leg's clock stops, so the reference stays where it was
+        elif (self.held or self.safety.holding) and self._prev_control_t is not None:
+            # held (deconfliction or the safety monitor): the leg's clock stops, so the
+            # reference stays where it was
             step = od.t - self._prev_control_t
             leg.t0 += step
             self.hold_time += step
@@ -328,8 +334,15 @@ class Pilot:
         self.tracking_error = float(np.linalg.norm(p_ref - od.position))
         self.leg_progress = min(1.0, t_rel / leg.path.duration) if leg.path.duration > 0 else 1.0
         tip_ref = p_ref - np.array([0.0, 0.0, self.l_ex])
-        extrude = leg.kind == "print" and leg.path.extruding_at(t_rel) and not self.held
+        wants = leg.kind == "print" and leg.path.extruding_at(t_rel)
         layer = leg.path.layer_at(t_rel) if leg.kind == "print" else -1
+        stage = Stage.NORMAL
+        if leg.kind == "print":
+            nmpc_ok = not out.fallback and stats.exit_status == "converged"
+            tip_error = float(np.linalg.norm(tip_ref - tip)) if wants else None
+            stage = self.safety.step(od.t, self.tracking_error, tip_error, nmpc_ok)
+        extrude = wants and not self.held and self.safety.extruder_allowed
+        self._tip_ref = tip_ref if wants else None
         thrust_norm = frames.thrust_to_normalised(u[0], self.gravity, self.link.hover_thrust)
         self.log.setpoint(self.name, od.t, float(u[0]), float(u[1]), float(u[2]), thrust_norm)
         st.setpoints_logged += 1
@@ -346,6 +359,12 @@ class Pilot:
                 self.layer = layer
             if extrude != self.extruder_commanded:
                 self._switch_extruder(extrude)
+        if stage is Stage.ABORT and self._leg_done is not None and not self._leg_done.done():
+            # not recovered: the sortie ends at this layer, the chunk is handed over from it
+            leg.interrupted_at_layer = max(layer, leg.path.layers()[0])
+            leg.meta["safety_abort"] = True
+            self._end_leg(leg, od.position)
+            return True
         self._check_leg_done(leg, t_rel, od.position, p_ref)
         return True
 
@@ -398,9 +417,20 @@ class Pilot:
                                                       self.link.hover_thrust))
         self.stats.setpoints_logged += 1
 
+    def _safety_event(self, t: float, level: str, text: str) -> None:
+        self.log.event(t, level, self.name, text)
+        if level == "error":
+            self.stats.safety_events += 1
+
     # -- deposition ------------------------------------------------------------------------------
     def _deposit(self, od: Odometry, tip: np.ndarray, down: tuple[float, float, float]) -> None:
         on = bool(self.extruder_confirmed) and self.link.status.extruder_on is not False
+        if on:  # no marker while the tip is over the safety limit (checked every sample)
+            ref = self._tip_ref
+            error = None if ref is None else float(np.linalg.norm(tip - ref))
+            on = self.safety.tip_sample(od.t, error)
+            if not on and self.extruder_commanded:
+                self._switch_extruder(False)
         new = self.emitter.update(tip, down, on)
         if len(new):
             self._pending_markers.append(new)
@@ -519,7 +549,11 @@ def _others_ready(loop: asyncio.AbstractEventLoop) -> bool:
     ready = getattr(loop, "_ready", None)
     if ready is None:
         return True
-    for handle in ready:
+    try:  # MAVSDK's threads append to it (call_soon_threadsafe): take a snapshot
+        handles = tuple(ready)
+    except RuntimeError:
+        return True
+    for handle in handles:
         callback = getattr(handle, "_callback", None)
         if getattr(callback, "__func__", None) is not Pilot._send_answer:
             return True

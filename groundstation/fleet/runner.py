@@ -53,6 +53,8 @@ MONITOR_PERIOD = 0.02  # s of wall time between link and geofence checks
 DECONFLICT_PERIOD = 0.05  # s of wall time between two live deconfliction checks
 LOOKAHEAD = 2.0  # s of each UAV's reference checked ahead by the live rule (vehicle time)
 LINK_LOST_FLOOR = 0.75  # s of wall time: a sped-up emulator may wait 0.5 s for us (lockstep)
+WALL_BOUND = 5.0  # s of wall time a poll on the vehicle clock waits at most (no odometry)
+PREFLIGHT_AT = 0.5  # s of vehicle time: preflight checks run from then (the same on any machine)
 
 
 class LinkLost(FleetError):
@@ -269,10 +271,10 @@ class MissionRunner:
             if all(u.link.latest is not None and np.isfinite(u.link.status.battery_fraction)
                    for u in self.uavs.values()):
                 break
-            # on the vehicle clock: in strict lockstep the checks pass at the same vehicle time
-            # on any machine (odometry may not have come yet: then wall time bounds it)
-            await asyncio.gather(*(u.pilot.wait_vehicle_time(0.05, timeout=0.05)
-                                   for u in self.uavs.values()))
+            await asyncio.sleep(0.05)
+        # on the vehicle clock: in strict lockstep the checks pass at the same vehicle time on
+        # any machine
+        await asyncio.gather(*(u.pilot.wait_until(PREFLIGHT_AT) for u in self.uavs.values()))
         problems = []
         for u in self.uavs.values():
             checks = self.preflight_checks(u)
@@ -328,12 +330,29 @@ class MissionRunner:
                 raise FleetError("no UAV can take the next chunk (battery or material too "
                                  "low and no service possible)")
             self._changed.clear()
-            with contextlib.suppress(asyncio.TimeoutError):
-                await asyncio.wait_for(self._changed.wait(), timeout=0.2)
+            await self._wait_changed(0.2)
         for u in self.uavs.values():  # let sorties end their legs cleanly
             if u.task is not None:
                 with contextlib.suppress(Exception):
                     await u.task
+
+    async def _wait_changed(self, wall: float) -> None:
+        """Until something changed or ``wall`` s have passed, counted on the vehicle clock
+        (``wall`` times the speed): in strict lockstep the allocation then runs at the same
+        vehicle times on any machine."""
+        clock = next((u for u in self.uavs.values() if u.link.latest is not None), None)
+        waits = [asyncio.ensure_future(self._changed.wait())]
+        if clock is not None:
+            waits.append(asyncio.ensure_future(
+                clock.pilot.wait_vehicle_time(wall * self.speed, timeout=WALL_BOUND)))
+        _, pending = await asyncio.wait(waits, timeout=WALL_BOUND if clock else wall,
+                                        return_when=asyncio.FIRST_COMPLETED)
+        for w in pending:
+            w.cancel()
+
+    async def _pause(self, u: UavRuntime, wall: float) -> None:
+        """A poll interval of ``wall`` s counted on ``u``'s clock (see :meth:`_wait_changed`)."""
+        await u.pilot.wait_vehicle_time(wall * self.speed, timeout=WALL_BOUND)
 
     def _park_idle_hoverers(self) -> None:
         """An idle UAV hovering above its pad is not given a chunk soon (another is printing,
@@ -422,6 +441,10 @@ class MissionRunner:
         await fly
         t = self._t(u)
         sortie["end"] = t
+        if leg.meta.get("safety_abort"):
+            sortie["safety_abort"] = True
+            self.errors.append(f"{u.name}: chunk {a.chunk_id} stopped by the safety monitor at "
+                               f"layer {leg.interrupted_at_layer}")
         if leg.interrupted_at_layer is not None:
             next_layer = leg.interrupted_at_layer
             sortie["end_layer"] = next_layer
@@ -784,7 +807,7 @@ class MissionRunner:
                 self._event("info", f"{u.name}: serviced, ready")
                 self._changed.set()
                 return
-            await asyncio.sleep(0.1)
+            await self._pause(u, 0.1)
         u.record.state = UavState.INACTIVE
         self._event("warning", f"{u.name}: not serviced, out of the print")
         self._changed.set()
@@ -829,7 +852,7 @@ class MissionRunner:
             await u.link.land()
         deadline = time.monotonic() + 60.0
         while u.link.status.armed and time.monotonic() < deadline:
-            await asyncio.sleep(0.05)
+            await self._pause(u, 0.05)
         u.airborne = False
         self.log.event(self._t(u), "info", u.name, "landed")
         u.pilot.log_status()  # the log ends with the vehicle's state on the ground
@@ -933,6 +956,8 @@ class MissionRunner:
                 "setpoints_sent": u.link.setpoints_sent, "setpoints_logged": s.setpoints_logged,
                 "control_steps": s.control_steps, "solver_failures": s.solver_failures,
                 "markers": s.markers, "watchdog_trips": s.watchdog_trips,
+                "safety_events": s.safety_events,
+                "controller_latency_s": _percentiles(s.latencies),
                 "deconfliction_hold_s": round(u.pilot.hold_time, 2),
                 "body_error": s.body_errors.summary(), "tip_error": s.tip_errors.summary(),
             }
@@ -975,6 +1000,15 @@ class MissionRunner:
                 "log": self.resume_point.log_note},
             "uavs": per_uav,
         }
+
+
+def _percentiles(values: list[float]) -> dict:
+    """p50 / p99 / max of controller latencies (odometry received -> setpoint sent), s."""
+    if not values:
+        return {"p50": None, "p99": None, "max": None, "count": 0}
+    a = np.asarray(values, dtype=float)
+    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
+            "max": float(a.max()), "count": int(a.size)}
 
 
 def write_summary(summary: dict, run_dir: Path) -> Path:

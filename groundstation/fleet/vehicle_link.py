@@ -63,6 +63,10 @@ class VehicleLink:
         self.commands_in_flight = 0  # MAVSDK calls awaiting the vehicle's answer
         self.on_idle: Callable[[], None] | None = None  # called when that falls to zero
         self.sample_rx_wall = 0.0  # wall clock the sample being handed on arrived
+        # strict lockstep: while the pilot's answer to a sample is pending, newer samples wait
+        # here (``latest`` included), so everything on this side sees the sample being answered
+        self.holding = False
+        self._held: collections.deque = collections.deque()
         self.address = address
         self._signing_key = signing_key
         self.bridge: SigningBridge | None = None
@@ -263,6 +267,19 @@ class VehicleLink:
                           roll=roll, pitch=pitch, yaw=yaw)
         self.status.last_odometry_wall = time.monotonic()
         self.status.odometry_count += 1
+        rx_wall = rx[0] if rx else time.monotonic()
+        if self.holding or self._held:
+            self._held.append((sample, rx_wall))
+            return
+        self._deliver(sample, latest, rx_wall)
+
+    def release_held(self) -> None:
+        """Strict lockstep: hand on the samples that waited, until the pilot holds again."""
+        while self._held and not self.holding and not self._closed:
+            sample, rx_wall = self._held.popleft()
+            self._deliver(sample, True, rx_wall)
+
+    def _deliver(self, sample: Odometry, latest: bool, rx_wall: float) -> None:
         if self.latest is not None and sample.t <= self.latest.t:
             # overtaken on the network (jitter): recorded, but never the state we control on
             self.odometry_reordered += 1
@@ -270,7 +287,7 @@ class VehicleLink:
         else:
             self.latest = sample
         if self.on_odometry is not None:
-            self.sample_rx_wall = rx[0] if rx else time.monotonic()
+            self.sample_rx_wall = rx_wall
             self.on_odometry(sample, latest)
 
     def _on_battery(self, b: object) -> None:

@@ -240,6 +240,16 @@ class RunSettings:
     service_time: float = setting(30.0, ge=0, doc="battery swap and material refill on the pad "
                                                   "(s); the emulator's ground crew takes this long")
     link_timeout: float = setting(1.0, gt=0, doc="no telemetry for this long: link lost (s)")
+    extrude_error_max: float = setting(0.05, gt=0, le=1, doc="safety monitor: extruder off at "
+                                       "once while the tip is further than this from its path "
+                                       "(m)")
+    hold_error_max: float = setting(0.3, gt=0, le=10, doc="safety monitor: position hold while "
+                                    "the body is further than this from its reference (m)")
+    nmpc_failures_max: int = setting(5, ge=1, le=1000, doc="safety monitor: position hold after "
+                                     "this many NMPC steps in a row failed or out of time")
+    recover_time: float = setting(3.0, gt=0, le=600, doc="safety monitor: held this long "
+                                  "without recovering, the sortie ends at its layer and the "
+                                  "chunk is handed over (s of vehicle time)")
     handover_after: float = setting(30.0, ge=0, doc="a UAV whose link is lost keeps its chunk "
                                                     "this long (s); then another UAV resumes it")
     geofence_min: Vec3 | None = setting(None, length=3, doc="low corner of the geofence box, ENU "
