@@ -130,7 +130,7 @@ def test_ctrl_c_lands_everything_and_closes_the_log(tmp_path: Path) -> None:
             proc.kill()
     text = out.decode(errors="replace")
     assert "Traceback" not in text
-    assert proc.returncode == 1  # interrupted: not every chunk printed
+    assert proc.returncode == 11  # aborted: not every chunk printed (fleet/outcome.py)
     log = read_log(run_dir / "run.mcap")
     assert log.complete, log.loss_note()
     messages = [m.payload.message for m in log.on("/events")]

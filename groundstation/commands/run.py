@@ -12,11 +12,13 @@ from pathlib import Path
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from ..fleet.outcome import exit_code
 from ..mission import load_mission
 from ..session import RunSession
 
 NAME = "run"
-HELP = "plan, slice and print a mission with the emulated (or real) fleet, logging to runs/"
+HELP = ("plan, slice and print a mission with the emulated (or real) fleet, logging to runs/; "
+        "exit code 0: every chunk printed without error, 10: printed with errors, 11: aborted")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -51,7 +53,9 @@ def run(args: argparse.Namespace) -> int:
                   f"real-time factor {rt:.1f}x" if rt else f"{done}/{total} chunks printed")
     for err in summary["errors"]:
         console.print(f"[red]error:[/] {err}")
-    return 0 if summary["completed"] else 1
+    code = exit_code(summary)
+    console.print(f"outcome: {summary.get('outcome')} (exit code {code})")
+    return code
 
 
 def _route_mavsdk_log(path: Path, console: Console) -> Callable[[], None]:

@@ -36,6 +36,7 @@ from .deconfliction import (
 )
 from .deposition import MarkerStore
 from .legs import Leg, PolylinePath
+from .outcome import outcome
 from .pilot import Pilot
 from .resume import ResumePoint
 from .run_state import ChunkView, RunState, UavView
@@ -973,11 +974,17 @@ class MissionRunner:
         st = np.array(solve) if solve else np.array([np.nan])
         wall = time.monotonic() - self._wall_start
         sim = self._now()
+        errors = list(self.errors)
+        for u in self.uavs.values():  # the monitor acting is a print defect, not a footnote
+            if u.pilot.stats.safety_events:
+                errors.append(f"{u.name}: the safety monitor acted "
+                              f"{u.pilot.stats.safety_events} time(s) (see the event log)")
         return {
             "mission": self.mission.name,
+            "outcome": outcome(self.allocator.finished, errors),
             "completed": self.allocator.finished,
             "chunks_done": self.state.chunks_done, "chunks_total": len(self.state.chunks),
-            "errors": list(self.errors),
+            "errors": errors,
             "makespan_s": (max(ends) - min(starts)) if ends and starts else None,
             "vehicle_time_s": sim, "wall_time_s": wall,
             "realtime_factor": sim / wall if wall > 0 else None,
