@@ -40,6 +40,7 @@ class LockstepGate:
     sent_at: float = 0.0  # vehicle time the awaited sample went out
     answers: int = 0
     releases: int = 0  # times the ground station was given up on
+    released: bool = False  # given up on: runs on until an answer names the newest sample
     recent: collections.deque = field(default_factory=lambda: collections.deque(maxlen=64))
     pending: collections.deque = field(default_factory=collections.deque)  # (apply at, setpoint)
     _hello: bool = False  # hello received: the next sample sent is the awaited one
@@ -61,7 +62,15 @@ class LockstepGate:
             return
         if kind == HELLO:
             self.engaged, self._hello, self.promise, self.awaited = True, True, None, None
+            self.released = False
             return
+        if self.released:
+            # the ground station is catching up on what was sent while it was silent: its
+            # setpoints act on arrival, as on a vehicle paced by the wall clock, and the clock
+            # waits for it again only once it answers the newest sample
+            if self.recent and stamp < self.recent[-1] - EPS:
+                return
+            self.released = False
         self.engaged = True
         if kind == SETPOINT and setpoint is not None:
             self.pending.append((stamp + self.latency, setpoint))
@@ -90,4 +99,5 @@ class LockstepGate:
     def release(self) -> None:
         """Give up on the ground station: run on until it answers again."""
         self.releases += 1
+        self.released = True
         self.engaged, self.promise, self.awaited, self._hello = False, None, None, False

@@ -147,3 +147,16 @@ def test_a_silent_ground_station_is_reported_and_given_up_on(strict_fleet):
     assert any("Lockstep: no answer" in t for t in client.texts), client.texts
     assert any("Lockstep: no answer" in text for _, _, text in fleet.vehicles[0].autopilot.log)
     assert math.isfinite(fleet.time)
+
+
+def test_after_a_release_the_clock_waits_again_only_once_the_client_has_caught_up() -> None:
+    gate = LockstepGate(latency=0.02)
+    gate.on_answer(HELLO, 0.0, 0.0, None)
+    gate.on_sample_sent(1.00, 1.005)
+    gate.release()
+    for k in range(1, 6):  # the clock ran on: samples up to 1.05 went out unanswered
+        gate.on_sample_sent(1.00 + 0.01 * k, 1.005 + 0.01 * k)
+    gate.on_answer(SETPOINT, 1.00, 1.05, None)  # an old answer: stays released
+    assert not gate.engaged and gate.released and not gate.blocks(9.0)
+    gate.on_answer(SETPOINT, 1.05, 1.10, None)  # the newest sample: engaged again
+    assert gate.engaged and not gate.released and gate.promise == pytest.approx(1.10)

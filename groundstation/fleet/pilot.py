@@ -57,7 +57,8 @@ class PilotStats:
     setpoints_logged: int = 0
     markers: int = 0
     watchdog_trips: int = 0
-    safety_events: int = 0  # safety monitor stages entered (extruder off, hold, abort)
+    safety_events: int = 0  # safety monitor holds and ended sorties
+    safety_extruder_off: int = 0  # times the monitor switched the extruder off (tip error)
     latencies: list[float] = field(default_factory=list)  # odometry received -> setpoint sent, s
 
 
@@ -421,6 +422,8 @@ class Pilot:
         self.log.event(t, level, self.name, text)
         if level == "error":
             self.stats.safety_events += 1
+        elif "extruder off" in text:
+            self.stats.safety_extruder_off += 1
 
     # -- deposition ------------------------------------------------------------------------------
     def _deposit(self, od: Odometry, tip: np.ndarray, down: tuple[float, float, float]) -> None:

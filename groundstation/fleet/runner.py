@@ -958,6 +958,7 @@ class MissionRunner:
                 "control_steps": s.control_steps, "solver_failures": s.solver_failures,
                 "markers": s.markers, "watchdog_trips": s.watchdog_trips,
                 "safety_events": s.safety_events,
+                "safety_extruder_off": s.safety_extruder_off,
                 "controller_latency_s": _percentiles(s.latencies),
                 "deconfliction_hold_s": round(u.pilot.hold_time, 2),
                 "body_error": s.body_errors.summary(), "tip_error": s.tip_errors.summary(),
@@ -977,7 +978,7 @@ class MissionRunner:
         errors = list(self.errors)
         for u in self.uavs.values():  # the monitor acting is a print defect, not a footnote
             if u.pilot.stats.safety_events:
-                errors.append(f"{u.name}: the safety monitor acted "
+                errors.append(f"{u.name}: the safety monitor held or ended a sortie "
                               f"{u.pilot.stats.safety_events} time(s) (see the event log)")
         return {
             "mission": self.mission.name,

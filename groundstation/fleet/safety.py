@@ -14,7 +14,9 @@ every control step (vehicle time, errors, the NMPC's verdict) and answers with a
 3. ``ABORT``: held for ``recover_time`` of vehicle time without recovering. The sortie ends at
    its layer and the chunk is handed over (the runner's interruption path).
 
-Every change of stage is reported once through ``on_event`` (the log's event list).
+Every change of stage is reported once through ``on_event`` (the log's event list): the extruder
+going off as a warning (the print goes on with a gap, counted in summary.json), a hold and an
+ended sortie as errors (the run then counts as completed with errors, fleet/outcome.py).
 """
 
 from __future__ import annotations
@@ -132,7 +134,7 @@ class SafetyMonitor:
     def _tip(self, t: float, error: float, over: bool) -> None:
         self.tip_over = over
         if over:
-            self._say(t, "error", f"safety: extruder off, tip error {100 * error:.1f} cm over "
+            self._say(t, "warning", f"safety: extruder off, tip error {100 * error:.1f} cm over "
                                   f"{100 * self.limits.extrude_error_max:g} cm")
         else:
             self._say(t, "info", "safety: tip back on its path, extruder allowed again")
