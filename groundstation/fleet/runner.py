@@ -54,6 +54,7 @@ MONITOR_PERIOD = 0.02  # s of wall time between link and geofence checks
 DECONFLICT_PERIOD = 0.05  # s of wall time between two live deconfliction checks
 LOOKAHEAD = 2.0  # s of each UAV's reference checked ahead by the live rule (vehicle time)
 LINK_LOST_FLOOR = 0.75  # s of wall time: a sped-up emulator may wait 0.5 s for us (lockstep)
+EMULATOR_STALL_MAX = 10.0  # s of wall time every emulated vehicle may be silent at once
 WALL_BOUND = 5.0  # s of wall time a poll on the vehicle clock waits at most (no odometry)
 PREFLIGHT_AT = 0.5  # s of vehicle time: preflight checks run from then (the same on any machine)
 
@@ -698,16 +699,32 @@ class MissionRunner:
             if now - last > 5 * MONITOR_PERIOD:
                 smooth_since = now
             last = now
+            silent_since = self._emulator_stall(now)
             for u in self.uavs.values():
                 rx = max(u.link.last_rx_wall, u.link.status.last_odometry_wall)
                 if rx <= 0.0:
                     continue
-                if not u.link_lost and now - max(rx, smooth_since) > self.link_timeout_wall:
+                if not u.link_lost and now - max(rx, smooth_since,
+                                                 silent_since) > self.link_timeout_wall:
                     self._on_link_lost(u, now - rx)
                 elif u.link_lost and rx > (u.lost_wall or 0.0):
                     self._on_link_back(u, now)
                 if not u.link_lost and u.airborne and not u.breach:
                     self._check_geofence(u)
+
+    def _emulator_stall(self, now: float) -> float:
+        """Strict lockstep with the emulator: every vehicle silent at once is the emulator's
+        process starved on a loaded machine (its clock, and so its vehicles, stand still), not
+        every link lost; such silence is excused for ``EMULATOR_STALL_MAX`` of wall time.
+        Returns the wall time silence is counted from (0: no excuse)."""
+        s = self.mission.sitl
+        if not (s.enabled and s.lockstep) or len(self.uavs) < 2:
+            return 0.0
+        rx = [max(u.link.last_rx_wall, u.link.status.last_odometry_wall)
+              for u in self.uavs.values() if not u.link_lost]
+        if len(rx) < 2 or now - max(rx) <= self.link_timeout_wall:
+            return 0.0
+        return min(now, max(rx) + EMULATOR_STALL_MAX)
 
     def _on_link_lost(self, u: UavRuntime, silent: float) -> None:
         u.link_lost, u.lost_wall, u.lost_t = True, time.monotonic(), self._t(u)
@@ -799,7 +816,10 @@ class MissionRunner:
         """Wait on the pad until battery and material are renewed (the emulator's crew)."""
         self._event("info", f"{u.name}: on the pad for battery and material service")
         deadline = time.monotonic() + 30.0 + 3.0 * self.mission.run.service_time / self.speed
-        while time.monotonic() < deadline and not self._stop.is_set():
+        # on the vehicle clock too: a loaded machine slows the emulator's crew as much as us
+        t_deadline = self._t(u) + 30.0 * self.speed + 3.0 * self.mission.run.service_time
+        while (time.monotonic() < deadline or self._t(u) < t_deadline) \
+                and time.monotonic() < deadline + 600.0 and not self._stop.is_set():
             st = u.link.status
             if st.battery_fraction > SERVICED and (not np.isfinite(st.material_fraction)
                                                    or st.material_fraction > SERVICED):
