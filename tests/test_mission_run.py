@@ -21,16 +21,20 @@ import numpy as np
 import pytest
 import trimesh
 
+from groundstation.fleet.outcome import exit_code
 from groundstation.mission import load_mission
 from groundstation.planning import read_plan
 from groundstation.recording import read_log
 from groundstation.recording.replay import open_replay
+from groundstation.reporting.repeatability import compare_runs
 from groundstation.session import RunSession
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / "missions" / "quick_demo.toml"
 
 pytestmark = pytest.mark.slow
+sys.path.insert(0, str(ROOT / "scripts"))
+from burners import burners  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -50,6 +54,30 @@ def test_every_chunk_is_printed_in_print_order(demo_run: RunSession) -> None:
     assert [c["chunk"] for c in started] == list(plan.order)  # sequential: exactly P_ord
     for c in s["chunks"]:
         assert c["start"] is not None and c["end"] > c["start"]
+
+
+def test_a_clean_run_exits_0_and_says_so(demo_run: RunSession) -> None:
+    s = demo_run.summary
+    assert s["outcome"] == "completed" and not s["errors"], s["errors"]
+    assert exit_code(s) == 0
+    for u in s["uavs"].values():  # odometry received -> setpoint sent, measured per step
+        lat = u["controller_latency_s"]
+        assert lat["count"] == u["control_steps"] and 0 < lat["p50"] <= lat["p99"]
+
+
+def test_a_second_run_on_a_loaded_machine_flies_the_same_print(
+        demo_run: RunSession, tmp_path: Path) -> None:
+    """Strict lockstep: two CPU burners change the speed of the run, not the print."""
+    with burners(2, seconds=1200.0):
+        session = RunSession(load_mission(DEMO), out_root=tmp_path)
+        asyncio.run(session.run())
+    assert session.summary["outcome"] == "completed", session.summary["errors"]
+    c = compare_runs(Path(demo_run.summary["run_dir"]), Path(session.summary["run_dir"]))
+    assert c["same_assignment"], (c["sorties_a"], c["sorties_b"])
+    assert c["max_start_diff_s"] < 1e-6, (c["sorties_a"], c["sorties_b"])
+    for uav, tip in c["tips"].items():
+        assert tip["common_fraction"] > 0.99, (uav, tip)
+        assert tip["tip_rms_m"] < 1e-3, (uav, tip)
 
 
 def test_summary_has_the_metrics(demo_run: RunSession) -> None:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from groundstation.fleet.outcome import exit_code
 from groundstation.mission import load_mission
 from groundstation.recording import read_log
 from groundstation.session import RunSession
@@ -46,6 +47,8 @@ def test_a_lost_link_pauses_the_chunk_and_the_print_resumes_at_that_layer(tmp_pa
     session = RunSession(load_mission(path), out_root=tmp_path / "runs")
     s = asyncio.run(session.run())
     assert s["completed"], s["errors"]
+    # every chunk printed, but not without error: exit code 10, not 0 (fleet/outcome.py)
+    assert s["outcome"] == "completed_with_errors" and exit_code(s) == 10
     links = [e for e in s["links"] if e["uav"] == "uav1"]
     assert [e["event"] for e in links][:2] == ["lost", "recovered"]
     assert 30.0 < links[0]["t"] < 50.0

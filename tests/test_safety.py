@@ -159,3 +159,4 @@ def test_a_vehicle_pushed_off_its_path_goes_through_the_three_stages(tmp_path: P
     assert pilot.stats.markers > 0 and over_when_placed
     assert not any(over_when_placed)
     assert pilot.stats.safety_events >= 2 and pilot.stats.safety_extruder_off >= 1
+

@@ -3,7 +3,7 @@
 Each burner is a separate process spinning on arithmetic for at most ``seconds`` of wall time
 (it checks the clock itself, so a crashed parent cannot leave it running), and the context
 manager terminates them on exit. Used by benchmarks/load.py and by the CI's loaded re-run of
-the flight tests (``python benchmarks/burners.py K SECONDS -- command ...``).
+the flight tests (``python scripts/burners.py K SECONDS -- command ...``).
 """
 
 from __future__ import annotations
