@@ -16,13 +16,17 @@ OTHER_KEY = bytes(range(200, 232))
 
 def mission_text(uavs: tuple[str, ...] = ("uav1",), extra: str = "", speed: float = 4.0,
                  base_port: int | None = None) -> str:
-    """A valid mission for ``uavs`` with ``extra`` TOML appended (sections of one's own)."""
+    """A valid mission for ``uavs`` with ``extra`` TOML appended (sections of one's own).
+
+    Paced by the wall clock (``sitl.lockstep = false``): these tests talk to the vehicles with
+    scripted clients and no pilot, so nothing would answer strict lockstep's control steps."""
     port = free_udp_port_block(len(uavs)) if base_port is None else base_port
     fleet = "".join(
         f'[[fleet.uavs]]\nname = "{name}"\nmaterial_m3 = 0.02\nbase = [{2.0 * i}, 0.0, 0.0]\n'
         for i, name in enumerate(uavs))
     return (f'name = "security_test"\n[mesh]\npath = "{RING}"\n[fleet]\n{fleet}'
-            f"[sitl]\nspeed = {speed}\nbase_port = {port}\nwind_gust_std = 0.0\n{extra}")
+            f"[sitl]\nspeed = {speed}\nbase_port = {port}\nwind_gust_std = 0.0\nlockstep = false\n"
+            f"{extra}")
 
 
 def write_key(folder: Path, key: bytes = KEY, name: str = "mission.key") -> Path:
