@@ -17,6 +17,7 @@ import asyncio
 import contextlib
 import json
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -344,9 +345,10 @@ class MissionRunner:
         vehicle times on any machine."""
         clock = next((u for u in self.uavs.values() if u.link.latest is not None), None)
         waits = [asyncio.ensure_future(self._changed.wait())]
-        if clock is not None:
-            waits.append(asyncio.ensure_future(
-                clock.pilot.wait_vehicle_time(wall * self.speed, timeout=WALL_BOUND)))
+        if clock is not None:  # on a fixed grid of that clock, whatever woke the loop before
+            period = wall * self.speed
+            tick = (math.floor(self._t(clock) / period + 1e-6) + 1) * period
+            waits.append(asyncio.ensure_future(clock.pilot.wait_until(tick, timeout=WALL_BOUND)))
         _, pending = await asyncio.wait(waits, timeout=WALL_BOUND if clock else wall,
                                         return_when=asyncio.FIRST_COMPLETED)
         for w in pending:
