@@ -122,7 +122,6 @@ class Pilot:
         self._answer: tuple[int | None, float] | None = None  # (kind, stamp) pending
         self._answer_hops = 0
         self._time_waiters: list[tuple[float, asyncio.Future]] = []
-        self._sync_waiters: list[asyncio.Future] = []
         if self.lockstep:
             self.link.send_lockstep(LOCKSTEP_HELLO, 0.0, 0.0)
 
@@ -184,17 +183,6 @@ class Pilot:
     async def wait_vehicle_time(self, seconds: float, timeout: float = 5.0) -> None:
         """Sleep ``seconds`` of this vehicle's clock (at most ``timeout`` of wall time)."""
         await self._wait_vehicle_time(seconds, timeout)
-
-    async def sync(self, timeout: float = 5.0) -> None:
-        """Strict lockstep: wait for this UAV's next control step. A decision taken on another
-        vehicle's clock (the allocation loop) then acts on this vehicle's own sample grid, the
-        same one on any machine. Immediate when not in lockstep."""
-        if not self.lockstep or self.link.latest is None:
-            return
-        future = asyncio.get_running_loop().create_future()
-        self._sync_waiters.append(future)
-        with contextlib.suppress(asyncio.TimeoutError):
-            await asyncio.wait_for(future, timeout)
 
     async def wait_until(self, t: float, timeout: float = 5.0) -> None:
         """Sleep until this vehicle's clock reads ``t`` (at most ``timeout`` of wall time)."""
@@ -284,11 +272,6 @@ class Pilot:
                 if od.t + 1e-9 >= t and not future.done():
                     future.set_result(None)
         due = self._next_control_t is None or od.t + 1e-9 >= self._next_control_t
-        if due and self._sync_waiters:
-            for future in self._sync_waiters:
-                if not future.done():
-                    future.set_result(None)
-            self._sync_waiters.clear()
         if due and latest:
             sent = self._control(od, tip, rx_wall)
             base = od.t if self._next_control_t is None else self._next_control_t

@@ -407,7 +407,6 @@ class MissionRunner:
         chunk = self.chunks[a.chunk_id]
         view = self.state.chunks[a.chunk_id]
         u.idle_since = None
-        await u.pilot.sync()  # from here on this UAV's own clock (strict lockstep)
         t = self._t(u)
         self._chunk_event(t, a.chunk_id, u.name, "assigned", a.start_layer)
         view.status, view.uav = "printing", u.name
