@@ -7,7 +7,7 @@ it through MAVLink at a sped-up wall-clock rate makes the result depend on the m
 here the plant, the mocap, the observer and the controller are stepped on one simulated clock,
 so a run is deterministic and takes seconds.
 
-The control path is the pilot's (groundstation/fleet/pilot.py) up to the transport: a control
+The control path is the pilot's (groundstation/fleet/flight/pilot.py) up to the transport: a control
 step on the first mocap sample at or after each control instant, the observer updated with that
 sample, the NMPC solved with its estimate, the setpoint converted by ``fleet.frames`` to the
 MAVLink attitude and thrust the emulator's endpoint would receive. The setpoint reaches the

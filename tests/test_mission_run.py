@@ -21,16 +21,20 @@ import numpy as np
 import pytest
 import trimesh
 
+from groundstation.fleet.run.outcome import exit_code
 from groundstation.mission import load_mission
 from groundstation.planning import read_plan
 from groundstation.recording import read_log
 from groundstation.recording.replay import open_replay
+from groundstation.reporting.repeatability import compare_runs
 from groundstation.session import RunSession
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / "missions" / "quick_demo.toml"
 
 pytestmark = pytest.mark.slow
+sys.path.insert(0, str(ROOT / "scripts"))
+from burners import burners  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -60,6 +64,44 @@ def test_the_flight_follows_the_forecast(demo_run: RunSession) -> None:
     flown, expected, makespan, forecast = forecast_agreement(demo_run)
     assert flown == expected
     assert abs(makespan - forecast) <= 0.1 * forecast, (makespan, forecast)
+
+
+def test_a_clean_run_exits_0_and_says_so(demo_run: RunSession) -> None:
+    s = demo_run.summary
+    assert s["outcome"] == "completed" and not s["errors"], s["errors"]
+    assert exit_code(s) == 0
+    for u in s["uavs"].values():  # odometry received -> setpoint sent, measured per step
+        lat = u["controller_latency_s"]
+        assert lat["count"] == u["control_steps"] and 0 < lat["p50"] <= lat["p99"]
+
+
+@pytest.fixture(scope="module")
+def loaded_run(tmp_path_factory: pytest.TempPathFactory) -> RunSession:
+    """The quick demo again, with two CPU burners on the same cores."""
+    with burners(2, seconds=1200.0):
+        session = RunSession(load_mission(DEMO), out_root=tmp_path_factory.mktemp("loaded"))
+        asyncio.run(session.run())
+    return session
+
+
+def test_a_second_run_on_a_loaded_machine_prints_the_same_chunks_with_the_same_uavs(
+        demo_run: RunSession, loaded_run: RunSession) -> None:
+    """Strict lockstep: two CPU burners change the speed of the run, not who prints what."""
+    assert loaded_run.summary["completed"], loaded_run.summary["errors"]
+    c = compare_runs(Path(demo_run.summary["run_dir"]), Path(loaded_run.summary["run_dir"]))
+    assert c["same_assignment"], (c["sorties_a"], c["sorties_b"])
+
+
+@pytest.mark.xfail(reason="issue 14, left: samples of different vehicles are not yet handed on "
+                          "in one time order, so a decision on one vehicle's clock can fall a "
+                          "sample apart on another's (docs/sitl.md)", strict=False)
+def test_a_second_run_on_a_loaded_machine_flies_the_same_print(
+        demo_run: RunSession, loaded_run: RunSession) -> None:
+    c = compare_runs(Path(demo_run.summary["run_dir"]), Path(loaded_run.summary["run_dir"]))
+    assert c["max_start_diff_s"] is not None and c["max_start_diff_s"] < 1e-6, c["sorties_b"]
+    for uav, tip in c["tips"].items():
+        assert tip["common_fraction"] > 0.99, (uav, tip)
+        assert tip["tip_rms_m"] < 1e-3, (uav, tip)
 
 
 def test_summary_has_the_metrics(demo_run: RunSession) -> None:
@@ -140,7 +182,7 @@ def test_ctrl_c_lands_everything_and_closes_the_log(tmp_path: Path) -> None:
             proc.kill()
     text = out.decode(errors="replace")
     assert "Traceback" not in text
-    assert proc.returncode == 1  # interrupted: not every chunk printed
+    assert proc.returncode == 11  # aborted: not every chunk printed (fleet/run/outcome.py)
     log = read_log(run_dir / "run.mcap")
     assert log.complete, log.loss_note()
     messages = [m.payload.message for m in log.on("/events")]

@@ -196,8 +196,8 @@ class NmpcSettings(Section):
     preset: Literal["none", "paper"] = setting("none", doc="\"paper\": the paper's controller "
                                                "exactly, whatever the other [nmpc] settings say")
     estimator: Literal["integrator", "kalman"] = setting(
-        "integrator", doc="disturbance estimate: the integrating observer (disturbance_bandwidth) or "
-                          "the Kalman filter with a gust model (gust_*, bias_rate...)")
+        "integrator", doc="disturbance estimate: the integrating observer "
+                          "(disturbance_bandwidth) or the Kalman filter with a gust model (gust_*, bias_rate...)")
     gust_std: float = setting(0.3, gt=0, doc="kalman: stationary std of the gust acceleration "
                                              "(m/s^2)")
     gust_time: float = setting(1.5, gt=0, doc="kalman: correlation time of the gusts (s)")
@@ -256,6 +256,16 @@ class SitlSettings(Section):
     drag_factor: float = setting(1.2, gt=0, doc="true drag / controller's nominal")
     wind_mean: Vec3 = setting((0.0, 0.0, 0.0), length=3, doc="mean wind, ENU (m/s)")
     wind_gust_std: float = setting(0.5, ge=0, doc="std of wind gusts (m/s)")
+    lockstep: bool = setting(True, doc="strict lockstep: the emulator's clock waits for every "
+                                       "control step, so load changes the speed, never the "
+                                       "flight (docs/sitl.md); false: paced by the wall clock "
+                                       "as a real vehicle is")
+    lockstep_latency: float = setting(0.02, ge=0, le=1, doc="strict lockstep: modelled "
+                                      "controller latency, odometry capture to the setpoint "
+                                      "taking effect (s)")
+    lockstep_timeout: float = setting(3.0, gt=0, le=600, doc="strict lockstep: wall time "
+                                      "without a control step before the emulator reports it "
+                                      "and the vehicle's failsafe may act (s)")
 
 
 @section
@@ -274,6 +284,16 @@ class RunSettings(Section):
     service_time: float = setting(30.0, ge=0, doc="battery swap and material refill on the pad "
                                                   "(s); the emulator's ground crew takes this long")
     link_timeout: float = setting(1.0, gt=0, doc="no telemetry for this long: link lost (s)")
+    extrude_error_max: float = setting(0.05, gt=0, le=1, doc="safety monitor: extruder off at "
+                                       "once while the tip is further than this from its path "
+                                       "(m)")
+    hold_error_max: float = setting(0.3, gt=0, le=10, doc="safety monitor: position hold while "
+                                    "the body is further than this from its reference (m)")
+    nmpc_failures_max: int = setting(5, ge=1, le=1000, doc="safety monitor: position hold after "
+                                     "this many NMPC steps in a row failed or out of time")
+    recover_time: float = setting(3.0, gt=0, le=600, doc="safety monitor: held this long "
+                                  "without recovering, the sortie ends at its layer and the "
+                                  "chunk is handed over (s of vehicle time)")
     handover_after: float = setting(30.0, ge=0, doc="a UAV whose link is lost keeps its chunk "
                                                     "this long (s); then another UAV resumes it")
     geofence_min: Vec3 | None = setting(None, length=3, doc="low corner of the geofence box, ENU "

@@ -8,6 +8,12 @@ last point of the previous leg; it always has something to track while in offboa
 A watchdog stops offboard when the vehicle's clock has run ``stale_after`` past the last fresh
 setpoint (the controller stalled while the vehicle flew on); the last setpoint is re-sent only
 briefly to bridge a late odometry sample, never indefinitely.
+
+Strict lockstep (emulated runs, docs/sitl.md): every sample due for control is answered to the
+emulator with its own time stamp, right after the setpoint computed from it, once everything it
+set off on this side has run (tasks woken, commands acknowledged). Samples arriving meanwhile
+wait their turn. The emulator's clock waits for that answer, so what the ground station does in
+response to a sample happens at the same vehicle time however loaded the machine is.
 """
 
 from __future__ import annotations
@@ -25,10 +31,11 @@ from ...control.presets import make_estimator
 from ...errors import FleetError
 from ...mission import Mission
 from ..link import frames
-from ..link.vehicle_link import VehicleLink
+from ..link.vehicle_link import LOCKSTEP_HELLO, LOCKSTEP_SETPOINT, LOCKSTEP_TICK, VehicleLink
 from ..link.vehicle_state import Odometry
 from .deposition import MarkerEmitter
 from .legs import Leg, PolylinePath
+from .safety import SafetyLimits, SafetyMonitor, Stage
 from .tracking import AxisErrors, SolveTimes
 
 log = logging.getLogger(__name__)
@@ -51,6 +58,9 @@ class PilotStats:
     setpoints_logged: int = 0
     markers: int = 0
     watchdog_trips: int = 0
+    safety_events: int = 0  # safety monitor holds and ended sorties
+    safety_extruder_off: int = 0  # times the monitor switched the extruder off (tip error)
+    latencies: list[float] = field(default_factory=list)  # odometry received -> setpoint sent, s
 
 
 class Pilot:
@@ -76,6 +86,8 @@ class Pilot:
         self._observe = getattr(self.observer, "observe", None)
         self.leg: Leg | None = None
         self.print_chunk: int | None = None  # the chunk of the last print leg (its deposit)
+        self.safety = SafetyMonitor(SafetyLimits.from_run(mission.run), on_event=self._safety_event)
+        self._tip_ref: np.ndarray | None = None  # where the tip should be, while extruding
         self.layer = -1
         self.extruder_commanded = False
         self.extruder_confirmed: bool | None = False
@@ -111,6 +123,13 @@ class Pilot:
         self._extruder_task: asyncio.Task | None = None
         self._watchdog: asyncio.Task | None = None
         self.link.on_odometry = self._on_odometry
+        # strict lockstep: samples wait in the link while the answer to one is pending
+        self.lockstep = bool(getattr(link, "lockstep", False))
+        self._answer: tuple[int | None, float] | None = None  # (kind, stamp) pending
+        self._answer_hops = 0
+        self._time_waiters: list[tuple[float, asyncio.Future]] = []
+        if self.lockstep:
+            self.link.send_lockstep(LOCKSTEP_HELLO, 0.0, 0.0)
 
     # -- public ----------------------------------------------------------------------------------
     @property
@@ -128,6 +147,7 @@ class Pilot:
         leg.t0 = None  # set by the next odometry sample, on the vehicle clock
         if leg.kind == "print":
             self.print_chunk = leg.chunk_id
+        self.safety.reset()
         self.leg = leg
         try:
             await self._leg_done
@@ -173,12 +193,26 @@ class Pilot:
         if self._watchdog is None:
             self._watchdog = asyncio.create_task(self._watch(), name=f"watchdog-{self.name}")
 
+    async def wait_vehicle_time(self, seconds: float, timeout: float = 5.0) -> None:
+        """Sleep ``seconds`` of this vehicle's clock (at most ``timeout`` of wall time)."""
+        await self._wait_vehicle_time(seconds, timeout)
+
+    async def wait_until(self, t: float, timeout: float = 5.0) -> None:
+        """Sleep until this vehicle's clock reads ``t`` (at most ``timeout`` of wall time)."""
+        await self._wait_vehicle_time(t - self._now(), timeout)
+
     async def _wait_vehicle_time(self, seconds: float, timeout: float = 5.0) -> None:
-        """Sleep until the vehicle clock has advanced by ``seconds`` (or ``timeout`` wall)."""
-        start = self._now()
-        deadline = time.monotonic() + timeout
-        while self._now() - start < seconds and time.monotonic() < deadline:
-            await asyncio.sleep(0.002)
+        """Sleep until the vehicle clock has advanced by ``seconds`` (or ``timeout`` wall).
+
+        Woken by the odometry sample that reaches the time, before it is answered in strict
+        lockstep, so the caller goes on at the same vehicle time on any machine."""
+        if seconds <= 0.0 and self.link.latest is not None:
+            return
+        future = asyncio.get_running_loop().create_future()
+        self._time_waiters.append((self._now() + seconds, future))
+        with contextlib.suppress(asyncio.TimeoutError):
+            await asyncio.wait_for(future, timeout)
+        self._time_waiters = [w for w in self._time_waiters if w[1] is not future]
 
     async def stop(self) -> None:
         """Extruder off, setpoints and offboard off; the caller lands or holds the vehicle."""
@@ -210,6 +244,9 @@ class Pilot:
 
     # -- the loop --------------------------------------------------------------------------------
     def _on_odometry(self, od: Odometry, latest: bool = True) -> None:
+        rx_wall = self.link.sample_rx_wall
+        if self.lockstep:
+            latest = True  # the emulator waits for us: every due sample is controlled on
         st = self.stats
         st.odometry_received += 1
         in_order = self._last_odometry_t is None or od.t > self._last_odometry_t
@@ -236,25 +273,56 @@ class Pilot:
                           od.pitch, od.yaw, tip)
         if not in_order:
             return
+        if self.lockstep:  # the next sample waits until this side has settled on this one
+            self._answer, self._answer_hops = (None, od.t), 0
+            self.link.holding = True
+            asyncio.get_running_loop().call_soon(self._send_answer)
         self._deposit(od, tip, (-ax, -ay, -az))
         if self._observe is not None and self.streaming:
             self._observe(od.t, od.model_state())
         if od.t - self._status_t >= 0.5:
             self._log_status(od.t)
+        if self._time_waiters:
+            for t, future in self._time_waiters:
+                if od.t + 1e-9 >= t and not future.done():
+                    future.set_result(None)
         due = self._next_control_t is None or od.t + 1e-9 >= self._next_control_t
         if due and latest:
-            self._control(od, tip)
+            sent = self._control(od, tip, rx_wall)
             base = od.t if self._next_control_t is None else self._next_control_t
             self._next_control_t = max(base + self.dt, od.t + 0.5 * self.dt)
+            if self.lockstep:  # due: the emulator waits for this answer
+                self._answer = (LOCKSTEP_SETPOINT if sent else LOCKSTEP_TICK, od.t)
 
-    def _control(self, od: Odometry, tip: np.ndarray) -> None:
+    def _send_answer(self) -> None:
+        """Strict lockstep: once this side has settled on a sample (see the module
+        docstring), answer it if it was due, then take the next sample that waited."""
+        if self._answer is None:
+            return
+        if self.link.commands_in_flight > 0:
+            self.link.on_idle = lambda: asyncio.get_running_loop().call_soon(self._send_answer)
+            return
+        if self._answer_hops < MAX_ANSWER_HOPS and _others_ready(asyncio.get_running_loop()):
+            self._answer_hops += 1  # tasks woken by this sample run first
+            asyncio.get_running_loop().call_soon(self._send_answer)
+            return
+        kind, stamp = self._answer
+        self._answer = None
+        if kind is not None:
+            self.link.send_lockstep(kind, stamp, self._next_control_t - stamp)
+        self.link.holding = False
+        self.link.release_held()
+
+    def _control(self, od: Odometry, tip: np.ndarray, rx_wall: float = 0.0) -> bool:
+        """One NMPC step on ``od``; True when a setpoint was sent."""
         leg = self.leg
         if leg is None or not self.streaming:
-            return
+            return False
         if leg.t0 is None:
             leg.t0 = od.t
-        elif self.held and self._prev_control_t is not None:
-            # held: the leg's clock stops, so the reference stays where it was
+        elif (self.held or self.safety.holding) and self._prev_control_t is not None:
+            # held (deconfliction or the safety monitor): the leg's clock stops, so the
+            # reference stays where it was
             step = od.t - self._prev_control_t
             leg.t0 = min(leg.t0 + (2.0 * step if self.backing else step), od.t)
             self.hold_time += step
@@ -269,6 +337,8 @@ class Pilot:
         self._last_setpoint_wall = time.monotonic()
         self._last_setpoint_t = od.t
         st = self.stats
+        if rx_wall > 0.0:
+            st.latencies.append(self._last_setpoint_wall - rx_wall)
         st.control_steps += 1
         stats = out.stats
         st.solve_times.append(float(stats.solve_time))
@@ -280,8 +350,15 @@ class Pilot:
         self.tracking_error = float(np.linalg.norm(p_ref - od.position))
         self.leg_progress = min(1.0, t_rel / leg.path.duration) if leg.path.duration > 0 else 1.0
         tip_ref = p_ref - np.array([0.0, 0.0, self.l_ex])
-        extrude = leg.kind == "print" and leg.path.extruding_at(t_rel) and not self.held
+        wants = leg.kind == "print" and leg.path.extruding_at(t_rel)
         layer = leg.path.layer_at(t_rel) if leg.kind == "print" else -1
+        stage = Stage.NORMAL
+        if leg.kind == "print":
+            nmpc_ok = not out.fallback and stats.exit_status == "converged"
+            tip_error = float(np.linalg.norm(tip_ref - tip)) if wants else None
+            stage = self.safety.step(od.t, self.tracking_error, tip_error, nmpc_ok)
+        extrude = wants and not self.held and self.safety.extruder_allowed
+        self._tip_ref = tip_ref if wants else None
         thrust_norm = frames.thrust_to_normalised(u[0], self.gravity, self.link.hover_thrust)
         self.log.setpoint(self.name, od.t, float(u[0]), float(u[1]), float(u[2]), thrust_norm)
         st.setpoints_logged += 1
@@ -299,7 +376,14 @@ class Pilot:
                 self.layer = layer
             if extrude != self.extruder_commanded:
                 self._switch_extruder(extrude)
+        if stage is Stage.ABORT and self._leg_done is not None and not self._leg_done.done():
+            # not recovered: the sortie ends at this layer, the chunk is handed over from it
+            leg.interrupted_at_layer = max(layer, leg.path.layers()[0])
+            leg.meta["safety_abort"] = True
+            self._end_leg(leg, od.position)
+            return True
         self._check_leg_done(leg, t_rel, od.position, p_ref)
+        return True
 
     def _check_leg_done(self, leg: Leg, t_rel: float, p: np.ndarray, p_ref: np.ndarray) -> None:
         if self._leg_done is None or self._leg_done.done():
@@ -350,9 +434,22 @@ class Pilot:
                                                       self.link.hover_thrust))
         self.stats.setpoints_logged += 1
 
+    def _safety_event(self, t: float, level: str, text: str) -> None:
+        self.log.event(t, level, self.name, text)
+        if level == "error":
+            self.stats.safety_events += 1
+        elif "extruder off" in text:
+            self.stats.safety_extruder_off += 1
+
     # -- deposition ------------------------------------------------------------------------------
     def _deposit(self, od: Odometry, tip: np.ndarray, down: tuple[float, float, float]) -> None:
         on = bool(self.extruder_confirmed) and self.link.status.extruder_on is not False
+        if on:  # no marker while the tip is over the safety limit (checked every sample)
+            ref = self._tip_ref
+            error = None if ref is None else float(np.linalg.norm(tip - ref))
+            on = self.safety.tip_sample(od.t, error)
+            if not on and self.extruder_commanded:
+                self._switch_extruder(False)
         new = self.emitter.update(tip, down, on)
         if len(new):
             self._pending_markers.append(new)
@@ -467,6 +564,28 @@ class Pilot:
                     self.abort_leg(why)
             else:
                 left_offboard_wall = None
+
+
+MAX_ANSWER_HOPS = 50  # event-loop turns a lockstep answer waits for woken tasks, at most
+
+
+def _others_ready(loop: asyncio.AbstractEventLoop) -> bool:
+    """True when callbacks other than lockstep answers wait in the loop's ready queue.
+
+    Reads the loop's queue (an implementation detail of asyncio's base loop); without it the
+    answer waits the full MAX_ANSWER_HOPS turns, which is slower but still settled."""
+    ready = getattr(loop, "_ready", None)
+    if ready is None:
+        return True
+    try:  # MAVSDK's threads append to it (call_soon_threadsafe): take a snapshot
+        handles = tuple(ready)
+    except RuntimeError:
+        return True
+    for handle in handles:
+        callback = getattr(handle, "_callback", None)
+        if getattr(callback, "__func__", None) is not Pilot._send_answer:
+            return True
+    return False
 
 
 def _finite(x: float) -> float | None:

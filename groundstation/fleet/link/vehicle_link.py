@@ -16,17 +16,19 @@ import collections
 import contextlib
 import ctypes
 import errno
+import json
 import math
 import socket
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 from mavsdk import ComponentType, Configuration
 from mavsdk.asyncio import Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync
 from mavsdk.asyncio.plugins.param import ParamAsync
+from mavsdk.plugins.mavlink_direct.mavlink_direct import MavlinkDirect, MavlinkMessage
 from mavsdk.plugins.offboard import Attitude
 
 from ...errors import FleetError
@@ -42,6 +44,9 @@ EXTRUDER_ON_SLOT, MATERIAL_LEFT_SLOT, MATERIAL_FRACTION_SLOT = 0, 1, 2
 BODY_NED_FRAME = 8  # velocity already in NED world axes (MAVSDK's Odometry.MavFrame.BODY_NED)
 
 OdometryCallback = Callable[[Odometry, bool], None]  # (sample, newest accepted of its batch)
+# strict lockstep answers (sitl_emulator/lockstep.py): a DEBUG_VECT of this name, y = the kind
+LOCKSTEP_NAME = "LOCKSTEP"
+LOCKSTEP_TICK, LOCKSTEP_SETPOINT, LOCKSTEP_HELLO, LOCKSTEP_BYE = 0, 1, 2, 3
 RejectedCallback = Callable[[str, str, int], None]  # (reason, detail, rejections so far)
 
 
@@ -79,8 +84,19 @@ class VehicleLink:
     """
 
     def __init__(self, name: str, address: str, signing_key: bytes | None = None,
-                 speed: float = 1.0, system_id: int | None = None) -> None:
+                 speed: float = 1.0, system_id: int | None = None,
+                 lockstep: bool = False) -> None:
         self.name = name
+        # strict lockstep with the bundled emulator: every control step is answered with the
+        # odometry time stamp it was computed from (docs/sitl.md); never for real vehicles
+        self.lockstep = lockstep
+        self.commands_in_flight = 0  # MAVSDK calls awaiting the vehicle's answer
+        self.on_idle: Callable[[], None] | None = None  # called when that falls to zero
+        self.sample_rx_wall = 0.0  # wall clock the sample being handed on arrived
+        # strict lockstep: while the pilot's answer to a sample is pending, newer samples wait
+        # here (``latest`` included), so everything on this side sees the sample being answered
+        self.holding = False
+        self._held: collections.deque = collections.deque()
         self.address = address
         self.system_id = system_id  # the autopilot to connect to; None: the first one heard
         self.ignored_ids: set[int] = set()  # other autopilots heard on this address
@@ -112,7 +128,8 @@ class VehicleLink:
         speed = mission.sitl.speed if mission.sitl.enabled else 1.0
         uav = mission.fleet.uavs[index]
         return cls(uav.name, address, signing_key=mission.security.signing_key(), speed=speed,
-                   system_id=uav.system_id or index + 1)
+                   system_id=uav.system_id or index + 1,
+                   lockstep=mission.sitl.enabled and mission.sitl.lockstep)
 
     def __repr__(self) -> str:
         return (f"VehicleLink({self.name!r}, {self.address!r}, "
@@ -159,6 +176,8 @@ class VehicleLink:
             "offboard_async": offboard, "offboard": mavsdk_private.sync_offboard(offboard),
             "param_async": ParamAsync(system),
         }
+        if self.lockstep:
+            self._plugins["direct"] = MavlinkDirect(system._system)
         self._subscribe()
         self.status.connected = True
 
@@ -200,6 +219,9 @@ class VehicleLink:
 
     async def close(self) -> None:
         """Unsubscribe and release MAVSDK; safe to call more than once."""
+        if self.lockstep and not self._closed:
+            with contextlib.suppress(Exception):  # the emulator runs on without us
+                self.send_lockstep(LOCKSTEP_BYE, 0.0, 0.0)
         self._closed = True
         self.on_odometry = None
         self.on_status_text = None
@@ -301,12 +323,11 @@ class VehicleLink:
         once the whole batch has been judged: a late sample at the end of a batch must not
         take the control step away from the newer one before it (stamps [1.01, 1.02, 0.95]).
         """
-        judged = [self._judge(raw) for raw in batch]
-        newest = max((i for i, (_, v) in enumerate(judged) if v == ACCEPTED), default=-1)
-        for i, (sample, verdict) in enumerate(judged):
-            if sample is not None and verdict in (ACCEPTED, REORDERED) \
-                    and self.on_odometry is not None:
-                self.on_odometry(sample, i == newest)
+        judged = [(self._judge(raw), raw[5]) for raw in batch]
+        newest = max((i for i, ((_, v), _rx) in enumerate(judged) if v == ACCEPTED), default=-1)
+        for i, ((sample, verdict), rx) in enumerate(judged):
+            if sample is not None and verdict in (ACCEPTED, REORDERED):
+                self._hand_on(sample, i == newest, verdict == ACCEPTED, rx)
 
     def _on_odometry(self, raw: tuple, latest: bool = True) -> None:
         """One sample on its own (a batch of one)."""
@@ -325,7 +346,6 @@ class VehicleLink:
                           roll=roll, pitch=pitch, yaw=yaw)
         verdict, detail = self.gate.judge(sample, rx)
         if verdict == ACCEPTED:
-            self.latest = sample
             self.last_accepted_rx_wall = rx
             self.status.last_odometry_wall = rx
             self.status.odometry_count += 1
@@ -343,6 +363,28 @@ class VehicleLink:
     def odometry_rejected(self) -> int:
         """Implausible samples: a clock jump, an unreachable position or velocity."""
         return self.gate.counters.rejected
+
+    def _hand_on(self, sample: Odometry, newest: bool, accepted: bool, rx_wall: float) -> None:
+        """Strict lockstep: while the pilot settles a sample (``holding``) the next ones wait,
+        in order, so every sample is acted on from the same state whatever the machine load."""
+        if self.holding or self._held:
+            self._held.append((sample, newest, accepted, rx_wall))
+            return
+        self._deliver(sample, newest, accepted, rx_wall)
+
+    def release_held(self) -> None:
+        """Strict lockstep: hand on the samples that waited, until the pilot holds again."""
+        while self._held and not self.holding and not self._closed:
+            sample, _newest, accepted, rx_wall = self._held.popleft()
+            # in lockstep every accepted sample is answered, so each one is controlled on
+            self._deliver(sample, accepted, accepted, rx_wall)
+
+    def _deliver(self, sample: Odometry, newest: bool, accepted: bool, rx_wall: float) -> None:
+        if accepted:
+            self.latest = sample  # the state is what the pilot has been handed, no further
+        if self.on_odometry is not None:
+            self.sample_rx_wall = rx_wall
+            self.on_odometry(sample, newest)
 
     def _on_battery(self, b: object) -> None:
         if getattr(b, "id", 0) == 0:
@@ -404,6 +446,30 @@ class VehicleLink:
         self._plugins["offboard"].set_attitude(self._last_attitude)
         self.setpoints_sent += 1
 
+    def send_lockstep(self, kind: int, stamp: float, next_in: float) -> None:
+        """Strict lockstep: answer the odometry sample of vehicle time ``stamp`` (s); the next
+        sample answered is the first at or after ``stamp + next_in``. Sent right after the
+        setpoint it names (``LOCKSTEP_SETPOINT``), over the same MAVLink link, so the emulator
+        pairs the two; see sitl_emulator/lockstep.py for the fields."""
+        direct = self._plugins.get("direct")
+        if direct is None:
+            return
+        fields = {"name": LOCKSTEP_NAME, "time_usec": max(0, int(round(stamp * 1e6))),
+                  "x": float(next_in), "y": float(kind), "z": 0.0}
+        direct.send_message(MavlinkMessage("DEBUG_VECT", 0, 0, 0, 0, json.dumps(fields)))
+
+    @contextlib.contextmanager
+    def _in_flight(self) -> Iterator[None]:
+        """Count a command awaiting the vehicle (strict lockstep answers wait for none)."""
+        self.commands_in_flight += 1
+        try:
+            yield
+        finally:
+            self.commands_in_flight -= 1
+            if self.commands_in_flight == 0 and self.on_idle is not None:
+                callback, self.on_idle = self.on_idle, None
+                callback()
+
     def resend_attitude(self) -> None:
         """Send the last setpoint again (keep-alive across a short odometry gap)."""
         if self._last_attitude is not None:
@@ -415,7 +481,8 @@ class VehicleLink:
         if plugin is None:
             raise FleetError(f"{self.name}: not connected")
         try:
-            await getattr(plugin, what)(*args)
+            with self._in_flight():
+                await getattr(plugin, what)(*args)
         except Exception as exc:  # noqa: BLE001 - MAVSDK's ActionError carries the reason
             raise FleetError(f"{self.name}: {what} refused: {exc}") from None
 
@@ -445,10 +512,11 @@ class VehicleLink:
 
     async def start_offboard(self) -> None:
         try:
-            await self._plugins["offboard_async"].start()
+            with self._in_flight():
+                await self._plugins["offboard_async"].start()
         except Exception as exc:  # noqa: BLE001
             raise FleetError(f"{self.name}: offboard refused: {exc}") from None
 
     async def stop_offboard(self) -> None:
-        with contextlib.suppress(Exception):
+        with contextlib.suppress(Exception), self._in_flight():
             await self._plugins["offboard_async"].stop()

@@ -17,6 +17,7 @@ import asyncio
 import contextlib
 import json
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,6 +44,7 @@ from ..scheduling.policy import (
     sample_track,
     stretch,
 )
+from .outcome import outcome
 from .resume import ResumePoint
 
 log = logging.getLogger(__name__)
@@ -56,6 +58,9 @@ INHERITED = "earlier run"  # the "uav" of a chunk event a resumed run inherited
 REJECTIONS_LOGGED = 10  # implausible odometry samples logged one by one per UAV
 OFF_CHUNK_TOLERANCE = 0.15  # m: a marker farther than this from its chunk's tip path is off
 LINK_LOST_FLOOR = 0.75  # s of wall time: a sped-up emulator may wait 0.5 s for us (lockstep)
+EMULATOR_STALL_MAX = 10.0  # s of wall time every emulated vehicle may be silent at once
+WALL_BOUND = 5.0  # s of wall time a poll on the vehicle clock waits at most (no odometry)
+PREFLIGHT_AT = 0.5  # s of vehicle time: preflight checks run from then (the same on any machine)
 
 
 class LinkLost(FleetError):
@@ -329,6 +334,9 @@ class MissionRunner:
                    for u in self.uavs.values()):
                 break
             await asyncio.sleep(0.05)
+        # on the vehicle clock: in strict lockstep the checks pass at the same vehicle time on
+        # any machine
+        await asyncio.gather(*(u.pilot.wait_until(PREFLIGHT_AT) for u in self.uavs.values()))
         problems = []
         for u in self.uavs.values():
             checks = self.preflight_checks(u)
@@ -384,12 +392,30 @@ class MissionRunner:
                 raise FleetError("no UAV can take the next chunk (battery or material too "
                                  "low and no service possible)")
             self._changed.clear()
-            with contextlib.suppress(asyncio.TimeoutError):
-                await asyncio.wait_for(self._changed.wait(), timeout=0.2)
+            await self._wait_changed(0.2)
         for u in self.uavs.values():  # let sorties end their legs cleanly
             if u.task is not None:
                 with contextlib.suppress(Exception):
                     await u.task
+
+    async def _wait_changed(self, wall: float) -> None:
+        """Until something changed or ``wall`` s have passed, counted on the vehicle clock
+        (``wall`` times the speed): in strict lockstep the allocation then runs at the same
+        vehicle times on any machine."""
+        clock = next((u for u in self.uavs.values() if u.link.latest is not None), None)
+        waits = [asyncio.ensure_future(self._changed.wait())]
+        if clock is not None:  # on a fixed grid of that clock, whatever woke the loop before
+            period = wall * self.speed
+            tick = (math.floor(self._t(clock) / period + 1e-6) + 1) * period
+            waits.append(asyncio.ensure_future(clock.pilot.wait_until(tick, timeout=WALL_BOUND)))
+        _, pending = await asyncio.wait(waits, timeout=WALL_BOUND if clock else wall,
+                                        return_when=asyncio.FIRST_COMPLETED)
+        for w in pending:
+            w.cancel()
+
+    async def _pause(self, u: UavRuntime, wall: float) -> None:
+        """A poll interval of ``wall`` s counted on ``u``'s clock (see :meth:`_wait_changed`)."""
+        await u.pilot.wait_vehicle_time(wall * self.speed, timeout=WALL_BOUND)
 
     def _park_idle_hoverers(self) -> None:
         """An idle UAV hovering above its pad is not given a chunk soon (another is printing,
@@ -478,6 +504,10 @@ class MissionRunner:
         await fly
         t = self._t(u)
         sortie["end"] = t
+        if leg.meta.get("safety_abort"):
+            sortie["safety_abort"] = True
+            self.errors.append(f"{u.name}: chunk {a.chunk_id} stopped by the safety monitor at "
+                               f"layer {leg.interrupted_at_layer}")
         if leg.interrupted_at_layer is not None:
             next_layer = leg.interrupted_at_layer
             sortie["end_layer"] = next_layer
@@ -805,17 +835,33 @@ class MissionRunner:
             if now - last > 5 * MONITOR_PERIOD:
                 smooth_since = now
             last = now
+            silent_since = self._emulator_stall(now)
             for u in self.uavs.values():
                 # the last *accepted* sample: a stream of implausible ones is no link
                 rx = u.link.last_accepted_rx_wall
                 if rx <= 0.0:
                     continue
-                if not u.link_lost and now - max(rx, smooth_since) > self.link_timeout_wall:
+                if not u.link_lost and now - max(rx, smooth_since,
+                                                 silent_since) > self.link_timeout_wall:
                     self._on_link_lost(u, now - rx)
                 elif u.link_lost and rx > (u.lost_wall or 0.0):
                     self._on_link_back(u, now)
                 if not u.link_lost and u.airborne and not u.breach:
                     self._check_geofence(u)
+
+    def _emulator_stall(self, now: float) -> float:
+        """Strict lockstep with the emulator: every vehicle silent at once is the emulator's
+        process starved on a loaded machine (its clock, and so its vehicles, stand still), not
+        every link lost; such silence is excused for ``EMULATOR_STALL_MAX`` of wall time.
+        Returns the wall time silence is counted from (0: no excuse)."""
+        s = self.mission.sitl
+        if not (s.enabled and s.lockstep) or len(self.uavs) < 2:
+            return 0.0
+        rx = [max(u.link.last_rx_wall, u.link.status.last_odometry_wall)
+              for u in self.uavs.values() if not u.link_lost]
+        if len(rx) < 2 or now - max(rx) <= self.link_timeout_wall:
+            return 0.0
+        return min(now, max(rx) + EMULATOR_STALL_MAX)
 
     def _on_link_lost(self, u: UavRuntime, silent: float) -> None:
         u.link_lost, u.lost_wall, u.lost_t = True, time.monotonic(), self._t(u)
@@ -913,7 +959,10 @@ class MissionRunner:
         """Wait on the pad until battery and material are renewed (the emulator's crew)."""
         self._event("info", f"{u.name}: on the pad for battery and material service")
         deadline = time.monotonic() + 30.0 + 3.0 * self.mission.run.service_time / self.speed
-        while time.monotonic() < deadline and not self._stop.is_set():
+        # on the vehicle clock too: a loaded machine slows the emulator's crew as much as us
+        t_deadline = self._t(u) + 30.0 * self.speed + 3.0 * self.mission.run.service_time
+        while (time.monotonic() < deadline or self._t(u) < t_deadline) \
+                and time.monotonic() < deadline + 600.0 and not self._stop.is_set():
             st = u.link.status
             if st.battery_fraction > SERVICED and (not np.isfinite(st.material_fraction)
                                                    or st.material_fraction > SERVICED):
@@ -922,7 +971,7 @@ class MissionRunner:
                 self._event("info", f"{u.name}: serviced, ready")
                 self._changed.set()
                 return
-            await asyncio.sleep(0.1)
+            await self._pause(u, 0.1)
         u.record.state = UavState.INACTIVE
         self._event("warning", f"{u.name}: not serviced, out of the print")
         self._changed.set()
@@ -967,7 +1016,7 @@ class MissionRunner:
             await u.link.land()
         deadline = time.monotonic() + 60.0
         while u.link.status.armed and time.monotonic() < deadline:
-            await asyncio.sleep(0.05)
+            await self._pause(u, 0.05)
         u.airborne = False
         self.log.event(self._t(u), "info", u.name, "landed")
         u.pilot.log_status()  # the log ends with the vehicle's state on the ground
@@ -1081,6 +1130,9 @@ class MissionRunner:
                 "setpoints_sent": u.link.setpoints_sent, "setpoints_logged": s.setpoints_logged,
                 "control_steps": s.control_steps, "solver_failures": s.solver_failures,
                 "markers": s.markers, "watchdog_trips": s.watchdog_trips,
+                "safety_events": s.safety_events,
+                "safety_extruder_off": s.safety_extruder_off,
+                "controller_latency_s": _percentiles(s.latencies),
                 "deconfliction_hold_s": round(u.pilot.hold_time, 2),
                 "body_error": s.body_errors.summary(), "tip_error": s.tip_errors.summary(),
             }
@@ -1098,9 +1150,15 @@ class MissionRunner:
         # the outcome tells the truth: material off its chunk is an error of the print, and a
         # print with material where the structure is not was not completed
         errors = list(self.errors) + self.deposit_check.errors()
+        for u in self.uavs.values():  # the monitor acting is a print defect, not a footnote
+            if u.pilot.stats.safety_events:
+                errors.append(f"{u.name}: the safety monitor held or ended a sortie "
+                              f"{u.pilot.stats.safety_events} time(s) (see the event log)")
+        completed = self.allocator.finished and self.deposit_check.total_off == 0
         return {
             "mission": self.mission.name,
-            "completed": self.allocator.finished and self.deposit_check.total_off == 0,
+            "outcome": outcome(self.allocator.finished, errors),
+            "completed": completed,
             "chunks_done": self.state.chunks_done, "chunks_total": len(self.state.chunks),
             "errors": errors,
             "makespan_s": (max(ends) - min(starts)) if ends and starts else None,
@@ -1125,6 +1183,15 @@ class MissionRunner:
                 "log": self.resume_point.log_note},
             "uavs": per_uav,
         }
+
+
+def _percentiles(values: list[float]) -> dict:
+    """p50 / p99 / max of controller latencies (odometry received -> setpoint sent), s."""
+    if not values:
+        return {"p50": None, "p99": None, "max": None, "count": 0}
+    a = np.asarray(values, dtype=float)
+    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
+            "max": float(a.max()), "count": int(a.size)}
 
 
 def write_summary(summary: dict, run_dir: Path) -> Path:
