@@ -3,8 +3,8 @@
 Why one place: the pilot, the benchmarks and the tests must build the same estimator and
 controller from the same settings. ``preset = "paper"`` restores the paper's controller exactly
 (its horizon, weights, bounds and rate limit; no disturbance estimate, as the paper's model has
-none; no feed-forward, no delay compensation) whatever else the section sets, so a tuned mission can be
-flown as the paper did with one line.
+none; no feed-forward, no delay compensation) whatever else the section sets, so a tuned
+mission can be flown as the paper did with one line.
 """
 
 from __future__ import annotations

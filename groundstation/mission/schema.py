@@ -197,7 +197,8 @@ class NmpcSettings(Section):
                                                "exactly, whatever the other [nmpc] settings say")
     estimator: Literal["integrator", "kalman"] = setting(
         "integrator", doc="disturbance estimate: the integrating observer "
-                          "(disturbance_bandwidth) or the Kalman filter with a gust model (gust_*, bias_rate...)")
+                          "(disturbance_bandwidth) or the Kalman filter with a gust model "
+                          "(gust_*, bias_rate...)")
     gust_std: float = setting(0.3, gt=0, doc="kalman: stationary std of the gust acceleration "
                                              "(m/s^2)")
     gust_time: float = setting(1.5, gt=0, doc="kalman: correlation time of the gusts (s)")
