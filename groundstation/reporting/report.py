@@ -19,7 +19,7 @@ from .metrics import Tracking, busiest_uav, chunk_records, default_window, solve
 class ReportError(UserError):
     """The report cannot be written (output folder unusable, window outside the log...)."""
 
-    exit_code = 9
+    exit_code = 12
 
 
 @dataclass

@@ -29,13 +29,13 @@ FORMAT = "aerial-print live run 1"
 class NoLiveRunError(FleetError):
     """No flying run was found (no live.json, or an unreadable one)."""
 
-    exit_code = 9
+    exit_code = 13
 
 
 class StaleLiveRunError(NoLiveRunError):
     """A live.json whose ground station is no longer running."""
 
-    exit_code = 10
+    exit_code = 14
 
 
 @dataclass(frozen=True)
