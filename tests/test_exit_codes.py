@@ -25,7 +25,7 @@ def _all_subclasses(cls: type) -> set[type]:
 def _own_codes() -> dict[int, list[str]]:
     """Exit codes set by a class itself (a subclass that keeps its parent's code means the same)."""
     for info in pkgutil.walk_packages(groundstation.__path__, "groundstation."):
-        if ".tui" not in info.name:
+        if ".tui" not in info.name and not info.name.endswith("__main__"):
             importlib.import_module(info.name)
     codes: dict[int, list[str]] = {}
     for cls in _all_subclasses(UserError) | {UserError}:
