@@ -198,8 +198,11 @@ def test_ctrl_c_lands_everything_and_closes_the_log(tmp_path: Path) -> None:
 def test_low_battery_sends_the_uav_home_and_the_other_finishes_its_chunk(tmp_path: Path) -> None:
     mesh = DEMO.parent / "meshes" / "small_ring.stl"
     text = DEMO.read_text().replace("meshes/small_ring.stl", str(mesh))
-    # uav1 carries a pack that runs down to the reserve in the middle of its first chunk
-    text = text.replace('name = "uav1"\n', 'name = "uav1"\nbattery_wh = 4.0\n', 1)
+    # uav1's pack fails during its first chunk (printed from about 21 s to 69 s): drawn 50 times
+    # faster from 30 s, it reaches the reserve near 50 s. A pack that is merely small is not
+    # this test: the allocator knows battery_wh and never gives such a UAV a chunk it cannot end.
+    text += ('\n[[faults.vehicle]]\nuav = "uav1"\nbattery_fault_at = 30.0\n'
+             'battery_drain_factor = 50.0\n')
     mission_path = tmp_path / "low_battery.toml"
     mission_path.write_text(text)
     session = RunSession(load_mission(mission_path), out_root=tmp_path / "runs")
