@@ -26,17 +26,25 @@ from dataclasses import dataclass, field
 
 TICK, SETPOINT, HELLO, BYE = 0, 1, 2, 3
 NAME = "LOCKSTEP"  # DEBUG_VECT.name of the answers
-EPS = 1e-6  # s: time stamps travel in whole microseconds
+
+
+def _us(t: float) -> int:
+    """Whole microseconds: stamps travel so, and the gate compares them exactly (a float
+    tolerance here and another on the ground station's side once disagreed on which sample
+    was due, and the clock stalled; see groundstation/fleet/flight/control_clock.py)."""
+    return round(t * 1e6)
 
 
 @dataclass
 class LockstepGate:
-    """One vehicle's side of strict lockstep: which sample is awaited, which setpoints wait."""
+    """One vehicle's side of strict lockstep: which sample is awaited, which setpoints wait.
+
+    Times in and out are seconds of vehicle time; inside, sample stamps are whole microseconds."""
 
     latency: float
     engaged: bool = False  # the ground station has said hello and answers samples
-    promise: float | None = None  # it answers the first sample sent at or after this time
-    awaited: float | None = None  # capture time of that sample, once it has been sent
+    promise_us: int | None = None  # it answers the first sample sent at or after this time
+    awaited_us: int | None = None  # capture time of that sample, once it has been sent
     sent_at: float = 0.0  # vehicle time the awaited sample went out
     answers: int = 0
     releases: int = 0  # times the ground station was given up on
@@ -45,49 +53,61 @@ class LockstepGate:
     pending: collections.deque = field(default_factory=collections.deque)  # (apply at, setpoint)
     _hello: bool = False  # hello received: the next sample sent is the awaited one
 
+    @property
+    def awaited(self) -> float | None:
+        """Capture time (s) of the sample whose answer the clock waits for."""
+        return None if self.awaited_us is None else self.awaited_us * 1e-6
+
+    @property
+    def promise(self) -> float | None:
+        """The ground station answers the first sample captured at or after this time (s)."""
+        return None if self.promise_us is None else self.promise_us * 1e-6
+
     def on_sample_sent(self, capture: float, now: float) -> None:
         """An ODOMETRY sample captured at ``capture`` left the vehicle at ``now``."""
-        self.recent.append(capture)
-        if not self.engaged or self.awaited is not None:
+        capture_us = _us(capture)
+        self.recent.append(capture_us)
+        if not self.engaged or self.awaited_us is not None:
             return
-        if self._hello or (self.promise is not None and capture >= self.promise - EPS):
+        if self._hello or (self.promise_us is not None and capture_us >= self.promise_us):
             self._hello = False
-            self.awaited, self.sent_at = capture, now
+            self.awaited_us, self.sent_at = capture_us, now
 
     def on_answer(self, kind: int, stamp: float, next_t: float, setpoint: object | None) -> None:
         """An answer from the ground station (see the module docstring)."""
         self.answers += 1
         if kind == BYE:
-            self.engaged, self.promise, self.awaited, self._hello = False, None, None, False
+            self.engaged, self.promise_us, self.awaited_us, self._hello = False, None, None, False
             return
         if kind == HELLO:
-            self.engaged, self._hello, self.promise, self.awaited = True, True, None, None
+            self.engaged, self._hello, self.promise_us, self.awaited_us = True, True, None, None
             self.released = False
             return
+        stamp_us = _us(stamp)
         if self.released:
             # the ground station is catching up on what was sent while it was silent: its
             # setpoints act on arrival, as on a vehicle paced by the wall clock, and the clock
             # waits for it again only once it answers the newest sample
-            if self.recent and stamp < self.recent[-1] - EPS:
+            if self.recent and stamp_us < self.recent[-1]:
                 return
             self.released = False
         self.engaged = True
         if kind == SETPOINT and setpoint is not None:
             self.pending.append((stamp + self.latency, setpoint))
-        if self.awaited is not None and stamp < self.awaited - EPS:
+        if self.awaited_us is not None and stamp_us < self.awaited_us:
             return  # an answer to an older sample (overtaken on the network)
-        self.awaited, self._hello = None, False
-        self.promise = next_t
-        for capture in self.recent:  # the promised sample may have gone out already
-            if stamp + EPS < capture and capture >= next_t - EPS:
-                self.awaited, self.sent_at = capture, capture
+        self.awaited_us, self._hello = None, False
+        self.promise_us = _us(next_t)
+        for capture_us in self.recent:  # the promised sample may have gone out already
+            if stamp_us < capture_us and capture_us >= self.promise_us:
+                self.awaited_us, self.sent_at = capture_us, capture_us * 1e-6
                 break
 
     def blocks(self, t_next: float) -> bool:
         """True when stepping to ``t_next`` would pass the awaited sample's answer time."""
-        if not self.engaged or self.awaited is None:
+        if not self.engaged or self.awaited_us is None:
             return False
-        return t_next > max(self.awaited + self.latency, self.sent_at) + 1e-9
+        return t_next > max(self.awaited_us * 1e-6 + self.latency, self.sent_at) + 1e-9
 
     def due(self, now: float) -> list[object]:
         """Setpoints whose application time has come, oldest first."""
@@ -100,4 +120,4 @@ class LockstepGate:
         """Give up on the ground station: run on until it answers again."""
         self.releases += 1
         self.released = True
-        self.engaged, self.promise, self.awaited, self._hello = False, None, None, False
+        self.engaged, self.promise_us, self.awaited_us, self._hello = False, None, None, False

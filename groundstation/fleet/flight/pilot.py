@@ -33,6 +33,7 @@ from ...mission import Mission
 from ..link import frames
 from ..link.vehicle_link import LOCKSTEP_HELLO, LOCKSTEP_SETPOINT, LOCKSTEP_TICK, VehicleLink
 from ..link.vehicle_state import Odometry
+from .control_clock import ControlClock, to_us
 from .deposition import MarkerEmitter
 from .legs import Leg, PolylinePath
 from .safety import SafetyLimits, SafetyMonitor, Stage
@@ -111,7 +112,7 @@ class Pilot:
         self.backing = False  # held and backing off: the leg's clock runs backwards
         self.hold_time = 0.0  # s of vehicle time spent held
         self._prev_control_t: float | None = None
-        self._next_control_t: float | None = None
+        self._control_clock = ControlClock(self.dt)  # integer microseconds: see its module
         self._leg_done: asyncio.Future | None = None
         self._last_setpoint_wall = 0.0
         self._last_setpoint_t: float | None = None  # vehicle time of the last fresh setpoint
@@ -125,7 +126,7 @@ class Pilot:
         self.link.on_odometry = self._on_odometry
         # strict lockstep: samples wait in the link while the answer to one is pending
         self.lockstep = bool(getattr(link, "lockstep", False))
-        self._answer: tuple[int | None, float] | None = None  # (kind, stamp) pending
+        self._answer: tuple[int | None, int] | None = None  # (kind, stamp in us) pending
         self._answer_hops = 0
         self._time_waiters: list[tuple[float, asyncio.Future]] = []
         if self.lockstep:
@@ -273,8 +274,9 @@ class Pilot:
                           od.pitch, od.yaw, tip)
         if not in_order:
             return
+        stamp_us = to_us(od.t)
         if self.lockstep:  # the next sample waits until this side has settled on this one
-            self._answer, self._answer_hops = (None, od.t), 0
+            self._answer, self._answer_hops = (None, stamp_us), 0
             self.link.holding = True
             asyncio.get_running_loop().call_soon(self._send_answer)
         self._deposit(od, tip, (-ax, -ay, -az))
@@ -286,13 +288,11 @@ class Pilot:
             for t, future in self._time_waiters:
                 if od.t + 1e-9 >= t and not future.done():
                     future.set_result(None)
-        due = self._next_control_t is None or od.t + 1e-9 >= self._next_control_t
-        if due and latest:
+        if latest and self._control_clock.due(stamp_us):
             sent = self._control(od, tip, rx_wall)
-            base = od.t if self._next_control_t is None else self._next_control_t
-            self._next_control_t = max(base + self.dt, od.t + 0.5 * self.dt)
+            self._control_clock.advance(stamp_us)
             if self.lockstep:  # due: the emulator waits for this answer
-                self._answer = (LOCKSTEP_SETPOINT if sent else LOCKSTEP_TICK, od.t)
+                self._answer = (LOCKSTEP_SETPOINT if sent else LOCKSTEP_TICK, stamp_us)
 
     def _send_answer(self) -> None:
         """Strict lockstep: once this side has settled on a sample (see the module
@@ -309,7 +309,7 @@ class Pilot:
         kind, stamp = self._answer
         self._answer = None
         if kind is not None:
-            self.link.send_lockstep(kind, stamp, self._next_control_t - stamp)
+            self.link.send_lockstep(kind, stamp / 1e6, self._control_clock.next_in(stamp))
         self.link.holding = False
         self.link.release_held()
 
