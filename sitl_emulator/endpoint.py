@@ -33,6 +33,7 @@ ATTITUDE_IGNORE = 128  # SET_ATTITUDE_TARGET type_mask bits
 THRUST_IGNORE = 64
 RATES_IGNORE = 7
 MAX_DATAGRAMS_PER_POLL = 256
+MAX_DATAGRAM = 1400  # bytes of MAVLink per datagram in a batch (under the usual 1500 MTU)
 FTP_NAK, FTP_ERROR_UNKNOWN_COMMAND = 129, 7
 REBOOT_AUTOPILOT = 1  # MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN param1
 ODOMETRY_ID = 331  # MAVLink message id, to spot a delayed ODOMETRY datagram leaving the link
@@ -61,7 +62,10 @@ class VehicleEndpoint:
         self.encoder = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=1)
         self.parser = mavlink.MAVLink(None)
         self.parser.robust_parsing = True
-        self.sent = 0
+        self.sent = 0  # messages sent
+        self.datagrams_sent = 0  # datagrams they left in (several per datagram in a batch)
+        self._batching = False
+        self._outgoing = bytearray()
         self.received = 0  # messages handled
         self.rejected = 0  # frames or messages dropped as malformed
         self.datagrams = 0  # datagrams read from the socket
@@ -105,17 +109,49 @@ class VehicleEndpoint:
         if self.link.admit(FROM_VEHICLE, buf, self.vehicle.time):
             self._transmit(buf)
 
-    def _transmit(self, buf: bytes) -> None:
+    def begin_batch(self) -> None:
+        """Collect what is sent until :meth:`end_batch` into as few datagrams as fit.
+
+        Why: one ``sendto`` per message was about 40 % of the emulator's busy time (a syscall
+        and a wake-up of the receiver each). PX4's MAVLink module does the same on UDP: the
+        messages of one loop iteration leave in one datagram; MAVLink parsers read a datagram
+        as a byte stream, so the ground station sees the same messages at the same time."""
+        self._batching = True
+
+    def end_batch(self) -> None:
+        """Send what was collected (see :meth:`begin_batch`)."""
+        self._batching = False
+        if self._outgoing:
+            self._flush()
+
+    def _flush(self) -> None:
+        data, self._outgoing = bytes(self._outgoing), bytearray()
         try:
-            self.sock.sendto(buf, self.remote)
-            self.sent += 1
+            self.sock.sendto(data, self.remote)
+            self.datagrams_sent += 1
         except OSError:  # nobody listening yet, or the buffer is full: drop, as radios do
-            return
+            pass
+
+    def _transmit(self, buf: bytes) -> None:
+        if self._batching:
+            if len(self._outgoing) + len(buf) > MAX_DATAGRAM and self._outgoing:
+                self._flush()
+            self._outgoing += buf
+            self.sent += 1
+        else:
+            try:
+                self.sock.sendto(buf, self.remote)
+                self.sent += 1
+                self.datagrams_sent += 1
+            except OSError:  # nobody listening yet, or the buffer is full: drop, as radios do
+                return
         if self.gate is not None and len(buf) >= 18 and buf[0] == 0xFD \
                 and int.from_bytes(buf[7:10], "little") == ODOMETRY_ID:
             # the sample's capture time is ODOMETRY's first field (time_usec)
-            capture = int.from_bytes(buf[10:18], "little") * 1e-6
-            self.gate.on_sample_sent(capture, self.vehicle.time)
+            capture_us = int.from_bytes(buf[10:18], "little")
+            self.gate.on_sample_sent(capture_us * 1e-6, self.vehicle.time)
+            if self._outgoing and self.gate.awaited_us == capture_us:
+                self._flush()  # the clock waits for its answer: the ground station needs it now
 
     def apply_lockstep(self, now: float) -> None:
         """Strict lockstep: the answered setpoints whose time has come reach the autopilot."""

@@ -156,7 +156,7 @@ class EmulatedFleet:
             if self._lockstep_holds():
                 self._wait(socks, by_sock, 0.001)
                 continue
-            with self.lock:
+            with self.lock, self._batched():
                 n = 0
                 while (self.time + self.dt <= target + 1e-12 and n < POLL_EVERY
                        and self.time < end - 1e-12):
@@ -288,9 +288,11 @@ class EmulatedFleet:
         if ready:
             with self.lock:
                 for s in ready:
+                    by_sock[s].begin_batch()
                     by_sock[s].poll()
                 for s in ready:
                     by_sock[s].tick_heartbeat_now()
+                    by_sock[s].end_batch()
 
     def _step(self) -> None:
         self.time = (self.steps + 1) * self.dt
@@ -304,9 +306,22 @@ class EmulatedFleet:
         for ep in self.endpoints:
             ep.tick(now)
 
+    @contextlib.contextmanager
+    def _batched(self) -> Iterator[None]:
+        """What the vehicles send in a burst of steps leaves in one datagram per vehicle (see
+        VehicleEndpoint.begin_batch): a burst lasts well under a millisecond of wall time, and
+        the ground station reads the messages' own time stamps."""
+        for ep in self.endpoints:
+            ep.begin_batch()
+        try:
+            yield
+        finally:
+            for ep in self.endpoints:
+                ep.end_batch()
+
     def step(self, count: int = 1) -> None:
         """Advance ``count`` physics steps at once, ignoring the wall clock (tests)."""
-        with self.lock:
+        with self.lock, self._batched():
             for _ in range(count):
                 self._step()
 
