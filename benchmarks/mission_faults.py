@@ -13,7 +13,9 @@ no marker outside its chunk.
 
 from __future__ import annotations
 
+import argparse
 import asyncio
+import contextlib
 import json
 import sys
 import tempfile
@@ -45,10 +47,13 @@ battery_resistance_factor = 3.0
 """
 
 
-def main() -> dict:
+def main(keep: Path | None = None) -> dict:
+    """Fly the fault mix; ``keep``: a folder for the run (its log), else a temporary one."""
     sys.setswitchinterval(0.0001)
     demo = ROOT / "missions" / "quick_demo.toml"
-    with tempfile.TemporaryDirectory() as out:
+    with contextlib.ExitStack() as stack:
+        out = str(keep) if keep is not None else stack.enter_context(tempfile.TemporaryDirectory())
+        Path(out).mkdir(parents=True, exist_ok=True)
         path = Path(out) / "faults.toml"
         path.write_text(demo.read_text().replace(
             "meshes/small_ring.stl", str(demo.parent / "meshes" / "small_ring.stl")) + FAULTS)
@@ -77,6 +82,7 @@ def main() -> dict:
         "tip_p95_cm": tip_cm,
         "realtime_factor": round(s["realtime_factor"] or 0.0, 2),
         "wall_s": round(wall, 1),
+        "run_dir": str(s.get("run_dir")) if keep is not None else None,
         "target_met": bool(s["completed"] and outside == 0 and tip_cm
                            and max(tip_cm.values()) <= 3.0
                            and (dep.get("coverage") or 0.0) >= 0.9),
@@ -84,4 +90,6 @@ def main() -> dict:
 
 
 if __name__ == "__main__":
-    print(json.dumps(main()))
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=None, help="keep the run (and its log) here")
+    print(json.dumps(main(ap.parse_args().out)))

@@ -20,7 +20,7 @@ from . import frames, telemetry
 from .autopilot import Result, Severity
 from .config import FaultConfig
 from .errors import SitlNetworkError
-from .link import FROM_VEHICLE, TO_VEHICLE, LinkModel
+from .link import DEBUG_VECT_ID, FROM_VEHICLE, TO_VEHICLE, LinkModel, message_id
 from .lockstep import BYE, NAME, LockstepGate
 from .modes import FlightMode, mode_from_px4, px4_mode_name
 from .params import Parameters
@@ -66,6 +66,7 @@ class VehicleEndpoint:
         self.datagrams_sent = 0  # datagrams they left in (several per datagram in a batch)
         self._batching = False
         self._outgoing = bytearray()
+        self._from_delay_queue = False
         self.received = 0  # messages handled
         self.rejected = 0  # frames or messages dropped as malformed
         self.datagrams = 0  # datagrams read from the socket
@@ -153,6 +154,13 @@ class VehicleEndpoint:
             if self._outgoing and self.gate.awaited_us == capture_us:
                 self._flush()  # the clock waits for its answer: the ground station needs it now
 
+    def lockstep_blocks(self, t_next: float) -> bool:
+        """Strict lockstep: stepping to ``t_next`` must wait for the ground station's answer.
+        Not while something it waits on is delayed on the link (see LinkModel.sync_in_flight):
+        the vehicle then flies on its last setpoint, as it would behind a slow network."""
+        return self.gate is not None and self.gate.blocks(t_next) \
+            and not self.link.sync_in_flight()
+
     def apply_lockstep(self, now: float) -> None:
         """Strict lockstep: the answered setpoints whose time has come reach the autopilot."""
         if self.gate is not None and self.gate.pending:
@@ -166,8 +174,12 @@ class VehicleEndpoint:
         if link.delays:
             for buf in link.due(FROM_VEHICLE, now):
                 self._transmit(buf)
-            for data in link.due(TO_VEHICLE, now):
-                self.feed(data)
+            self._from_delay_queue = True  # a setpoint late on the network acts on arrival
+            try:
+                for data in link.due(TO_VEHICLE, now):
+                    self.feed(data)
+            finally:
+                self._from_delay_queue = False
         if v.reboots != self._reboots_seen:
             self._on_reboot()
         if v.rebooting:
@@ -209,7 +221,11 @@ class VehicleEndpoint:
             self.datagrams += 1
             if self.vehicle.rebooting:
                 continue
-            if self.link.admit(TO_VEHICLE, data, self.vehicle.time):
+            if self.gate is not None and message_id(data) == DEBUG_VECT_ID:
+                # the lockstep answers are the simulation's clock, not radio traffic (PX4's
+                # lockstep runs on the simulator's own link): the link's faults spare them
+                self.feed(data)
+            elif self.link.admit(TO_VEHICLE, data, self.vehicle.time):
                 self.feed(data)
 
     def _on_reboot(self) -> None:
@@ -428,9 +444,10 @@ class VehicleEndpoint:
                 return
             rates = frames.frd_to_flu(r)
         thrust = None if mask & THRUST_IGNORE else float(msg.thrust)
-        if self.gate is not None and self.gate.engaged:
+        if self.gate is not None and self.gate.engaged and not self._from_delay_queue:
             # strict lockstep: applied when the answer that names its sample says so; the
-            # client's own repeats of it change nothing
+            # client's own repeats of it change nothing. One that the link delayed acts on
+            # arrival, as behind a slow network (its answer may have come first)
             self._raw_setpoint = (attitude, rates, thrust)
             return
         self.vehicle.autopilot.offboard_setpoint(attitude, rates, thrust)

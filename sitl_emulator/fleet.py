@@ -160,7 +160,7 @@ class EmulatedFleet:
                 n = 0
                 while (self.time + self.dt <= target + 1e-12 and n < POLL_EVERY
                        and self.time < end - 1e-12):
-                    if self.strict and n and any(ep.gate.blocks(self.time + self.dt)
+                    if self.strict and n and any(ep.lockstep_blocks(self.time + self.dt)
                                                  for ep in self.endpoints):
                         break  # the next loop turn waits for the answer
                     self._step()
@@ -218,6 +218,7 @@ class EmulatedFleet:
         if not self._started:
             if self._waiting_since is None:
                 self._waiting_since = now
+                self._freeze_links(True)
             if all(g.engaged for g in gates):
                 self._started = True
             elif now - self._waiting_since > self.config.lockstep_start_timeout:
@@ -228,12 +229,13 @@ class EmulatedFleet:
                 self._wall_heartbeats(now)
                 return True
             self._waiting_since = None
+            self._freeze_links(False)
             self._wall0, self._sim0 = now, self.time
             return False
         t_next = self.time + self.dt
         blocked = False
         for i, g in enumerate(gates):
-            if not g.blocks(t_next):
+            if not self.endpoints[i].lockstep_blocks(t_next):
                 self._blocked_wall.pop(i, None)
                 continue
             since = self._blocked_wall.setdefault(i, now)
@@ -272,9 +274,18 @@ class EmulatedFleet:
         if now - self._heartbeat_wall >= 1.0:
             self._heartbeat_wall = now
             with self.lock:
+                frozen = [ep.link.clock_frozen for ep in self.endpoints]
+                self._freeze_links(True)  # sent by the wall clock: not delayed in sim time
                 for ep in self.endpoints:
                     ep.vehicle.autopilot.heartbeat_due = True
                     ep.tick_heartbeat_now()
+                for ep, was in zip(self.endpoints, frozen, strict=True):
+                    ep.link.clock_frozen = was
+
+    def _freeze_links(self, frozen: bool) -> None:
+        """Before the start the clock stands still: the links then delay nothing."""
+        for ep in self.endpoints:
+            ep.link.clock_frozen = frozen
 
     def _wait(self, socks: list, by_sock: dict, timeout: float) -> None:
         if not socks:

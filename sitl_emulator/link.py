@@ -18,6 +18,22 @@ from .config import FaultConfig
 
 TO_VEHICLE, FROM_VEHICLE = 0, 1
 
+# Messages a ground station waits on (commands and parameters, and the vehicle's replies).
+# Strict lockstep lets the clock run on while one of these is delayed on the link: the clock
+# waiting for an answer that waits for the clock would stall it for good.
+_SYNC_IDS = (frozenset({75, 76, 20, 21, 23}),  # COMMAND_INT/LONG, PARAM_REQUEST_*/SET
+             frozenset({77, 22}))  # COMMAND_ACK, PARAM_VALUE
+DEBUG_VECT_ID = 250  # strict lockstep's answers (sitl_emulator/lockstep.py)
+
+
+def message_id(data: bytes) -> int | None:
+    """MAVLink message id of the (first) frame in ``data``; None if it is not MAVLink."""
+    if len(data) >= 10 and data[0] == 0xFD:
+        return data[7] | data[8] << 8 | data[9] << 16
+    if len(data) >= 6 and data[0] == 0xFE:
+        return data[5]
+    return None
+
 
 @dataclass
 class LinkCounters:
@@ -47,6 +63,10 @@ class LinkModel:
         self.counters = LinkCounters.zero()
         self._queues: tuple[list, list] = ([], [])
         self._order = itertools.count()
+        self._sync_queued = [0, 0]  # delayed datagrams a ground station waits on, per direction
+        # the clock stands still (waiting for the ground stations before the start, or heartbeats
+        # sent by the wall clock): what is sent is not delayed, as sim-time delays cannot elapse
+        self.clock_frozen = False
 
     @property
     def delays(self) -> bool:
@@ -73,13 +93,20 @@ class LinkModel:
         if loss > 0.0 and self.rng.random() < loss:
             c.lost_random[direction] += 1
             return False
-        if not self.delays:
+        if not self.delays or self.clock_frozen:
             c.passed[direction] += 1
             return True
         delay = self.latency + (self.rng.random() * self.jitter if self.jitter > 0 else 0.0)
-        heapq.heappush(self._queues[direction], (now + delay, next(self._order), data))
+        sync = message_id(data) in _SYNC_IDS[direction]
+        heapq.heappush(self._queues[direction], (now + delay, next(self._order), data, sync))
+        self._sync_queued[direction] += sync
         c.delayed[direction] += 1
         return False
+
+    def sync_in_flight(self) -> bool:
+        """True while a command, parameter or lockstep message, or a reply to one, is delayed
+        on the link (strict lockstep does not hold the clock for it: see _SYNC_IDS)."""
+        return self._sync_queued[0] > 0 or self._sync_queued[1] > 0
 
     def due(self, direction: int, now: float) -> list[bytes]:
         """Delayed datagrams whose delivery time has come, in delivery order.
@@ -90,7 +117,8 @@ class LinkModel:
         out = []
         down = self.is_down(now)
         while queue and queue[0][0] <= now + 1e-12:
-            data = heapq.heappop(queue)[2]
+            _, _, data, sync = heapq.heappop(queue)
+            self._sync_queued[direction] -= sync
             if down:
                 self.counters.lost_dropped[direction] += 1
             else:
@@ -102,3 +130,4 @@ class LinkModel:
         """Lose everything in flight (the vehicle rebooted)."""
         for q in self._queues:
             q.clear()
+        self._sync_queued = [0, 0]
