@@ -1,0 +1,104 @@
+"""The allocation loop: give chunks to ready UAVs, watch their tasks, start recovery of a failed
+sortie, and stop when nothing can progress.
+
+The loop wakes on a change or on a fixed grid of the vehicle clock, so that in strict lockstep
+the allocation runs at the same vehicle times on any machine.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ...errors import FleetError
+from ..scheduling.allocation import UavState
+from .runtime import (
+    WALL_BOUND,
+    UavRuntime,
+)
+
+if TYPE_CHECKING:
+    from .runner import MissionRunner
+
+
+async def _print_all(self: MissionRunner) -> None:
+    impossible = self.allocator.impossible(u.record for u in self.uavs.values())
+    if impossible:
+        ids = ", ".join(str(j.chunk_id) for j in impossible)
+        raise FleetError(f"no UAV of this fleet can carry chunk(s) {ids}")
+    while not self.allocator.finished and not self._stop.is_set():
+        self._refresh_records()
+        for a in self.allocator.assign([u.record for u in self.uavs.values()
+                                        if not u.paused and not u.recall]):
+            u = self.uavs[a.uav]
+            u.task = asyncio.create_task(self._sortie(u, a), name=f"sortie-{u.name}")
+        self._park_idle_hoverers()
+        self._service_idle_on_pads()
+        busy = [u.task for u in self.uavs.values() if u.task and not u.task.done()]
+        for u in self.uavs.values():
+            if u.task is not None and u.task.done():
+                done = u.task
+                exc = done.exception()
+                u.task = None
+                if exc is not None and done.get_name().startswith("recover-"):
+                    u.record.state = UavState.INACTIVE  # recovery itself failed: stop
+                    self.errors.append(f"{u.name}: recovery failed: {exc}")
+                elif exc is not None:  # recover in the background: others keep printing
+                    u.record.state = UavState.RETURNING
+                    self._start_recovery(u, exc)
+        if not busy and not self.allocator.finished and self._stuck():
+            raise FleetError("no UAV can take the next chunk (battery or material too "
+                             "low and no service possible)")
+        self._changed.clear()
+        await self._wait_changed(0.2)
+    for u in self.uavs.values():  # let sorties end their legs cleanly
+        if u.task is not None:
+            with contextlib.suppress(Exception):
+                await u.task
+
+
+async def _wait_changed(self: MissionRunner, wall: float) -> None:
+    """Until something changed or ``wall`` s have passed, counted on the vehicle clock
+    (``wall`` times the speed): in strict lockstep the allocation then runs at the same
+    vehicle times on any machine."""
+    clock = next((u for u in self.uavs.values() if u.link.latest is not None), None)
+    waits = [asyncio.ensure_future(self._changed.wait())]
+    if clock is not None:  # on a fixed grid of that clock, whatever woke the loop before
+        period = wall * self.speed
+        tick = (math.floor(self._t(clock) / period + 1e-6) + 1) * period
+        waits.append(asyncio.ensure_future(clock.pilot.wait_until(tick, timeout=WALL_BOUND)))
+    _, pending = await asyncio.wait(waits, timeout=WALL_BOUND if clock else wall,
+                                    return_when=asyncio.FIRST_COMPLETED)
+    for w in pending:
+        w.cancel()
+
+
+async def _pause(self: MissionRunner, u: UavRuntime, wall: float) -> None:
+    """A poll interval of ``wall`` s counted on ``u``'s clock (see :meth:`_wait_changed`)."""
+    await u.pilot.wait_vehicle_time(wall * self.speed, timeout=WALL_BOUND)
+
+
+def _stuck(self: MissionRunner) -> bool:
+    return all(u.record.state in (UavState.INACTIVE,) or u.paused
+               for u in self.uavs.values()) and not any(
+        u.record.state is UavState.SERVICING for u in self.uavs.values())
+
+
+def _refresh_records(self: MissionRunner) -> None:
+    for u in self.uavs.values():
+        st = u.link.status
+        if np.isfinite(st.battery_fraction):
+            u.record.battery_fraction = st.battery_fraction
+        if np.isfinite(st.material_fraction):
+            u.record.material_m3 = st.material_fraction * u.record.material_capacity_m3
+        if (u.takeoff_t is not None and u.battery_at_takeoff is not None
+                and u.link.latest is not None):
+            air = u.link.latest.t - u.takeoff_t
+            used = u.battery_at_takeoff - u.record.battery_fraction
+            if air > 60.0 and used > 0.01:
+                u.record.battery_drain_per_s = used / air
+        self._update_view(u)

@@ -1,0 +1,162 @@
+"""Link health and the geofence, watched all run long.
+
+A link is declared lost after ``run.link_timeout`` of vehicle time without accepted odometry
+(with a wall-time floor for a sped-up emulator), and a stall of every emulated vehicle at once
+is excused as the emulator starved, not every link lost. A UAV outside the geofence box stops
+its leg and is recovered.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..scheduling.allocation import UavState
+from .runtime import (
+    EMULATOR_STALL_MAX,
+    MONITOR_PERIOD,
+    REJECTIONS_LOGGED,
+    GeofenceBreach,
+    LinkLost,
+    PreparedChunk,
+    UavRuntime,
+)
+
+if TYPE_CHECKING:
+    from .runner import MissionRunner
+
+
+def _geofence_box(self: MissionRunner, chunks: list[PreparedChunk]
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    r = self.mission.run
+    if r.geofence_min is not None:
+        return np.asarray(r.geofence_min, float), np.asarray(r.geofence_max, float)
+    pts = [np.asarray(u.base, float)[None, :] for u in self.mission.fleet.uavs]
+    pts += [np.asarray(c.mesh_vertices, float) for c in chunks if len(c.mesh_vertices)]
+    allp = np.vstack(pts)
+    top = max((float(np.max(np.asarray(c.mesh_vertices)[:, 2])) for c in chunks
+               if len(c.mesh_vertices)), default=0.0)
+    # the highest transit altitude, with a body's height to spare
+    ceiling = max(self._transit_altitude(len(self.mission.fleet.uavs) - 1),
+                  max(top, self.structure_top) + self.mission.extruder.length) \
+        + self.shape.body_radius
+    lo = allp.min(axis=0) - r.geofence_margin
+    hi = allp.max(axis=0) + r.geofence_margin
+    lo[2] = float(allp[:, 2].min()) - 0.5
+    hi[2] = max(hi[2], ceiling + r.geofence_margin)
+    return lo, hi
+
+
+async def _monitor(self: MissionRunner) -> None:
+    """Link health and geofence, every ``MONITOR_PERIOD`` of wall time.
+
+    A link is lost after ``run.link_timeout`` of vehicle time without odometry (at least
+    ``LINK_LOST_FLOOR`` of wall time: a sped-up emulator pauses while it waits for our
+    setpoints). A stall of this process is not blamed on the links: the silence is
+    counted only from when this loop has been running smoothly again.
+    """
+    last = time.monotonic()
+    smooth_since = last
+    views_at = last
+    while True:
+        await asyncio.sleep(MONITOR_PERIOD)
+        now = time.monotonic()
+        if now - views_at >= 0.2:  # front ends poll these: keep them fresh all run long
+            views_at = now
+            for u in self.uavs.values():
+                self._update_view(u)
+        if now - last > 5 * MONITOR_PERIOD:
+            smooth_since = now
+        last = now
+        silent_since = self._emulator_stall(now)
+        for u in self.uavs.values():
+            # the last *accepted* sample: a stream of implausible ones is no link
+            rx = u.link.last_accepted_rx_wall
+            if rx <= 0.0:
+                continue
+            if not u.link_lost and now - max(rx, smooth_since,
+                                             silent_since) > self.link_timeout_wall:
+                self._on_link_lost(u, now - rx)
+            elif u.link_lost and rx > (u.lost_wall or 0.0):
+                self._on_link_back(u, now)
+            if not u.link_lost and u.airborne and not u.breach:
+                self._check_geofence(u)
+
+
+def _emulator_stall(self: MissionRunner, now: float) -> float:
+    """Strict lockstep with the emulator: every vehicle silent at once is the emulator's
+    process starved on a loaded machine (its clock, and so its vehicles, stand still), not
+    every link lost; such silence is excused for ``EMULATOR_STALL_MAX`` of wall time.
+    Returns the wall time silence is counted from (0: no excuse)."""
+    s = self.mission.sitl
+    if not (s.enabled and s.lockstep) or len(self.uavs) < 2:
+        return 0.0
+    rx = [max(u.link.last_rx_wall, u.link.status.last_odometry_wall)
+          for u in self.uavs.values() if not u.link_lost]
+    if len(rx) < 2 or now - max(rx) <= self.link_timeout_wall:
+        return 0.0
+    return min(now, max(rx) + EMULATOR_STALL_MAX)
+
+
+def _on_link_lost(self: MissionRunner, u: UavRuntime, silent: float) -> None:
+    u.link_lost, u.lost_wall, u.lost_t = True, time.monotonic(), self._t(u)
+    u.link.status.extruder_on = None  # unknown until it reports again
+    self.link_events.append({"uav": u.name, "event": "lost", "t": self._t(u),
+                             "silent_wall_s": round(silent, 3)})
+    self._event("error", f"{u.name}: LINK LOST (no telemetry for {silent:.2f} s of wall "
+                         "time); extruder state unknown, its failsafe holds and lands it")
+    u.pilot.log_status()
+    reason = "link lost"
+    if u.task is not None and not u.task.done():
+        if not u.pilot.abort_leg(reason, LinkLost) and u.record.state is UavState.IDLE:
+            u.parked_lost = True
+    elif u.airborne:
+        self._start_recovery(u, LinkLost(f"{u.name}: {reason}"))
+    else:
+        u.parked_lost = True
+    if u.parked_lost:
+        u.record.state = UavState.INACTIVE
+    self._changed.set()
+
+
+def _on_odometry_rejected(self: MissionRunner, name: str, reason: str, detail: str,
+                          count: int) -> None:
+    """An implausible odometry sample (odometry_gate): in the log, the first few in full,
+    then one line per hundred so that a flood cannot flood the log too."""
+    if count <= REJECTIONS_LOGGED or count % 100 == 0:
+        more = "" if count <= REJECTIONS_LOGGED else f" ({count} rejected so far)"
+        self._event("warning", f"{name}: odometry sample REJECTED ({reason}): {detail}; "
+                               f"the last believable state is kept{more}")
+
+
+def _on_link_back(self: MissionRunner, u: UavRuntime, now: float) -> None:
+    lost_for = now - (u.lost_wall or now)
+    silent = self._t(u) - u.lost_t  # vehicle time between the last sample and this one
+    u.link_lost = False
+    self.link_events.append({"uav": u.name, "event": "recovered", "t": self._t(u),
+                             "declared_lost_wall_s": round(lost_for, 3),
+                             "silent_vehicle_s": round(silent, 2)})
+    self._event("info", f"{u.name}: link back after {silent:.1f} s of vehicle time "
+                        "without telemetry; re-synchronising")
+    if u.parked_lost:
+        u.parked_lost = False
+        if u.task is None or u.task.done():
+            u.record.state = UavState.IDLE
+    self._changed.set()
+
+
+def _check_geofence(self: MissionRunner, u: UavRuntime) -> None:
+    p = u.link.latest.position if u.link.latest is not None else None
+    lo, hi = self.geofence
+    if p is None or (np.all(p >= lo) and np.all(p <= hi)):
+        return
+    u.breach = True
+    where = ", ".join(f"{x:.2f}" for x in p)
+    self._event("error", f"{u.name}: GEOFENCE breach at ({where}) m: hold, then return "
+                         "to base")
+    reason = "left the geofence"
+    if not u.pilot.abort_leg(reason, GeofenceBreach) and (u.task is None or u.task.done()):
+        self._start_recovery(u, GeofenceBreach(f"{u.name}: {reason}"))

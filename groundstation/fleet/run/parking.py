@@ -1,0 +1,119 @@
+"""Parking and service: an idle UAV hovering above its pad lands, and one that cannot carry what is
+left is serviced on the pad (battery and material renewed by the ground crew).
+
+The service rule is the fleet policy's, the same the forecast asks.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..flight.legs import Leg
+from ..scheduling.allocation import UavState
+from ..scheduling.policy import (
+    IDLE_HOVER_MAX,
+)
+from .runtime import (
+    BASE_HOVER,
+    SERVICED,
+    UavRuntime,
+)
+
+if TYPE_CHECKING:
+    from .runner import MissionRunner
+
+
+def _park_idle_hoverers(self: MissionRunner) -> None:
+    """An idle UAV hovering above its pad is not given a chunk soon (another is printing,
+    or what is left does not fit it): it lands instead of draining its battery in the air
+    (an idle hover down to the vehicle's critical level ends in its own forced landing)."""
+    for u in self.uavs.values():
+        if (u.airborne and u.record.state is UavState.IDLE and u.idle_since is not None
+                and (u.task is None or u.task.done())
+                and self._t(u) - u.idle_since > IDLE_HOVER_MAX):
+            u.idle_since = None
+            u.record.state = UavState.RETURNING
+            u.task = asyncio.create_task(self._park(u), name=f"park-{u.name}")
+
+
+async def _park(self: MissionRunner, u: UavRuntime) -> None:
+    self._event("info", f"{u.name}: no chunk for it yet, landing on its pad to wait")
+    await self._land(u)
+    self._refresh_records()
+    nxt = self.allocator.pending()
+    if nxt and self._needs_service(u):
+        u.record.state = UavState.SERVICING
+        await self._service(u)
+    else:
+        u.record.state = UavState.IDLE if nxt else UavState.INACTIVE
+    self._changed.set()
+
+
+async def _after_sortie(self: MissionRunner, u: UavRuntime) -> None:
+    """Hover above the base while a chunk may come to this UAV (the allocator's
+    ``needs_service`` rule), otherwise land and be serviced."""
+    await u.pilot.fly(Leg("transit", self._transit(u, u.base + [0, 0, BASE_HOVER])))
+    self._refresh_records()
+    nxt = self.allocator.pending()
+    service = self._needs_service(u)
+    if nxt and not service and not self._stop.is_set() and not u.recall:
+        u.record.state = UavState.IDLE
+        u.idle_since = self._t(u)
+        return
+    await self._land(u)
+    if self._stop.is_set() or not nxt or u.recall:
+        u.record.state = UavState.INACTIVE
+        return
+    if service:
+        u.record.state = UavState.SERVICING
+        await self._service(u)
+    else:
+        u.record.state = UavState.IDLE
+
+
+def _needs_service(self: MissionRunner, u: UavRuntime) -> bool:
+    """The policy's service rule (the forecast asks the same)."""
+    idle = [x.record for x in self.uavs.values()
+            if x is not u and x.record.state is UavState.IDLE]
+    return self.policy.needs_service(self.allocator, u.record, fleet=idle)
+
+
+def _service_idle_on_pads(self: MissionRunner) -> None:
+    """An idle UAV on its pad that no coming chunk will go to is serviced now (re-checked
+    whenever something changes, not only when it lands)."""
+    for u in self.uavs.values():
+        if (not u.airborne and u.record.state is UavState.IDLE and not u.link_lost
+                and (u.task is None or u.task.done()) and self._needs_service(u)):
+            u.record.state = UavState.SERVICING
+            u.task = asyncio.create_task(self._service(u), name=f"service-{u.name}")
+
+
+async def _service(self: MissionRunner, u: UavRuntime) -> None:
+    """Wait on the pad until battery and material are renewed (the emulator's crew)."""
+    self._event("info", f"{u.name}: on the pad for battery and material service")
+    deadline = time.monotonic() + 30.0 + 3.0 * self.mission.run.service_time / self.speed
+    # on the vehicle clock too: a loaded machine slows the emulator's crew as much as us
+    t_deadline = self._t(u) + 30.0 * self.speed + 3.0 * self.mission.run.service_time
+    while (time.monotonic() < deadline or self._t(u) < t_deadline) \
+            and time.monotonic() < deadline + 600.0 and not self._stop.is_set():
+        st = u.link.status
+        if st.battery_fraction > SERVICED and (not np.isfinite(st.material_fraction)
+                                               or st.material_fraction > SERVICED):
+            self._refresh_records()
+            u.record.state = UavState.IDLE if not u.recall else UavState.INACTIVE
+            self._event("info", f"{u.name}: serviced, ready")
+            self._changed.set()
+            return
+        await self._pause(u, 0.1)
+    u.record.state = UavState.INACTIVE
+    self._event("warning", f"{u.name}: not serviced, out of the print")
+    self._changed.set()
+
+
+def _battery_low(self: MissionRunner, u: UavRuntime) -> bool:
+    b = u.link.status.battery_fraction
+    return bool(np.isfinite(b) and b < self.mission.run.battery_reserve)
