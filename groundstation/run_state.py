@@ -9,7 +9,16 @@ from a log) and neither may import the other's side of it.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
+
+
+class PreflightCheck(NamedTuple):
+    """One preflight check of one UAV, as the runner took it and the log keeps it (a tuple,
+    so that ``name, passed, detail = check`` reads it as well)."""
+
+    name: str
+    passed: bool
+    detail: str
 
 
 @dataclass

@@ -83,9 +83,22 @@ async def _pause(self: MissionRunner, u: UavRuntime, wall: float) -> None:
 
 
 def _stuck(self: MissionRunner) -> bool:
-    return all(u.record.state in (UavState.INACTIVE,) or u.paused
-               for u in self.uavs.values()) and not any(
-        u.record.state is UavState.SERVICING for u in self.uavs.values())
+    return fleet_stuck([(u.record.state, u.paused) for u in self.uavs.values()])
+
+
+def fleet_stuck(fleet: list[tuple[UavState, bool]]) -> bool:
+    """Nothing can progress: every UAV, given as (state, paused), is out of the print or paused,
+    and none is being serviced (a serviced UAV comes back)."""
+    return all(state is UavState.INACTIVE or paused for state, paused in fleet) and not any(
+        state is UavState.SERVICING for state, _ in fleet)
+
+
+def measured_drain(air_s: float, used: float) -> float | None:
+    """Battery drain (fraction per s) measured over ``air_s`` s in the air that used ``used`` of
+    the pack; None until the measurement means something (a minute aloft, 1 % used)."""
+    if air_s > 60.0 and used > 0.01:
+        return used / air_s
+    return None
 
 
 def _refresh_records(self: MissionRunner) -> None:
@@ -97,8 +110,8 @@ def _refresh_records(self: MissionRunner) -> None:
             u.record.material_m3 = st.material_fraction * u.record.material_capacity_m3
         if (u.takeoff_t is not None and u.battery_at_takeoff is not None
                 and u.link.latest is not None):
-            air = u.link.latest.t - u.takeoff_t
-            used = u.battery_at_takeoff - u.record.battery_fraction
-            if air > 60.0 and used > 0.01:
-                u.record.battery_drain_per_s = used / air
+            drain = measured_drain(u.link.latest.t - u.takeoff_t,
+                                   u.battery_at_takeoff - u.record.battery_fraction)
+            if drain is not None:
+                u.record.battery_drain_per_s = drain
         self._update_view(u)

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ...errors import FleetError
-from ...run_state import UavView
+from ...run_state import PreflightCheck, UavView
 from ..flight.pilot import Pilot
 from ..link.vehicle_link import VehicleLink
 from ..scheduling.allocation import UavRecord
@@ -79,16 +79,26 @@ async def _preflight(self: MissionRunner) -> None:
         raise FleetError("preflight failed: " + "; ".join(problems))
 
 
-def preflight_checks(self: MissionRunner, u: UavRuntime) -> list[tuple[str, bool, str]]:
+def preflight_checks(self: MissionRunner, u: UavRuntime) -> list[PreflightCheck]:
     """(check, passed, detail) for one UAV; shown by the console before arming."""
-    od, st = u.link.latest, u.link.status
-    out = [("odometry", od is not None, "" if od else "no mocap odometry")]
-    out.append(("battery", np.isfinite(st.battery_fraction)
-                and st.battery_fraction > self.mission.run.battery_reserve + 0.1,
-                f"{st.battery_fraction:.0%}" if np.isfinite(st.battery_fraction) else "none"))
+    return preflight_verdicts(u.link.latest, u.link.status, u.base,
+                              self.mission.run.battery_reserve)
+
+
+def preflight_verdicts(od: object | None, st: object, base: np.ndarray,
+                       battery_reserve: float) -> list[PreflightCheck]:
+    """The checks themselves, on a vehicle's latest odometry (None: none yet) and status: mocap
+    odometry, a battery 10 % above the reserve, standing on its pad (within 0.5 m) and level
+    (roll and pitch within 0.1 rad)."""
+    battery = st.battery_fraction
+    out = [PreflightCheck("odometry", od is not None, "" if od else "no mocap odometry")]
+    out.append(PreflightCheck("battery", bool(np.isfinite(battery)
+                                              and battery > battery_reserve + 0.1),
+                              f"{battery:.0%}" if np.isfinite(battery) else "none"))
     if od is not None:
-        dist = float(np.linalg.norm(od.position[:2] - u.base[:2]))
-        out.append(("on its base", dist < 0.5, f"{dist:.2f} m from the pad"))
+        dist = float(np.linalg.norm(od.position[:2] - base[:2]))
+        out.append(PreflightCheck("on its base", dist < 0.5, f"{dist:.2f} m from the pad"))
         level = abs(od.roll) < 0.1 and abs(od.pitch) < 0.1
-        out.append(("level", level, f"roll {od.roll:.2f} pitch {od.pitch:.2f} rad"))
+        out.append(PreflightCheck("level", level,
+                                  f"roll {od.roll:.2f} pitch {od.pitch:.2f} rad"))
     return out

@@ -96,9 +96,16 @@ def _emulator_stall(self: MissionRunner, now: float) -> float:
         return 0.0
     rx = [max(u.link.last_rx_wall, u.link.status.last_odometry_wall)
           for u in self.uavs.values() if not u.link_lost]
-    if len(rx) < 2 or now - max(rx) <= self.link_timeout_wall:
+    return stall_excused_from(now, rx, self.link_timeout_wall)
+
+
+def stall_excused_from(now: float, heard: list[float], timeout_wall: float) -> float:
+    """Wall time from which the silence of links is counted, given when each link still up was
+    last heard (wall clock): 0 (no excuse) unless at least two are and all have been silent
+    longer than the timeout; then up to ``EMULATOR_STALL_MAX`` after the last one was heard."""
+    if len(heard) < 2 or now - max(heard) <= timeout_wall:
         return 0.0
-    return min(now, max(rx) + EMULATOR_STALL_MAX)
+    return min(now, max(heard) + EMULATOR_STALL_MAX)
 
 
 def _on_link_lost(self: MissionRunner, u: UavRuntime, silent: float) -> None:

@@ -26,6 +26,20 @@ if TYPE_CHECKING:
     from .runner import MissionRunner
 
 
+def may_fly_again(armed: bool, link_lost: bool, breached: bool, failures: int) -> bool:
+    """Whether a UAV whose sortie failed goes back into the print (after service): only when it
+    is down and disarmed with its link up, did not leave the geofence (not a glitch) and has
+    failed fewer than ``MAX_SORTIE_FAILURES`` times."""
+    return not (armed or link_lost or breached or failures >= MAX_SORTIE_FAILURES)
+
+
+def resumes_at_layer_in_progress(layer: int, layers: list[int], next_layer: int) -> bool:
+    """A failed sortie's chunk resumes at the layer in progress only if that is one of the
+    chunk's layers (the pilot's layer is -1 until the print leg starts) and past where this
+    sortie began; otherwise it resumes where the sortie was given it."""
+    return layer in layers and layer > max(next_layer, layers[0])
+
+
 def _hand_back(self: MissionRunner, chunk: PreparedChunk, next_layer: int) -> None:
     """Return the rest of ``chunk`` (layers from ``next_layer`` on) to the allocator."""
     layers = chunk.path.layers()
@@ -71,8 +85,8 @@ async def _sortie_failed(self: MissionRunner, u: UavRuntime, exc: BaseException)
         await asyncio.sleep(0.1)
     u.airborne = False
     u.breach = False
-    breached = isinstance(exc, GeofenceBreach)  # not a glitch: it stays out
-    if u.link.status.armed or u.link_lost or breached or u.failures >= MAX_SORTIE_FAILURES:
+    if not may_fly_again(u.link.status.armed, u.link_lost, isinstance(exc, GeofenceBreach),
+                         u.failures):
         u.record.state = UavState.INACTIVE
         self._event("error", f"{u.name}: out of the print after {u.failures} failure(s)")
     else:
@@ -100,9 +114,7 @@ def _give_back(self: MissionRunner, u: UavRuntime, hold: bool = False) -> int | 
         return None
     layer = u.pilot.layer
     chunk = self.chunks[chunk_id]
-    # resume at the layer in progress only if it is one of this chunk's (the pilot's layer
-    # is -1 until the print leg starts) and past where this sortie began
-    if layer in chunk.path.layers() and layer > max(job.next_layer, chunk.path.layers()[0]):
+    if resumes_at_layer_in_progress(layer, chunk.path.layers(), job.next_layer):
         self._hand_back(chunk, layer)
     else:
         job.assigned_to = None
