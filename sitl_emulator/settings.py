@@ -41,7 +41,7 @@ import types
 import typing
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, ClassVar, Literal, get_args, get_origin, get_type_hints
+from typing import Any, ClassVar, Literal, dataclass_transform, get_args, get_origin, get_type_hints
 
 from pydantic import (
     ConfigDict,
@@ -230,6 +230,7 @@ def _details(error: Any) -> dict:
     return details
 
 
+@dataclass_transform(frozen_default=True, field_specifiers=(Field, FieldInfo))
 def section(cls: type | None = None, *, unknown_keys: str = "forbid") -> Any:
     """Make ``cls`` a frozen pydantic dataclass whose angle fields read ``<name>_deg``.
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import overload
 
 import numpy as np
 
@@ -80,6 +81,12 @@ class TimedPath:
             kc = np.clip(k, 0, len(iv) - 1)
             out = (k >= 0) & (tq < iv[kc, 1])
         return bool(out) if out.ndim == 0 else out
+
+    @overload
+    def layer_at(self, t: float) -> int: ...
+
+    @overload
+    def layer_at(self, t: np.ndarray) -> int | np.ndarray: ...
 
     def layer_at(self, t: float | np.ndarray) -> int | np.ndarray:
         """The layer printed (or approached) at time ``t``."""

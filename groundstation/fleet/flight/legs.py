@@ -26,6 +26,15 @@ class ReferencePath(Protocol):
     def layer_at(self, t: float) -> int: ...
 
 
+class ChunkPath(ReferencePath, Protocol):
+    """A chunk's print reference (the slicer's TimedPath): a timed path over world-grid layers
+    that a hand-over resumes from any of them."""
+
+    def layers(self) -> list[int]: ...
+
+    def from_layer(self, layer: int) -> ChunkPath: ...
+
+
 @dataclass
 class Leg:
     """A path to fly, with what it is for; ``t0`` is set on the vehicle clock when it starts."""

@@ -66,7 +66,7 @@ async def _wait_changed(self: MissionRunner, wall: float) -> None:
     (``wall`` times the speed): in strict lockstep the allocation then runs at the same
     vehicle times on any machine."""
     clock = next((u for u in self.uavs.values() if u.link.latest is not None), None)
-    waits = [asyncio.ensure_future(self._changed.wait())]
+    waits: list[asyncio.Future[object]] = [asyncio.ensure_future(self._changed.wait())]
     if clock is not None:  # on a fixed grid of that clock, whatever woke the loop before
         period = wall * self.speed
         tick = (math.floor(self._t(clock) / period + 1e-6) + 1) * period

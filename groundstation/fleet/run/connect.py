@@ -17,6 +17,7 @@ from ...errors import FleetError
 from ...run_state import PreflightCheck, UavView
 from ..flight.pilot import Pilot
 from ..link.vehicle_link import VehicleLink
+from ..link.vehicle_state import Odometry, VehicleStatus
 from ..scheduling.allocation import UavRecord
 from ..scheduling.policy import (
     battery_drain_per_s,
@@ -85,7 +86,7 @@ def preflight_checks(self: MissionRunner, u: UavRuntime) -> list[PreflightCheck]
                               self.mission.run.battery_reserve)
 
 
-def preflight_verdicts(od: object | None, st: object, base: np.ndarray,
+def preflight_verdicts(od: Odometry | None, st: VehicleStatus, base: np.ndarray,
                        battery_reserve: float) -> list[PreflightCheck]:
     """The checks themselves, on a vehicle's latest odometry (None: none yet) and status: mocap
     odometry, a battery 10 % above the reserve, standing on its pad (within 0.5 m) and level

@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import asyncio
 import time
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..flight.legs import PolylinePath
+from ..flight.legs import ChunkPath, PolylinePath, ReferencePath
 from ..scheduling.allocation import Job, UavRecord
 from ..scheduling.deconfliction import LiveUav, uav_distance
 from ..scheduling.policy import (
@@ -32,7 +33,7 @@ if TYPE_CHECKING:
     from .runner import MissionRunner
 
 
-def _sortie_path(self: MissionRunner, chunk_id: int, start_layer: int) -> object:
+def _sortie_path(self: MissionRunner, chunk_id: int, start_layer: int) -> ChunkPath:
     chunk = self.chunks[chunk_id]
     first = chunk.path.layers()[0]
     return chunk.path.from_layer(start_layer) if start_layer > first else chunk.path
@@ -43,7 +44,7 @@ def _position(self: MissionRunner, u: UavRuntime) -> np.ndarray:
 
 
 def _planned_pieces(self: MissionRunner, u: UavRuntime, chunk_id: int, start_layer: int,
-                    here: np.ndarray | None = None) -> list[tuple[object, float, float]]:
+                    here: np.ndarray | None = None) -> list[tuple[ReferencePath, float, float]]:
     """What ``u`` would fly for the chunk from ``here`` (its position): the corridor to the
     approach point, the print, the corridor home."""
     path = self._sortie_path(chunk_id, start_layer)
@@ -55,7 +56,7 @@ def _planned_pieces(self: MissionRunner, u: UavRuntime, chunk_id: int, start_lay
 
 
 def _home_piece(self: MissionRunner, u: UavRuntime, here: np.ndarray
-                ) -> list[tuple[object, float, float]]:
+                ) -> list[tuple[ReferencePath, float, float]]:
     home = self._corridor(u, here, u.base + [0, 0, BASE_HOVER])
     return [(home, 0.0, home.duration)]
 
@@ -66,14 +67,14 @@ def _corridor(self: MissionRunner, u: UavRuntime, a: np.ndarray, b: np.ndarray) 
                         t.speed, t.accel)
 
 
-def _flying_pieces(self: MissionRunner, u: UavRuntime) -> list[tuple[object, float, float]]:
+def _flying_pieces(self: MissionRunner, u: UavRuntime) -> list[tuple[ReferencePath, float, float]]:
     """The rest of what a flying UAV will fly at the planned pace: its current leg, then
     the print of its chunk if it is on its way there, then home."""
     leg, od = u.pilot.leg, u.link.latest
     if leg is None or leg.t0 is None or od is None:
         return []
     t_rel = min(max(0.0, od.t - leg.t0), leg.path.duration)
-    pieces: list[tuple[object, float, float]] = [(leg.path, t_rel, leg.path.duration)]
+    pieces: list[tuple[ReferencePath, float, float]] = [(leg.path, t_rel, leg.path.duration)]
     end = np.asarray(leg.path.sample(np.array([leg.path.duration]))[0][0])
     chunk = u.record.current_chunk
     if chunk is not None and leg.kind != "print":
@@ -86,7 +87,7 @@ def _flying_pieces(self: MissionRunner, u: UavRuntime) -> list[tuple[object, flo
 
 
 def _conflicts(self: MissionRunner, candidate: tuple[int, int, str],
-               busy: list[tuple[int, int, str]]) -> bool:
+               busy: Sequence[tuple[int, int, str]]) -> bool:
     """The policy's pre-dispatch check (:meth:`FleetPolicy.tracks_conflict`, the same the
     forecast asks): the candidate sortie flown from now at the planned pace against every
     other UAV in the air (the rest of its legs) or just given a chunk (its planned sortie),
@@ -147,7 +148,7 @@ def deconflict_step(self: MissionRunner) -> dict[str, str]:
         for u in flying:
             u.pilot.set_held(False)
         return {u.name: "go" for u in flying}
-    pos = {u.name: u.link.latest.position for u in flying}
+    pos = {u.name: u.odometry.position for u in flying}
     names = sorted(pos)
     for i, a in enumerate(names):
         for b in names[i + 1:]:
@@ -165,7 +166,7 @@ def deconflict_step(self: MissionRunner) -> dict[str, str]:
 
 def _live_view(self: MissionRunner, u: UavRuntime) -> LiveUav:
     """The UAV as the policy's live rule sees it (the forecast builds the same view)."""
-    leg, od = u.pilot.leg, u.link.latest
+    leg, od = u.pilot.leg, u.odometry
     here = od.position
     chunk = u.record.current_chunk
     chain = self.allocator.chain(chunk) if chunk is not None else None

@@ -31,7 +31,7 @@ def _transit_altitude(self: MissionRunner, u: UavRuntime | int) -> float:
 
 
 def _transit(self: MissionRunner, u: UavRuntime, target: np.ndarray) -> PolylinePath:
-    p = u.link.latest.position.copy()
+    p = u.odometry.position.copy()
     pts = self.policy.corridor_points(p, target, self._transit_altitude(u))
     t = self.policy.transit
     return PolylinePath(pts, t.speed, t.accel, hold_end=0.5)
@@ -47,7 +47,7 @@ async def _ensure_airborne(self: MissionRunner, u: UavRuntime) -> None:
     u.airborne = True
     u.takeoff_t = self._t(u)
     u.battery_at_takeoff = u.link.status.battery_fraction
-    p = u.link.latest.position.copy()
+    p = u.odometry.position.copy()
     up = p + [0, 0, self.mission.run.takeoff_height]
     self.log.event(self._t(u), "info", u.name, "take-off")
     await pilot.fly(Leg("takeoff", PolylinePath(np.array([p, up]), 0.5, 0.5, 1.0),

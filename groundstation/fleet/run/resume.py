@@ -25,6 +25,7 @@ from ...errors import MissionError
 from ...mission import Mission
 from ...planning import plan_settings_hash, read_plan
 from ...recording import read_log
+from ...recording.reader import LogContents
 
 
 @dataclass(frozen=True)
@@ -91,7 +92,7 @@ def slicer_record(mission: Mission) -> dict[str, str]:
     return {k: repr(v) for k, v in sorted(dataclasses.asdict(mission.slicer).items())}
 
 
-def _check_slicing(log: object, mission: Mission, run_dir: Path) -> None:
+def _check_slicing(log: LogContents, mission: Mission, run_dir: Path) -> None:
     """The old run's slicer settings must be the current ones (layers are numbered by them).
 
     Compared value by value: from the log's ``slicer`` metadata, or, for a log written before

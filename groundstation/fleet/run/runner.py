@@ -30,10 +30,13 @@ import asyncio
 import contextlib
 import logging
 import time
+from collections.abc import Callable
 from pathlib import Path
 
+from ...control.controller import NmpcController
 from ...errors import FleetError
 from ...mission import Mission
+from ...recording.run_log import RunLog
 from ...run_state import ChunkView, RunState
 from ..flight.deposit_check import DepositCheck
 from ..flight.deposition import MarkerStore
@@ -147,7 +150,8 @@ class MissionRunner:
     summary = run_summary.summary
 
     def __init__(self, mission: Mission, chunks: list[PreparedChunk], run_dir: Path,
-                 run_log: object, addresses: list[str], controller_factory: object,
+                 run_log: RunLog, addresses: list[str],
+                 controller_factory: Callable[[], NmpcController],
                  structure_top: float, resume: ResumePoint | None = None) -> None:
         self.mission = mission
         self.chunks = {c.chunk_id: c for c in chunks}

@@ -13,8 +13,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ...errors import FleetError
+from ..flight.legs import ChunkPath
 from ..flight.pilot import Pilot
 from ..link.vehicle_link import VehicleLink
+from ..link.vehicle_state import Odometry
 from ..scheduling.allocation import UavRecord
 
 BASE_HOVER = 1.0  # m above the pad while idle in the air
@@ -46,7 +48,7 @@ class PreparedChunk:
     chunk_id: int
     order: int
     depends_on: tuple[int, ...]
-    path: object  # the slicer's TimedPath (UAV reference), see legs.ReferencePath
+    path: ChunkPath  # the slicer's TimedPath (UAV reference)
     layers: int
     material_m3: float
     top_z: float
@@ -80,3 +82,12 @@ class UavRuntime:
     breach: bool = False  # outside the geofence (until it has landed)
     idle_since: float | None = None  # vehicle time it began to hover idle above its pad
     held_since: float | None = None  # vehicle time the live rule began to hold it
+
+    @property
+    def odometry(self) -> Odometry:
+        """The latest odometry of a UAV the runner flies or watches (it has been heard since
+        the preflight); a FleetError if there is none, rather than flying on nothing."""
+        od = self.link.latest
+        if od is None:
+            raise FleetError(f"{self.name}: no odometry yet")
+        return od

@@ -48,7 +48,7 @@ async def _sortie(self: MissionRunner, u: UavRuntime, a: Assignment) -> None:
     while not fly.done():
         await asyncio.wait({fly}, timeout=0.1)
         if leg.t0 is not None:
-            layer = path.layer_at(u.pilot.link.latest.t - leg.t0)
+            layer = path.layer_at(u.odometry.t - leg.t0)
             view.layer = layer
         if self._estop:
             u.pilot.abort_leg("emergency stop")

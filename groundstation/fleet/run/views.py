@@ -79,12 +79,17 @@ def _update_view(self: MissionRunner, u: UavRuntime) -> None:
     v.progress = u.pilot.leg_progress if printing else 0.0
     v.tracking_error = u.pilot.tracking_error
     if u.pilot.reference is not None:
-        v.reference = tuple(float(x) for x in u.pilot.reference)
+        v.reference = _xyz(u.pilot.reference)
     v.paused = u.paused
     if u.pilot.stats.solve_times:
         v.solve_time_ms = 1e3 * float(np.median(u.pilot.stats.solve_times.recent(40)))
     if u.link.latest is not None:
-        v.position = tuple(float(x) for x in u.link.latest.position)
+        v.position = _xyz(u.link.latest.position)
     self.state.vehicle_time = self._now()
     # views, not copies: the console draws every marker so far at its own rate
     self.state.deposits = [(name, s.points) for name, s in self._uav_deposits.items()]
+
+
+def _xyz(p: np.ndarray) -> tuple[float, float, float]:
+    """A position as the views keep it: three plain floats (ENU, m)."""
+    return float(p[0]), float(p[1]), float(p[2])
