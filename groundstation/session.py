@@ -19,16 +19,26 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .errors import FleetError
-from .mission import Mission
-from .planning import load_cached_plan, plan_mission, plan_settings_hash, write_plan_outputs
+from .mission import Mission, NmpcSettings
+from .planning import (
+    SearchProgress,
+    load_cached_plan,
+    plan_mission,
+    plan_settings_hash,
+    write_plan_outputs,
+)
 from .planning.plan_file import Plan
 from .recording.run_log import RunLog
 from .recording.summary_report import write_report
-from .slicing.plan_slicing import PlanSlices, slice_plan, write_slices
+from .slicing.plan_slicing import ChunkSlice, PlanSlices, slice_plan, write_slices
+
+if TYPE_CHECKING:  # the runner is imported when a run starts (it pulls in MAVSDK)
+    from .fleet.run.runner import MissionRunner, PreparedChunk
 
 Phase = Callable[[str], None]
 
@@ -42,7 +52,7 @@ class Prepared:
 
 
 def prepare(mission: Mission, out_root: Path, on_phase: Phase | None = None,
-            search_progress: Callable[[object], None] | None = None) -> Prepared:
+            search_progress: Callable[[SearchProgress], None] | None = None) -> Prepared:
     """Plan (or reuse the cached plan) and slice every chunk; ``search_progress`` hears the
     beam search after every iteration (the console's status line)."""
     say = on_phase or (lambda _msg: None)
@@ -73,7 +83,7 @@ class RunSession:
         self.on_phase = on_phase or (lambda _msg: None)
         stamp = time.strftime("%Y%m%d-%H%M%S")
         self.run_dir = self.out_root / f"{stamp}-{mission.name}"
-        self.runner = None
+        self.runner: MissionRunner | None = None
         self.prepared: Prepared | None = None
         self.summary: dict | None = None
         self._stop_requested = False
@@ -182,7 +192,8 @@ class RunSession:
         resumed = self.runner.resume_point
         if resumed is not None:  # chunks an earlier run finished were laid in its log
             targets = {c: t for c, t in targets.items() if c not in resumed.done}
-        bounds = {c.id: c.bounds for c in self.prepared.plan.chunks}
+        bounds = {c.id: (np.asarray(c.bounds[0]), np.asarray(c.bounds[1]))
+                  for c in self.prepared.plan.chunks}
         stores = self.runner.chunk_deposits
         ids = sorted(stores)
         markers = np.vstack([stores[c].points for c in ids] or [np.zeros((0, 3))])
@@ -190,11 +201,13 @@ class RunSession:
         return score_deposition(targets, bounds, markers, chunk,
                                 self.mission.slicer.bead_width).as_dict()
 
-    def _prepared_chunk(self, cls: type, s: object) -> object:
+    def _prepared_chunk(self, cls: type[PreparedChunk], s: ChunkSlice) -> PreparedChunk:
+        if self.prepared is None:
+            raise FleetError("the mission is not sliced yet")
         chunk = self.prepared.plan.chunk(s.chunk_id)
         import trimesh
 
-        mesh = trimesh.load(chunk.mesh_path, force="mesh")
+        mesh: Any = trimesh.load(chunk.mesh_path, force="mesh")  # a Trimesh (force)
         tip = s.tip_path
         moves = np.flatnonzero(np.asarray(tip.extrude, bool))
         segments = np.stack([tip.points[moves - 1], tip.points[moves]], axis=1).reshape(-1, 3)
@@ -223,7 +236,7 @@ class RunSession:
 LOCKSTEP_SOLVE_BUDGET = 1.0  # s: in strict lockstep only nmpc.max_iterations bounds a solve
 
 
-def _nmpc_settings(mission: Mission) -> object:
+def _nmpc_settings(mission: Mission) -> NmpcSettings:
     """The NMPC settings the run's controllers use. In strict lockstep (emulated runs) a solve
     is bounded by its iteration count alone: a wall-time budget would let the machine's load
     change the setpoints, and so the flight, which strict lockstep promises it never does."""

@@ -181,3 +181,12 @@ def test_a_lost_uavs_chunk_is_kept_for_it(runner) -> None:
     assert job.assigned_to == "uav1" and job.next_layer == 0  # nothing printed: from its start
     runner._release(0, "handed over")
     assert job.assigned_to is None
+
+
+def test_the_runner_is_the_consoles_run_control(runner) -> None:
+    """The console drives a run only through RunControl (no getattr): the runner offers every
+    member of it (mypy checks the signatures where the console is given its session)."""
+    from groundstation.run_control import RunControl
+
+    assert isinstance(runner, RunControl)
+    assert runner.vehicles() == ["uav1", "uav2"]

@@ -23,12 +23,12 @@ SIZE = (80, 24)
 
 
 class ScriptedRunner:
-    """Acts on RunState the way the mission runner does, and remembers the commands."""
+    """Acts on RunState the way the mission runner does, and remembers the commands (the
+    console's RunControl, as MissionRunner implements it)."""
 
     def __init__(self) -> None:
         self.state = RunState(phase="printing")
-        self.uavs = {"uav1": object(), "uav2": object()}
-        for i, name in enumerate(self.uavs):
+        for i, name in enumerate(("uav1", "uav2")):
             self.state.uavs[name] = UavView(name, link="up", mode="OFFBOARD", armed=True,
                                             battery=0.9 - 0.1 * i, voltage=16.2, material=0.8,
                                             position=(i - 0.5, 0.0, 1.0),
@@ -36,6 +36,12 @@ class ScriptedRunner:
         for cid in range(3):
             self.state.chunks[cid] = ChunkView(cid, cid, 0.01, cid < 2, (), layers=4)
         self.calls: list[tuple[str, ...]] = []
+
+    def vehicles(self) -> list[str]:
+        return list(self.state.uavs)
+
+    def request_stop(self, reason: str = "stop requested") -> None:
+        self.calls.append(("request_stop", reason))
 
     def _event(self, text: str) -> None:
         self.state.add_event(self.state.vehicle_time, "info", text)
@@ -54,9 +60,10 @@ class ScriptedRunner:
         self.calls.append(("return_to_base", name))
         self._event(f"{name}: return to base requested")
 
-    def emergency_stop(self) -> None:
+    def emergency_stop(self) -> list[str]:
         self.calls.append(("emergency_stop",))
         self.state.add_event(self.state.vehicle_time, "error", "EMERGENCY STOP")
+        return self.vehicles()
 
 
 class ScriptedSession:
@@ -74,7 +81,7 @@ class ScriptedSession:
         await asyncio.sleep(0.01)
         self.runner = ScriptedRunner()
         st = self.runner.state
-        for name in self.runner.uavs:
+        for name in self.runner.vehicles():
             for check in ("odometry", "battery", "on its base", "level"):
                 st.add_event(0.0, "info", f"{name} preflight {check}: pass")
         st.chunks[0].status, st.chunks[0].uav = "printing", "uav1"
@@ -278,10 +285,9 @@ async def test_a_failing_command_is_reported_and_the_console_stays_up() -> None:
         runner.return_to_base = broken
         await pilot.press("r")
         assert app.messages[-1] == "the command failed: RuntimeError: no link to uav1"
-        runner.resume = None  # an instance attribute hiding the method (MissionRunner does)
         await pilot.press("p")
         await pilot.pause(0.3)
-        await pilot.press("p")  # resume still reaches the runner's method
+        await pilot.press("p")  # the other commands still reach the runner
         assert runner.calls[-2:] == [("pause", "uav1"), ("resume", "uav1")]
         await pilot.press("exclamation_mark", "y")  # and the e-stop still works
         await wait_for(pilot, lambda: ("emergency_stop",) in runner.calls)

@@ -4,9 +4,14 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..mission import Mission, load_mission
 from ..recording.live import live_args, open_live
+
+if TYPE_CHECKING:
+    from ..recording.live import LiveView
+    from ..tui.feeds import LiveFeed
 
 NAME = "console"
 HELP = "operator console: plan, start, watch and command a print (Textual)"
@@ -21,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     live_args(parser)
 
 
-def build_feed(mission: Mission, out_root: Path, live: object = None) -> object:
+def build_feed(mission: Mission, out_root: Path, live: LiveView | None = None) -> LiveFeed:
     """The console's live feed: it plans ahead on open (plan, slices, expected schedule), shows
     the mission's fleet before it connects, and flies a :class:`RunSession` on Start."""
     from ..session import RunSession

@@ -70,6 +70,12 @@ class TimedPath:
         v = np.column_stack([np.interp(tq, self.t, self.v[:, i]) for i in range(3)])
         return p, v
 
+    @overload
+    def extruding_at(self, t: float) -> bool: ...
+
+    @overload
+    def extruding_at(self, t: np.ndarray) -> bool | np.ndarray: ...
+
     def extruding_at(self, t: float | np.ndarray) -> bool | np.ndarray:
         """Whether the extruder is on at time ``t`` (scalar in, bool out; array in, array out)."""
         tq = np.asarray(t, dtype=float)

@@ -10,11 +10,13 @@ from __future__ import annotations
 import contextlib
 import sys
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
+from typing import Any, cast
 
 from rich.text import Text
 from textual.app import App, ComposeResult, SystemCommand
 from textual.binding import Binding
+from textual.notifications import SeverityLevel
 from textual.screen import Screen
 from textual.widgets import DataTable, Footer, Static, TabbedContent, TabPane
 
@@ -76,7 +78,7 @@ class ConsoleApp(App[None]):
         self.redraw_count = 0
         self.messages: list[str] = []  # what the operator was told, newest last
         self._quit_asked = False
-        self._release_library_log = None
+        self._release_library_log: Callable[[], None] | None = None
 
     # -- layout ----------------------------------------------------------------------------------
     def compose(self) -> ComposeResult:
@@ -97,8 +99,9 @@ class ConsoleApp(App[None]):
         self.status_line = self.query_one("#status", Static)
         self.last_event = self.query_one("#last-event", Static)
         self.tabs = self.query_one(TabbedContent)
-        self.panes = {"plan": self.query_one(PlanPane), "fleet": self.query_one(FleetPane),
-                      "live": self.query_one(LivePane), "events": self.query_one(EventPane)}
+        self.panes: dict[str, PlanPane | FleetPane | LivePane | EventPane] = {
+            "plan": self.query_one(PlanPane), "fleet": self.query_one(FleetPane),
+            "live": self.query_one(LivePane), "events": self.query_one(EventPane)}
         self.sub_title = self.feed.title
         self._release_library_log = (capture_mavsdk(self.feed.library_log)
                                      if isinstance(self.feed, LiveFeed) else None)
@@ -111,7 +114,7 @@ class ConsoleApp(App[None]):
         if self._release_library_log is not None:
             self._release_library_log()
 
-    def run(self, *args: object, **kwargs: object) -> object:
+    def run(self, *args: Any, **kwargs: Any) -> Any:
         """Run the console; if it was closed during a flight, wait for every UAV to land."""
         result = super().run(*args, **kwargs)
         feed = self.feed
@@ -185,11 +188,11 @@ class ConsoleApp(App[None]):
             self.selected_uav = str(event.row_key.value)
 
     # -- helpers ---------------------------------------------------------------------------------
-    def tell(self, message: str, severity: str = "information") -> None:
+    def tell(self, message: str, severity: SeverityLevel = "information") -> None:
         self.messages.append(message)
         self.notify(message, severity=severity, timeout=4)
 
-    def _command(self, fn: object, *args: object) -> None:
+    def _command(self, fn: Callable[..., str], *args: object) -> None:
         try:
             self.tell(fn(*args))
         except UserError as exc:
@@ -378,18 +381,19 @@ class ConsoleApp(App[None]):
                                 self.action_previous_chunk)
             yield SystemCommand("Go to time", "seek to a vehicle time", self.action_seek_prompt)
             return
+        live = cast(LiveFeed, self.feed)  # not a replay: the live feed's commands
         yield SystemCommand("Plan", "plan and slice the mission now", self.action_plan)
         yield SystemCommand("Start", "fly the mission", self.action_start)
         for name in self.feed.state().uavs:
             yield SystemCommand(f"Pause {name}", "finish the chunk, take no new one",
-                                lambda n=name: self._command(self.feed.pause, n))
+                                lambda n=name: self._command(live.pause, n))
             yield SystemCommand(f"Resume {name}", "take chunks again",
-                                lambda n=name: self._command(self.feed.resume, n))
+                                lambda n=name: self._command(live.resume, n))
             yield SystemCommand(f"Return {name} to base", "end of the current layer, then home",
-                                lambda n=name: self._command(self.feed.return_to_base, n))
-        yield SystemCommand("Pause all", "every UAV", lambda: self._command(self.feed.pause_all))
+                                lambda n=name: self._command(live.return_to_base, n))
+        yield SystemCommand("Pause all", "every UAV", lambda: self._command(live.pause_all))
         yield SystemCommand("Resume all", "every UAV",
-                            lambda: self._command(self.feed.resume_all))
+                            lambda: self._command(live.resume_all))
         yield SystemCommand("Return all to base", "every UAV", self.action_rtb_all)
         yield SystemCommand("Land all", "stop the print: everyone home and landed",
                             self.action_land)

@@ -14,14 +14,20 @@ import contextlib
 import re
 import threading
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..errors import UserError
+from ..planning.plan_file import Plan
+
+if TYPE_CHECKING:
+    from .preview import Preview
 from ..recording.replay import ReplayModel, preflight_from_events
+from ..run_control import RunControl, RunningSession
 from ..run_state import ChunkView, RunState, UavView
 from .library_log import LibraryLog
 
@@ -169,15 +175,16 @@ class LiveFeed(Feed):
 
     COMMAND_TIMEOUT = 5.0  # s to wait for the run's loop to carry out a command
 
-    def __init__(self, title: str, session_factory: Callable[[Callable[[str], None]], object],
-                 plan_factory: Callable[[Callable[[str], None]], object] | None = None,
-                 fleet: list[tuple[str, tuple[float, float, float], str]] = ()) -> None:
+    def __init__(self, title: str,
+                 session_factory: Callable[[Callable[[str], None]], RunningSession],
+                 plan_factory: Callable[[Callable[[str], None]], Preview] | None = None,
+                 fleet: Sequence[tuple[str, tuple[float, float, float], str]] = ()) -> None:
         self.title = f"LIVE {title}"
         self._session_factory = session_factory
         self._plan_factory = plan_factory
-        self.session: object | None = None
+        self.session: RunningSession | None = None
         self._idle = RunState(phase="idle")
-        self._plan: object | None = None
+        self._plan: Plan | None = None
         self._meshes: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._history: dict[str, deque] = {}
         self._snapshot: RunState | None = None
@@ -188,7 +195,8 @@ class LiveFeed(Feed):
         self.schedule: list[str] = []  # the expected schedule, once planned
         for name, base, address in fleet:  # the mission's fleet, before anything connects
             self._idle.uavs[name] = UavView(name, link="not connected",
-                                            mode=address or "emulator", position=tuple(base))
+                                            mode=address or "emulator",
+                                            position=(base[0], base[1], base[2]))
 
     # the run
     def _phase(self, message: str) -> None:
@@ -220,8 +228,8 @@ class LiveFeed(Feed):
             self._idle.error = exc.message
             self._idle.add_event(self._idle.vehicle_time, "error", exc.message)
             raise
-        self._set_plan(getattr(prepared, "plan", prepared))
-        self.schedule = list(getattr(prepared, "schedule_lines", []))
+        self._set_plan(prepared.plan)
+        self.schedule = list(prepared.schedule_lines)
         if not self.running:
             self._idle.phase = "ready: s flies the mission"
 
@@ -285,6 +293,8 @@ class LiveFeed(Feed):
 
     async def _fly(self) -> dict:
         self._run_loop = asyncio.get_running_loop()
+        if self.session is None:
+            raise CommandRefused("no run to fly")
         return await self.session.run()
 
     def wait(self, timeout: float | None = None) -> bool:
@@ -295,7 +305,7 @@ class LiveFeed(Feed):
             return not thread.is_alive()
         return True
 
-    def _set_plan(self, plan: object) -> None:
+    def _set_plan(self, plan: Plan | None) -> None:
         if plan is None or plan is self._plan:
             return
         self._plan = plan
@@ -304,17 +314,18 @@ class LiveFeed(Feed):
             self._idle.chunks.setdefault(c.id, ChunkView(c.id, c.order, c.volume_m3, c.seed,
                                                          tuple(c.depends_on)))
 
-    def _runner(self) -> object | None:
-        return getattr(self.session, "runner", None) if self.session is not None else None
+    def _runner(self) -> RunControl | None:
+        return self.session.runner if self.session is not None else None
 
     def _runner_state(self) -> RunState | None:
         runner = self._runner()
-        return getattr(runner, "state", None) if runner is not None else None
+        return runner.state if runner is not None else None
 
     # data
     def state(self) -> RunState:
         if self._snapshot is None:
             self.tick(0.0)
+        assert self._snapshot is not None  # tick() always takes one
         return self._snapshot
 
     def events(self) -> list[tuple[float, str, str]]:
@@ -332,7 +343,7 @@ class LiveFeed(Feed):
     def tick(self, wall_dt: float) -> None:
         """Once per frame: copy the runner's state (it changes on the run's thread), note the
         library warnings in the event log, extend the plot history."""
-        prepared = getattr(self.session, "prepared", None) if self.session is not None else None
+        prepared = self.session.prepared if self.session is not None else None
         if prepared is not None:
             self._set_plan(prepared.plan)
         for level, text in self.library_log.drain():
@@ -387,15 +398,15 @@ class LiveFeed(Feed):
             raise CommandRefused(f"the run did not take the command within "
                                  f"{self.COMMAND_TIMEOUT:g} s") from exc
 
-    def _need_runner(self) -> object:
+    def _need_runner(self) -> RunControl:
         runner = self._runner()
-        if runner is None or not getattr(runner, "uavs", None):
+        if runner is None or not runner.vehicles():
             raise CommandRefused("no vehicles connected yet")
         return runner
 
-    def _need_uav(self, name: str) -> object:
+    def _need_uav(self, name: str) -> RunControl:
         runner = self._need_runner()
-        if name not in runner.uavs:
+        if name not in runner.vehicles():
             raise CommandRefused(f"no UAV named {name}")
         return runner
 
@@ -404,21 +415,19 @@ class LiveFeed(Feed):
         return f"{name}: paused (finishes its chunk, takes no new one)"
 
     def resume(self, name: str) -> str:
-        runner = self._need_uav(name)
-        self._on_run_loop(_operator_command(runner, "resume"), name)
+        self._on_run_loop(self._need_uav(name).resume, name)
         return f"{name}: resumed"
 
     def pause_all(self) -> str:
         runner = self._need_runner()
-        for name in list(runner.uavs):
+        for name in runner.vehicles():
             self._on_run_loop(runner.pause, name)
         return "all UAVs paused"
 
     def resume_all(self) -> str:
         runner = self._need_runner()
-        resume = _operator_command(runner, "resume")
-        for name in list(runner.uavs):
-            self._on_run_loop(resume, name)
+        for name in runner.vehicles():
+            self._on_run_loop(runner.resume, name)
         return "all UAVs resumed"
 
     def return_to_base(self, name: str) -> str:
@@ -427,7 +436,7 @@ class LiveFeed(Feed):
 
     def return_all(self) -> str:
         runner = self._need_runner()
-        for name in list(runner.uavs):
+        for name in runner.vehicles():
             self._on_run_loop(runner.return_to_base, name)
         return "all UAVs return to base"
 
@@ -438,26 +447,12 @@ class LiveFeed(Feed):
         return "stopping the print: extruders off, every UAV home and landed"
 
     def emergency_stop(self) -> str:
-        runner = self._need_runner()
-        stop = getattr(runner, "emergency_stop", None)
-        if stop is None:
-            raise CommandRefused("this runner has no emergency stop; use land")
-        names = self._on_run_loop(stop)
+        names = self._on_run_loop(self._need_runner().emergency_stop)
         listed = ", ".join(names) if isinstance(names, list | tuple) and names else "every vehicle"
         return f"EMERGENCY STOP: extruders off, landing where they are: {listed}"
 
     def vehicles(self) -> list[str]:
         return list(self.state().uavs)
-
-
-def _operator_command(runner: object, name: str) -> Callable[..., object]:
-    """The runner's operator command ``name``, looked up on its class so that an instance
-    attribute of the same name can never hide it (MissionRunner once kept its resume point in
-    ``resume``; it is ``resume_point`` now)."""
-    method = getattr(type(runner), name, None)
-    if not callable(method):
-        raise CommandRefused(f"this runner has no {name} command")
-    return method.__get__(runner)
 
 
 def copy_state(st: RunState, events: list[tuple[float, str, str]]) -> RunState:
@@ -488,6 +483,6 @@ def load_chunk_meshes(plan: object) -> dict[int, tuple[np.ndarray, np.ndarray]]:
         if not path.is_file():
             continue
         with contextlib.suppress(ValueError, OSError):
-            mesh = trimesh.load(path, force="mesh")
+            mesh: Any = trimesh.load(path, force="mesh")  # a Trimesh (force)
             out[c.id] = (np.asarray(mesh.vertices, float), np.asarray(mesh.faces, int))
     return out

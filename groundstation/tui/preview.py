@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..fleet.scheduling.forecast import (
+    Schedule,
     chunks_from_slices,
     fleet_from_mission,
     settings_from_mission,
@@ -18,6 +19,7 @@ from ..fleet.scheduling.forecast import (
 )
 from ..mission import Mission
 from ..planning import SearchProgress
+from ..planning.plan_file import Plan
 from ..session import Prepared, prepare
 
 Phase = Callable[[str], None]
@@ -31,7 +33,7 @@ class Preview:
     schedule_lines: list[str] = field(default_factory=list)
 
     @property
-    def plan(self) -> object:
+    def plan(self) -> Plan:
         return self.prepared.plan
 
 
@@ -50,7 +52,7 @@ def preview(mission: Mission, out_root: Path, on_phase: Phase) -> Preview:
     return Preview(prepared, schedule_lines(schedule))
 
 
-def schedule_lines(schedule: object) -> list[str]:
+def schedule_lines(schedule: Schedule) -> list[str]:
     """One line of figures, then each UAV's chunks in the order it prints them."""
     f = schedule.figures()
     lines = [f"expected makespan {f['makespan_s']:.0f} s ({schedule.policy}), "

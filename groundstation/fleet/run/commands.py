@@ -22,6 +22,11 @@ if TYPE_CHECKING:
     from .runner import MissionRunner
 
 
+def vehicles(self: MissionRunner) -> list[str]:
+    """The connected UAVs' names, in the order they connected (none before the connection)."""
+    return list(self.uavs)
+
+
 def request_stop(self: MissionRunner, reason: str = "stop requested") -> None:
     """Stop printing: extruders off, everyone home and landed, log closed."""
     if not self._stop.is_set():

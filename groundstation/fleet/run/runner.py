@@ -78,6 +78,7 @@ class MissionRunner:
 
     # each job of the run is a module of its own; its functions are the runner's methods
     # commands
+    vehicles = commands.vehicles
     request_stop = commands.request_stop
     emergency_stop = commands.emergency_stop
     _estop_now = commands._estop_now
