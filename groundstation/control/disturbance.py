@@ -75,6 +75,10 @@ class DisturbanceObserver:
         self.d[:] = 0.0
         self._anchor = None
 
+    def observe(self, t: float, x: np.ndarray) -> None:
+        """A sample between control steps: ignored, the observer integrates over the model's
+        step from one control step's input to the next state (see :meth:`estimate`)."""
+
     def estimate(self, t: float, x: np.ndarray) -> np.ndarray:
         """Update with the state measured at ``t`` (s, vehicle clock); returns the estimate d."""
         x = np.asarray(x, dtype=float)

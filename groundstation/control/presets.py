@@ -14,6 +14,7 @@ import dataclasses
 from ..mission.schema import NmpcSettings
 from .disturbance import DisturbanceObserver
 from .disturbance_kalman import GustModel, KalmanDisturbanceEstimator
+from .estimator import DisturbanceEstimator
 from .model import ModelParameters
 
 # the paper's NMPC (ICRA 2024): its model, weights, bounds and rate limit, no disturbance estimate
@@ -34,7 +35,7 @@ def effective(settings: NmpcSettings) -> NmpcSettings:
     return settings
 
 
-def make_estimator(settings: NmpcSettings) -> DisturbanceObserver | KalmanDisturbanceEstimator:
+def make_estimator(settings: NmpcSettings) -> DisturbanceEstimator:
     """The disturbance estimator ``settings.estimator`` names (``estimate``/``applied``)."""
     s = effective(settings)
     model = ModelParameters.from_settings(s)

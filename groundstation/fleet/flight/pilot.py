@@ -27,9 +27,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ...control.controller import NmpcController
+from ...control.estimator import DisturbanceEstimator
 from ...control.presets import make_estimator
 from ...errors import FleetError
 from ...mission import Mission
+from ...recording.run_log import RunLog
 from ..link import frames
 from ..link.vehicle_link import LOCKSTEP_HELLO, LOCKSTEP_SETPOINT, LOCKSTEP_TICK, VehicleLink
 from ..link.vehicle_state import Odometry
@@ -66,8 +69,8 @@ class PilotStats:
 class Pilot:
     """One UAV's control loop; see the module docstring."""
 
-    def __init__(self, link: VehicleLink, controller: object, mission: Mission,
-                 run_log: object, colour_index: int,
+    def __init__(self, link: VehicleLink, controller: NmpcController, mission: Mission,
+                 run_log: RunLog, colour_index: int,
                  on_markers: Callable[[str, np.ndarray], None] | None = None) -> None:
         self.link = link
         self.name = link.name
@@ -81,9 +84,7 @@ class Pilot:
         self.l_ex = mission.extruder.length
         self.gravity = mission.nmpc.gravity
         self.emitter = MarkerEmitter(mission.extruder.marker_radius, mission.extruder.spray_offset)
-        self.observer = make_estimator(mission.nmpc)  # [nmpc] estimator
-        # an estimator that can use every odometry sample, not only the control steps
-        self._observe = getattr(self.observer, "observe", None)
+        self.observer: DisturbanceEstimator = make_estimator(mission.nmpc)  # [nmpc] estimator
         self.leg: Leg | None = None
         self.print_chunk: int | None = None  # the chunk of the last print leg (its deposit)
         self.safety = SafetyMonitor(SafetyLimits.from_run(mission.run), on_event=self._safety_event)
@@ -278,8 +279,8 @@ class Pilot:
             self.link.holding = True
             asyncio.get_running_loop().call_soon(self._send_answer)
         self._deposit(od, tip, (-ax, -ay, -az))
-        if self._observe is not None and self.streaming:
-            self._observe(od.t, od.model_state())
+        if self.streaming:  # every sample, not only the control steps (if it can use them)
+            self.observer.observe(od.t, od.model_state())
         if od.t - self._status_t >= 0.5:
             self._log_status(od.t)
         if self._time_waiters:
