@@ -65,6 +65,8 @@ class RunState:
     uavs: dict[str, UavView] = field(default_factory=dict)
     chunks: dict[int, ChunkView] = field(default_factory=dict)
     events: list[tuple[float, str, str]] = field(default_factory=list)  # (t, level, text)
+    # the preflight checks each UAV took before arming, as taken (live) or logged (replay)
+    preflight: dict[str, list[PreflightCheck]] = field(default_factory=dict)
     markers: int = 0
     # marker centres so far, batches of (uav, (k, 3) array): the console's deposition view
     deposits: list[tuple[str, Any]] = field(default_factory=list)

@@ -86,6 +86,9 @@ class FakePilot:
         self.stats = SimpleNamespace(solve_times=[])
         self.stopped = False
 
+    async def wait_until(self, t: float, timeout: float | None = None) -> None:
+        """As the pilot's: returns once the vehicle clock reached ``t`` (a test sets it)."""
+
     def abort_leg(self, reason: str, error: type = Exception) -> bool:
         """As the pilot's: ends the leg being flown (a test flies none), False if none."""
         self.aborted = reason

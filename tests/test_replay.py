@@ -9,7 +9,9 @@ import pytest
 from test_replay_support import CHUNKS, Truth, write_fixture_log
 
 from groundstation.errors import LogError
-from groundstation.recording.replay import ReplayModel, open_replay, preflight_from_events
+from groundstation.recording.replay import ReplayModel, open_replay
+from groundstation.recording.run_log import RunLog
+from groundstation.run_state import PreflightCheck
 
 
 @pytest.fixture(scope="module")
@@ -96,14 +98,26 @@ def test_window_aligns_reference_and_measurement(model: ReplayModel) -> None:
     assert w.extrude.any()
 
 
-def test_preflight_parsing(model: ReplayModel) -> None:
+def test_preflight_checks_come_back_from_their_topic(model: ReplayModel) -> None:
     checks = model.preflight_at(model.t_end)
     assert set(checks) == {"uav1", "uav2"}
-    assert [c[0] for c in checks["uav1"]] == ["odometry", "battery", "on its base", "level"]
-    assert all(ok for _, ok, _ in checks["uav2"])
+    assert [c.name for c in checks["uav1"]] == ["odometry", "battery", "on its base", "level"]
+    assert all(c.passed for c in checks["uav2"])
+    assert checks["uav1"][2].detail == "0.00 m from the pad"
     assert model.preflight_at(0.1) == {}
-    parsed = preflight_from_events([(1.0, "error", "u9 preflight battery: FAIL 12%")])
-    assert parsed == {"u9": [("battery", False, "12%")]}
+    assert model.state_at(model.t_end).preflight == checks  # the console reads the state
+
+
+def test_preflight_checks_are_read_from_the_topic_not_from_the_event_text(tmp_path) -> None:
+    log = RunLog(tmp_path / "run.mcap")
+    log.preflight(0.5, "u9", [PreflightCheck("battery", False, "12%"),
+                              PreflightCheck("level", True, "roll 0.00 pitch 0.00 rad")])
+    log.event(0.6, "info", "runner", "u9 preflight battery: pass words that disagree")
+    log.chunk_event(1.0, 0, "u9", "assigned")
+    log.close()
+    model = open_replay(tmp_path / "run.mcap")
+    assert model.preflight_at(1.0) == {"u9": [("battery", False, "12%"),
+                                              ("level", True, "roll 0.00 pitch 0.00 rad")]}
 
 
 def test_killed_writer_log_opens_and_says_what_was_lost(logs: tuple[Path, Path, Truth]) -> None:

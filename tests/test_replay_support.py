@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from groundstation.recording.run_log import RunLog
+from groundstation.run_state import PreflightCheck
 
 RATE = 10.0  # Hz of odometry and control in the synthetic log
 L_EX = 0.5
@@ -242,10 +243,12 @@ def write_fixture_log(path: Path, killed_copy: Path | None = None, kill_after: f
         s.kill_hook = hook
     u1, u2 = s.uavs["uav1"], s.uavs["uav2"]
     log.event(0.0, "info", "runner", "connected to 2 UAV(s)")
-    for u in (u1, u2):
-        for check, detail in (("odometry", ""), ("battery", "95%"),
-                              ("on its base", "0.00 m from the pad"),
-                              ("level", "roll 0.01 pitch -0.01 rad")):
+    for u in (u1, u2):  # as the runner logs them: the topic, and in words for the operator
+        checks = [PreflightCheck(check, True, detail) for check, detail in (
+            ("odometry", ""), ("battery", "95%"), ("on its base", "0.00 m from the pad"),
+            ("level", "roll 0.01 pitch -0.01 rad"))]
+        log.preflight(0.5, u.name, checks)
+        for check, _, detail in checks:
             log.event(0.5, "info", "runner", f"{u.name} preflight {check}: pass {detail}")
     s.hover(u1, 1.0)
     s.print_chunk(u1, 0, (0, 1), None)

@@ -190,3 +190,20 @@ def test_the_runner_is_the_consoles_run_control(runner) -> None:
 
     assert isinstance(runner, RunControl)
     assert runner.vehicles() == ["uav1", "uav2"]
+
+
+async def test_the_preflight_checks_go_to_the_state_and_their_own_log_topic(
+        tmp_path: Path, demo_mission_path: Path) -> None:
+    from groundstation.recording.replay import open_replay
+
+    log = RunLog(tmp_path / "run.mcap")
+    r = fake_runner(demo_mission_path, tmp_path, log, [[-1.5, -1.5, 0.0], [1.5, -1.2, 0.0]])
+    r.uavs["uav2"].link.status.battery_fraction = 0.3  # below the reserve + 10 %
+    with pytest.raises(Exception, match="preflight failed: uav2: battery 30%"):
+        await r._preflight()
+    log.chunk_event(1.0, 0, "uav1", "assigned")
+    log.close()
+    assert [c.passed for c in r.state.preflight["uav1"]] == [True] * 4
+    assert [c.name for c in r.state.preflight["uav2"] if not c.passed] == ["battery"]
+    replayed = open_replay(tmp_path / "run.mcap").preflight_at(1.0)
+    assert replayed == r.state.preflight

@@ -14,7 +14,7 @@ import pytest
 from test_replay_support import write_fixture_log
 
 from groundstation.recording.replay import open_replay
-from groundstation.run_state import ChunkView, RunState, UavView
+from groundstation.run_state import ChunkView, PreflightCheck, RunState, UavView
 from groundstation.tui.app import ConsoleApp
 from groundstation.tui.feeds import LiveFeed, ReplayFeed
 from groundstation.tui.screens import ConfirmStopScreen, SeekScreen, parse_time
@@ -82,8 +82,8 @@ class ScriptedSession:
         self.runner = ScriptedRunner()
         st = self.runner.state
         for name in self.runner.vehicles():
-            for check in ("odometry", "battery", "on its base", "level"):
-                st.add_event(0.0, "info", f"{name} preflight {check}: pass")
+            st.preflight[name] = [PreflightCheck(check, True, "")
+                                  for check in ("odometry", "battery", "on its base", "level")]
         st.chunks[0].status, st.chunks[0].uav = "printing", "uav1"
         while self.stopped is None and self.ticks < 2000:
             await asyncio.sleep(0.01)

@@ -14,20 +14,22 @@ from __future__ import annotations
 
 import json
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import LogError
-from ..run_state import ChunkView, RunState, UavView
+from ..run_state import ChunkView, PreflightCheck, RunState, UavView
 from .reader import LogContents, read_log
 
 LINK_TIMEOUT = 1.0  # s without odometry: the console shows the link as lost
 SOLVE_WINDOW = 40  # NMPC solves in the median shown per UAV
 _LEVELS = {0: "info", 1: "debug", 2: "info", 3: "warning", 4: "error", 5: "fatal"}
-_PREFLIGHT = re.compile(r"^(?P<uav>\S+) preflight (?P<check>.+?): (?P<result>pass|FAIL)\s*"
-                        r"(?P<detail>.*)$")
+# logs written before the /preflight topic existed said the checks only in words
+_LEGACY_PREFLIGHT = re.compile(r"^(?P<uav>\S+) preflight (?P<check>.+?): (?P<result>pass|FAIL)"
+                               r"\s*(?P<detail>.*)$")
 
 
 @dataclass
@@ -118,6 +120,8 @@ class ReplayModel:
     chunk_meshes: dict[int, tuple[np.ndarray, np.ndarray]]  # id -> (vertices, faces)
     plan_tree: dict | None
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    # (t, uav, checks) of every /preflight message, in time order
+    preflight: list[tuple[float, str, list[PreflightCheck]]] = field(default_factory=list)
 
     # -- construction ----------------------------------------------------------------------------
     @classmethod
@@ -165,14 +169,22 @@ class ReplayModel:
             pts = self.marker_xyz[upto][self.marker_uav[upto] == i]
             if len(pts):
                 state.deposits.append((name, pts))
+        state.preflight = self.preflight_at(t)
         state.phase = self._phase_at(t, chunk_views)
         state.error = next((text for te, level, text in reversed(state.events)
                             if level in ("error", "fatal")), "")
         return state
 
-    def preflight_at(self, t: float) -> dict[str, list[tuple[str, bool, str]]]:
-        """Preflight checks logged up to ``t``: UAV -> [(check, passed, detail)]."""
-        return preflight_from_events(e for e in self.events if e[0] <= t)
+    def preflight_at(self, t: float) -> dict[str, list[PreflightCheck]]:
+        """Preflight checks logged up to ``t``: UAV -> its latest checks (the /preflight topic;
+        a log older than that topic has them in its event text only)."""
+        if not self.preflight:
+            return _legacy_preflight(e for e in self.events if e[0] <= t)
+        out: dict[str, list[PreflightCheck]] = {}
+        for te, uav, checks in self.preflight:
+            if te <= t:
+                out[uav] = list(checks)
+        return out
 
     def window(self, uav: str, t0: float, t1: float) -> AxisWindow:
         """Reference vs measured positions of one UAV between ``t0`` and ``t1``."""
@@ -281,15 +293,18 @@ def open_replay(path: str | Path) -> ReplayModel:
     return ReplayModel.from_contents(contents, plan_doc)
 
 
-def preflight_from_events(events: object) -> dict[str, list[tuple[str, bool, str]]]:
-    """Parse the runner's ``<uav> preflight <check>: pass|FAIL <detail>`` events."""
-    out: dict[str, list[tuple[str, bool, str]]] = {}
+def _legacy_preflight(events: Iterable[tuple[float, str, str]]
+                      ) -> dict[str, list[PreflightCheck]]:
+    """The checks of a log written before the /preflight topic, from the runner's
+    ``<uav> preflight <check>: pass|FAIL <detail>`` events (such logs are still replayed, e.g.
+    the fixed log of the replay tests)."""
+    out: dict[str, list[PreflightCheck]] = {}
     for _t, _level, text in events:
-        m = _PREFLIGHT.match(text)
+        m = _LEGACY_PREFLIGHT.match(text)
         if m:
             rows = out.setdefault(m["uav"], [])
-            rows[:] = [r for r in rows if r[0] != m["check"]]
-            rows.append((m["check"], m["result"] == "pass", m["detail"].strip()))
+            rows[:] = [r for r in rows if r.name != m["check"]]
+            rows.append(PreflightCheck(m["check"], m["result"] == "pass", m["detail"].strip()))
     return out
 
 
@@ -305,6 +320,7 @@ def _build(contents: LogContents, plan_doc: dict | None) -> ReplayModel:
     per_uav: dict[str, dict[str, list]] = {}
     lifecycle: list[LifecycleEvent] = []
     events: list[tuple[float, str, str]] = []
+    preflight: list[tuple[float, str, list[PreflightCheck]]] = []
     batches: list[tuple[float, str, np.ndarray]] = []
     meshes: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     for m in contents.messages:
@@ -316,6 +332,11 @@ def _build(contents: LogContents, plan_doc: dict | None) -> ReplayModel:
             p = m.payload
             lifecycle.append(LifecycleEvent(float(p["t"]), int(p["chunk"]), str(p["uav"]),
                                             str(p["event"]), int(p.get("layer", -1))))
+        elif topic == "/preflight":
+            p = m.payload
+            preflight.append((float(p["t"]), str(p["uav"]), [
+                PreflightCheck(str(c["check"]), bool(c["passed"]), str(c.get("detail", "")))
+                for c in p.get("checks", ())]))
         elif topic == "/events":
             p = m.payload
             level = _LEVELS.get(int(p.level), "info")
@@ -353,7 +374,7 @@ def _build(contents: LogContents, plan_doc: dict | None) -> ReplayModel:
         marker_xyz=m_xyz, marker_uav=m_uav, marker_chunk=m_chunk, uav_names=names,
         chunks=chunks, chunk_meshes=meshes,
         plan_tree=plan_doc.get("tree") if isinstance(plan_doc, dict) else None,
-        metadata=contents.metadata)
+        metadata=contents.metadata, preflight=sorted(preflight, key=lambda p: p[0]))
 
 
 def _epoch(contents: LogContents) -> int:

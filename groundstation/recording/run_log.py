@@ -19,6 +19,7 @@ topic                          schema                      content
 /plan/chunks                   foxglove.SceneUpdate        chunk meshes coloured by status
 /plan/toolpaths                foxglove.SceneUpdate        tool paths per chunk
 /chunks/lifecycle              aerial_print.ChunkEvent     assigned, started, layer, done...
+/preflight                     aerial_print.Preflight      one UAV's checks before arming
 /events                        foxglove.Log                lifecycle, STATUSTEXT, warnings
 =============================  ==========================  ==================================
 """
@@ -30,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..run_state import PreflightCheck
 from . import foxglove as fx
 from .mcap_writer import McapRecorder
 
@@ -39,6 +41,7 @@ SETPOINT = "aerial_print.Setpoint"
 NMPC_STATS = "aerial_print.NmpcStats"
 UAV_STATUS = "aerial_print.UavStatus"
 CHUNK_EVENT = "aerial_print.ChunkEvent"
+PREFLIGHT = "aerial_print.Preflight"
 
 
 def _obj(**props: str) -> dict:
@@ -58,6 +61,8 @@ SCHEMAS = {
                      voltage="number", extruder="string", material="number", state="string"),
     CHUNK_EVENT: _obj(t="number", chunk="integer", uav="string", event="string",
                       layer="integer"),
+    # checks: [{"check": name, "passed": bool, "detail": text}], in the order they were taken
+    PREFLIGHT: _obj(t="number", uav="string", checks="array"),
 }
 
 
@@ -156,6 +161,12 @@ class RunLog:
             "t": t, "chunk": int(chunk), "uav": uav, "event": event, "layer": int(layer)})
         self.event(t, "info", "chunks", f"chunk {chunk}: {event} ({uav}"
                    + (f", layer {layer})" if layer >= 0 else ")"))
+
+    def preflight(self, t: float, uav: str, checks: list[PreflightCheck]) -> None:
+        """One UAV's preflight checks, structured: replay and the console read them back
+        as they were taken, not from the event text."""
+        self._json("/preflight", PREFLIGHT, t, {"t": t, "uav": uav, "checks": [
+            {"check": c.name, "passed": bool(c.passed), "detail": c.detail} for c in checks]})
 
     def event(self, t: float, level: str, source: str, message: str) -> None:
         ns = self.ns(t)

@@ -26,9 +26,9 @@ from ..planning.plan_file import Plan
 
 if TYPE_CHECKING:
     from .preview import Preview
-from ..recording.replay import ReplayModel, preflight_from_events
+from ..recording.replay import ReplayModel
 from ..run_control import RunControl, RunningSession
-from ..run_state import ChunkView, RunState, UavView
+from ..run_state import ChunkView, PreflightCheck, RunState, UavView
 from .library_log import LibraryLog
 
 HISTORY_SECONDS = 30.0
@@ -57,8 +57,9 @@ class Feed:
     def state(self) -> RunState:
         raise NotImplementedError
 
-    def preflight(self) -> dict[str, list[tuple[str, bool, str]]]:
-        return preflight_from_events(self.state().events)
+    def preflight(self) -> dict[str, list[PreflightCheck]]:
+        """Each UAV's preflight checks: as the runner took them (live), as logged (replay)."""
+        return self.state().preflight
 
     def plan_tree(self) -> dict | None:
         return None
@@ -144,9 +145,6 @@ class ReplayFeed(Feed):
             self._cache = self.model.state_at(self.t)
             self._cache_t = self.t
         return self._cache
-
-    def preflight(self) -> dict[str, list[tuple[str, bool, str]]]:
-        return self.model.preflight_at(self.t)
 
     def plan_tree(self) -> dict | None:
         return self.model.plan_tree
@@ -460,7 +458,7 @@ def copy_state(st: RunState, events: list[tuple[float, str, str]]) -> RunState:
     uavs = dict(sorted(dict(st.uavs).items(), key=lambda kv: name_order(kv[0])))
     return RunState(phase=st.phase, vehicle_time=st.vehicle_time, uavs=uavs,
                     chunks=dict(st.chunks), events=events, markers=st.markers,
-                    deposits=list(st.deposits), error=st.error)
+                    deposits=list(st.deposits), error=st.error, preflight=dict(st.preflight))
 
 
 def name_order(name: str) -> tuple:

@@ -15,7 +15,7 @@ from textual.containers import Horizontal, Vertical
 from textual.widgets import DataTable, RichLog, Static, Tree
 from textual.widgets.tree import TreeNode
 
-from ..run_state import RunState, UavView
+from ..run_state import PreflightCheck, RunState, UavView
 from .drawing import (
     MEASURED_COLOUR,
     ON_TRACK_COLOUR,
@@ -252,7 +252,7 @@ class FleetPane(Vertical):
         return self._rows[min(self.table.cursor_row, len(self._rows) - 1)]
 
 
-def preflight_text(checks: dict[str, list[tuple[str, bool, str]]], names: list[str]) -> Text:
+def preflight_text(checks: dict[str, list[PreflightCheck]], names: list[str]) -> Text:
     text = Text("Preflight checklist", style="bold")
     for name in names or list(checks):
         rows = checks.get(name, [])

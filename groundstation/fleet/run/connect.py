@@ -71,7 +71,9 @@ async def _preflight(self: MissionRunner) -> None:
     problems = []
     for u in self.uavs.values():
         checks = self.preflight_checks(u)
-        for name, ok, detail in checks:
+        self.state.preflight[u.name] = checks
+        self.log.preflight(self._now(), u.name, checks)
+        for name, ok, detail in checks:  # and in words, for the operator's event log
             self._event("info" if ok else "error",
                         f"{u.name} preflight {name}: {'pass' if ok else 'FAIL'} {detail}")
             if not ok:
