@@ -21,6 +21,12 @@ class PreflightCheck(NamedTuple):
     detail: str
 
 
+def layer_progress(layer: int, layers: list[int] | tuple[int, ...]) -> float:
+    """A UAV's progress through its chunk, one unit live and in replay: the fraction of the
+    chunk's layers printed before ``layer`` (0 before the print reaches one of them)."""
+    return layers.index(layer) / len(layers) if layer in layers else 0.0
+
+
 @dataclass
 class UavView:
     name: str

@@ -214,7 +214,8 @@ class RunSession:
         return cls(chunk_id=chunk.id, order=chunk.order, depends_on=chunk.depends_on,
                    path=s.path, layers=len(s.path.layers()), material_m3=s.material_volume,
                    top_z=float(chunk.bounds[1][2]), tip_points=segments,
-                   mesh_vertices=np.asarray(mesh.vertices), mesh_faces=np.asarray(mesh.faces))
+                   mesh_vertices=np.asarray(mesh.vertices), mesh_faces=np.asarray(mesh.faces),
+                   seed=chunk.seed, volume_m3=chunk.volume_m3)
 
     def _record_static(self, run_log: RunLog, chunks: list) -> None:
         rec = run_log.recorder
@@ -223,7 +224,8 @@ class RunSession:
                 rec.attach(self.mission.source.name, "application/toml",
                            self.mission.source.read_bytes())
         rec.metadata("run", {"mission": self.mission.name, "run_dir": str(self.run_dir),
-                             "speed": str(self.mission.sitl.speed)})
+                             "speed": str(self.mission.sitl.speed),
+                             "link_timeout": str(self.mission.run.link_timeout)})
         from .fleet.run.resume import slicer_record
 
         rec.metadata("slicer", slicer_record(self.mission))  # what a resume must match

@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LogError
-from ..run_state import ChunkView, PreflightCheck, RunState, UavView
+from ..run_state import ChunkView, PreflightCheck, RunState, UavView, layer_progress
 from .reader import LogContents, read_log
 
-LINK_TIMEOUT = 1.0  # s without odometry: the console shows the link as lost
+LINK_TIMEOUT = 1.0  # s: run.link_timeout's default, for a log that does not record its own
 SOLVE_WINDOW = 40  # NMPC solves in the median shown per UAV
 _LEVELS = {0: "info", 1: "debug", 2: "info", 3: "warning", 4: "error", 5: "fatal"}
 # logs written before the /preflight topic existed said the checks only in words
@@ -122,6 +122,7 @@ class ReplayModel:
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     # (t, uav, checks) of every /preflight message, in time order
     preflight: list[tuple[float, str, list[PreflightCheck]]] = field(default_factory=list)
+    link_timeout: float = LINK_TIMEOUT  # s: the mission's run.link_timeout, from the metadata
 
     # -- construction ----------------------------------------------------------------------------
     @classmethod
@@ -226,7 +227,7 @@ class ReplayModel:
             view.link = "no data"
             return view
         view.heartbeat_age = float(t - track.state_t[i])
-        view.link = "up" if view.heartbeat_age <= LINK_TIMEOUT else "lost"
+        view.link = "up" if view.heartbeat_age <= self.link_timeout else "lost"
         view.position = tuple(float(x) for x in track.position[i])
         s = int(np.searchsorted(track.status_t, t, side="right")) - 1
         if s >= 0:
@@ -256,8 +257,7 @@ class ReplayModel:
                 view.layer = chunk.layer
             chunk.layer = view.layer
             view.layers = len(layers)
-            if view.layer in layers:
-                view.progress = layers.index(view.layer) / len(layers)
+            view.progress = layer_progress(view.layer, layers)
         return view
 
     def _phase_at(self, t: float, chunks: dict[int, ChunkView]) -> str:
@@ -374,7 +374,18 @@ def _build(contents: LogContents, plan_doc: dict | None) -> ReplayModel:
         marker_xyz=m_xyz, marker_uav=m_uav, marker_chunk=m_chunk, uav_names=names,
         chunks=chunks, chunk_meshes=meshes,
         plan_tree=plan_doc.get("tree") if isinstance(plan_doc, dict) else None,
-        metadata=contents.metadata, preflight=sorted(preflight, key=lambda p: p[0]))
+        metadata=contents.metadata, preflight=sorted(preflight, key=lambda p: p[0]),
+        link_timeout=_link_timeout(contents.metadata))
+
+
+def _link_timeout(metadata: dict[str, dict[str, str]]) -> float:
+    """The run's ``run.link_timeout`` (s) as its ``run`` metadata records it; the default for a
+    log written before it did."""
+    try:
+        value = float(metadata.get("run", {}).get("link_timeout", LINK_TIMEOUT))
+    except ValueError:
+        return LINK_TIMEOUT
+    return value if value > 0 else LINK_TIMEOUT
 
 
 def _epoch(contents: LogContents) -> int:

@@ -156,6 +156,8 @@ class MissionRunner:
                  structure_top: float, resume: ResumePoint | None = None) -> None:
         self.mission = mission
         self.chunks = {c.chunk_id: c for c in chunks}
+        # every chunk's world-grid layers, once (the views ask several times a second)
+        self.chunk_layers = {c.chunk_id: c.path.layers() for c in chunks}
         self.run_dir = Path(run_dir)
         self.log = run_log
         self.addresses = addresses
@@ -202,8 +204,10 @@ class MissionRunner:
         self.link_events: list[dict] = []  # lost / recovered, for summary.json
         self._monitor_task: asyncio.Task | None = None
         for c in chunks:
-            self.state.chunks[c.chunk_id] = ChunkView(c.chunk_id, c.order, c.material_m3,
-                                                      False, c.depends_on, layers=c.layers)
+            # as the plan has them, the same a replay shows: its volume, its seed flag
+            volume = c.material_m3 if c.volume_m3 is None else c.volume_m3
+            self.state.chunks[c.chunk_id] = ChunkView(c.chunk_id, c.order, volume, c.seed,
+                                                      c.depends_on, layers=c.layers)
         self.resume_point = resume  # not `resume`: that is the operator command
         if resume is not None:
             self._apply_resume(resume)

@@ -55,6 +55,8 @@ class PreparedChunk:
     tip_points: np.ndarray  # extruding tip path, for the log's tool-path view
     mesh_vertices: np.ndarray
     mesh_faces: np.ndarray
+    seed: bool = False  # a seed chunk of the plan (prints on the ground, first)
+    volume_m3: float | None = None  # the plan's volume of the chunk (None: the material's)
 
 
 @dataclass

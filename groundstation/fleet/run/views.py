@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ...run_state import layer_progress
 from ..flight.deposition import MarkerStore
 from .runtime import (
     UavRuntime,
@@ -74,9 +75,8 @@ def _update_view(self: MissionRunner, u: UavRuntime) -> None:
     v.chunk = u.record.current_chunk
     v.layer = u.pilot.layer
     v.layers = self.chunks[v.chunk].layers if v.chunk in self.chunks else 0
-    leg = u.pilot.leg
-    printing = leg is not None and leg.kind == "print"
-    v.progress = u.pilot.leg_progress if printing else 0.0
+    layers = self.chunk_layers.get(v.chunk) if v.chunk is not None else None
+    v.progress = layer_progress(v.layer, layers) if layers else 0.0
     v.tracking_error = u.pilot.tracking_error
     if u.pilot.reference is not None:
         v.reference = _xyz(u.pilot.reference)
