@@ -26,7 +26,7 @@ from ..fleet.link.estop_marker import (
     wait_estop_answer,
 )
 from ..fleet.link.mavlink_estop import STOP_COMMANDS, StopResult, stop_vehicles
-from ..mission import load_mission
+from ..mission import Mission, load_mission
 from ..mission.schema import SecuritySettings
 
 NAME = "estop"
@@ -103,14 +103,14 @@ def _through_ground_station(live: LiveRun, timeout: float) -> list[StopResult] |
     return results
 
 
-def _locate(args: argparse.Namespace, mission: object | None) -> LiveRun:
+def _locate(args: argparse.Namespace, mission: Mission | None) -> LiveRun:
     if args.run_dir is not None:
         return read_live(args.run_dir)
     root = args.runs or (mission.run.out_dir if mission is not None else Path("runs"))
     return find_live(root, allow_stale=args.force)
 
 
-def _signing_key(live: LiveRun, mission: object | None) -> tuple[bytes | None, str]:
+def _signing_key(live: LiveRun, mission: Mission | None) -> tuple[bytes | None, str]:
     """The run's key from --mission, the recorded mission file, or the environment."""
     try:
         if mission is None and live.mission is not None and live.mission.is_file():

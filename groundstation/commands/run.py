@@ -10,7 +10,14 @@ from collections.abc import Callable
 from pathlib import Path
 
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TaskID,
+    TextColumn,
+    TimeElapsedColumn,
+)
 
 from ..fleet.run.outcome import exit_code
 from ..mission import load_mission
@@ -73,7 +80,7 @@ def _route_mavsdk_log(path: Path, console: Console) -> Callable[[], None]:
     levels = ("debug", "info", "warning", "error")
     state: dict = {"file": None}
 
-    def on_line(level: object, message: str, _file: str | None, _line: int) -> bool:
+    def on_line(level: int, message: str, _file: str | None, _line: int) -> bool:
         name = levels[min(max(int(level), 0), len(levels) - 1)]
         if state["file"] is None:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -106,7 +113,7 @@ async def _fly(session: RunSession, console: Console, quiet: bool) -> dict:
                   TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console,
                   disable=quiet, transient=False) as bar:
         chunks_bar = None
-        uav_bars: dict[str, int] = {}
+        uav_bars: dict[str, TaskID] = {}
         while not task.done():
             await asyncio.wait({task}, timeout=0.5)
             runner = session.runner

@@ -25,6 +25,8 @@ from foxglove_schemas_protobuf.TriangleListPrimitive_pb2 import TriangleListPrim
 from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 from google.protobuf.timestamp_pb2 import Timestamp
 
+Vec = Sequence[float] | np.ndarray  # a point or quaternion: a list or an array
+
 WORLD = "world"
 
 LOG_LEVELS = {"debug": Log.DEBUG, "info": Log.INFO, "warning": Log.WARNING,
@@ -47,18 +49,19 @@ def color(index: int, alpha: float = 1.0) -> Color:
     return Color(r=r, g=g, b=b, a=alpha)
 
 
-def pose(position: Sequence[float], quat_wxyz: Sequence[float] = (1.0, 0.0, 0.0, 0.0)) -> Pose:
+def pose(position: Vec, quat_wxyz: Vec = (1.0, 0.0, 0.0, 0.0)) -> Pose:
     w, x, y, z = (float(q) for q in quat_wxyz)
     return Pose(position=Vector3(x=float(position[0]), y=float(position[1]), z=float(position[2])),
                 orientation=Quaternion(x=x, y=y, z=z, w=w))
 
 
-def pose_in_frame(t_ns: int, position: Sequence[float], quat_wxyz: Sequence[float]) -> PoseInFrame:
+def pose_in_frame(t_ns: int, position: Vec,
+                  quat_wxyz: Vec) -> PoseInFrame:
     return PoseInFrame(timestamp=stamp(t_ns), frame_id=WORLD, pose=pose(position, quat_wxyz))
 
 
-def frame_transform(t_ns: int, child: str, position: Sequence[float],
-                    quat_wxyz: Sequence[float]) -> FrameTransform:
+def frame_transform(t_ns: int, child: str, position: Vec,
+                    quat_wxyz: Vec) -> FrameTransform:
     p = pose(position, quat_wxyz)
     return FrameTransform(timestamp=stamp(t_ns), parent_frame_id=WORLD, child_frame_id=child,
                           translation=p.position, rotation=p.orientation)

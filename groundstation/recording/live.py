@@ -18,7 +18,10 @@ Publishing costs almost nothing while no client is connected (the channel has no
 from __future__ import annotations
 
 import threading
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
+
+if TYPE_CHECKING:
+    from foxglove.websocket import ServerListener
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
@@ -67,9 +70,10 @@ class LiveView:
         self._latched: dict[str, list[tuple[bytes, int]]] = {}
         self._by_id: dict[int, str] = {}
         try:
-            self._server = foxglove.start_server(name=name, host=host, port=port,
-                                                 context=self._context,
-                                                 server_listener=_Listener(self))
+            listener = cast("ServerListener", _Listener(self))  # it has the callbacks we use
+            self._server: Any = foxglove.start_server(name=name, host=host, port=port,
+                                                      context=self._context,
+                                                      server_listener=listener)
         except Exception as exc:  # the SDK raises its own error type for a busy port
             from ..errors import LogError
 

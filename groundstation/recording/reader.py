@@ -9,7 +9,7 @@ JSON messages into dicts.
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -127,7 +127,7 @@ def _describe(exc: BaseException) -> str:
 class _Decoder:
     def __init__(self) -> None:
         self._proto = DecoderFactory()
-        self._cache: dict[int, Any] = {}
+        self._cache: dict[int, Callable[[bytes], Any]] = {}
 
     def decode(self, channel: Channel, schema: Schema | None, message: Message) -> LogMessage:
         name = schema.name if schema else ""
@@ -136,8 +136,10 @@ class _Decoder:
         elif channel.message_encoding == "protobuf" and schema is not None:
             fn = self._cache.get(schema.id)
             if fn is None:
-                fn = self._proto.decoder_for("protobuf", schema)
-                self._cache[schema.id] = fn
+                made = self._proto.decoder_for("protobuf", schema)
+                if made is None:
+                    raise McapError(f"no protobuf decoder for schema {schema.name}")
+                fn = self._cache[schema.id] = made
             payload = fn(message.data)
         else:
             payload = bytes(message.data)

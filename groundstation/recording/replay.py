@@ -228,7 +228,7 @@ class ReplayModel:
             return view
         view.heartbeat_age = float(t - track.state_t[i])
         view.link = "up" if view.heartbeat_age <= self.link_timeout else "lost"
-        view.position = tuple(float(x) for x in track.position[i])
+        view.position = _xyz(track.position[i])
         s = int(np.searchsorted(track.status_t, t, side="right")) - 1
         if s >= 0:
             st = track.status[s]
@@ -240,7 +240,7 @@ class ReplayModel:
             view.state = str(st.get("state", "idle"))
         r = int(np.searchsorted(track.ref_t, t, side="right")) - 1
         if r >= 0:
-            view.reference = tuple(float(x) for x in track.ref_position[r])
+            view.reference = _xyz(track.ref_position[r])
             measured = track.measured_at(track.ref_t[r:r + 1])[0]
             view.tracking_error = float(np.linalg.norm(measured - track.ref_position[r]))
             view.layer = int(track.ref_layer[r])
@@ -487,3 +487,8 @@ def _interp3(t_src: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray
 
 def _num(x: object) -> float:
     return float(x) if isinstance(x, int | float) and not isinstance(x, bool) else float("nan")
+
+
+def _xyz(p: np.ndarray) -> tuple[float, float, float]:
+    """A position as the views keep it: three plain floats (ENU, m)."""
+    return float(p[0]), float(p[1]), float(p[2])

@@ -46,7 +46,7 @@ def capture_mavsdk(sink: LibraryLog, min_level: str = "warning") -> Callable[[],
         return lambda: None
     floor = LEVELS.index(min_level)
 
-    def on_line(level: object, message: str, _file: str | None, _line: int) -> bool:
+    def on_line(level: int, message: str, _file: str | None, _line: int) -> bool:
         index = min(max(int(level), 0), len(LEVELS) - 1)
         if index >= floor:
             sink.add(LEVELS[index], f"MAVSDK: {message}")

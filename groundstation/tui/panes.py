@@ -7,11 +7,13 @@ the app's timer (5-10 Hz) only for the visible pane, so telemetry rate never dri
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import numpy as np
 from rich.text import Text
 from textual.app import ComposeResult
 from textual.containers import Horizontal, Vertical
+from textual.coordinate import Coordinate
 from textual.widgets import DataTable, RichLog, Static, Tree
 from textual.widgets.tree import TreeNode
 
@@ -48,7 +50,7 @@ def _cell(text: str, style: str = "") -> Text:
     return Text(text, style=style, end="")
 
 
-def update_row(table: DataTable, row: str, cells: dict[str, object]) -> None:
+def update_row(table: DataTable, row: str, cells: Mapping[str, object]) -> None:
     """Update only the cells that changed (each update repaints the table)."""
     for key, value in cells.items():
         old = table.get_cell(row, key)
@@ -62,7 +64,7 @@ def show(widget: Static, text: Text) -> None:
     """Update a Static only when its picture changed (an update repaints it)."""
     key = (text.plain, tuple(text.spans))
     if getattr(widget, "_shown_key", None) != key:
-        widget._shown_key = key
+        setattr(widget, "_shown_key", key)  # noqa: B010 - our own mark on Textual's widget
         widget.update(text)
 
 
@@ -160,7 +162,9 @@ class PlanPane(Vertical):
             self._build_tree(tree_doc, state)
         for cid, node in self._leaves.items():
             label = self._chunk_label(cid, state)
-            if label.plain != node.label.plain or label.style != node.label.style:
+            shown = node.label  # a Text: the tree's labels are ours
+            if not isinstance(shown, Text) or (label.plain, label.style) != (shown.plain,
+                                                                              shown.style):
                 node.set_label(label)
         for c in sorted(state.chunks.values(), key=lambda c: c.order):
             layers = (f"L{c.layer}" if c.status == "printing" and c.layer >= 0
@@ -185,8 +189,8 @@ class PlanPane(Vertical):
             self._picture = ChunkPicture(meshes)
         selected = None
         if self.table.row_count and self.table.cursor_row >= 0 and self.table.has_focus:
-            selected = int(self.table.coordinate_to_cell_key((self.table.cursor_row, 0))
-                           .row_key.value)
+            key = self.table.coordinate_to_cell_key(Coordinate(self.table.cursor_row, 0))
+            selected = int(key.row_key.value or -1)
         places = {n: u.position for n, u in state.uavs.items()}
         for widget, projection in ((self.top, "top"), (self.side, "side")):
             w, h = _size(widget)
