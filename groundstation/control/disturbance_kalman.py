@@ -101,7 +101,7 @@ class KalmanDisturbanceEstimator:
         """Filter one measured state (every odometry sample may be given)."""
         if self._t is not None and t <= self._t:
             return  # old or repeated sample
-        if self._t is None or t - self._t > MAX_GAP:
+        if self._t is None or self._x is None or t - self._t > MAX_GAP:
             self._restart(t, x)
             return
         dt = t - self._t

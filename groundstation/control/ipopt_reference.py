@@ -8,6 +8,7 @@ Used by the tests and ``benchmarks/nmpc.py``; too slow (tens of ms) to fly with.
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import casadi as cs
 import numpy as np
@@ -28,6 +29,7 @@ class IpoptReferenceSolver:
         self.problem = problem or NmpcProblem.from_settings(settings)
         u, p, cost, f1 = casadi_symbols(self.problem)
         nlp = {"x": u, "p": p, "f": cost, "g": f1}
+        options: dict[str, Any]  # CasADi option values: numbers, flags, strings
         if plugin == "fatrop":
             options = {"fatrop.print_level": 0, "print_time": False, "fatrop.tol": tolerance,
                        "fatrop.max_iter": 500}

@@ -44,7 +44,7 @@ class ModelParameters:
     def from_settings(cls, settings: NmpcSettings) -> ModelParameters:
         return cls(
             dt=float(settings.dt),
-            drag=tuple(float(a) for a in settings.drag),
+            drag=(float(settings.drag[0]), float(settings.drag[1]), float(settings.drag[2])),
             tau_roll=float(settings.tau_roll),
             tau_pitch=float(settings.tau_pitch),
             k_roll=float(settings.k_roll),

@@ -31,7 +31,7 @@ PAPER = {
 def effective(settings: NmpcSettings) -> NmpcSettings:
     """The settings the controller really uses (the preset applied)."""
     if settings.preset == "paper":
-        return dataclasses.replace(settings, **PAPER)
+        return dataclasses.replace(settings, **PAPER)  # type: ignore[arg-type]  # a table
     return settings
 
 

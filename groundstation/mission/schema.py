@@ -312,7 +312,8 @@ class RunSettings(Section):
         lo, hi = self.geofence_min, self.geofence_max
         if (lo is None) != (hi is None):
             return [("geofence_min/geofence_max", "give both corners or neither")]
-        if lo is not None and not all(a < b for a, b in zip(lo, hi, strict=True)):
+        if lo is not None and hi is not None and not all(a < b for a, b in zip(lo, hi,
+                                                                          strict=True)):
             return [("geofence_max", "every coordinate must be above geofence_min's")]
         return []
 

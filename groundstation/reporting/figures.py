@@ -9,6 +9,7 @@ time. Every function takes the replay model and a folder and returns the file it
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import mpl_toolkits.mplot3d  # noqa: F401 - registers the 3d projection
 import numpy as np
@@ -17,6 +18,9 @@ from matplotlib.figure import Figure
 
 from ..recording.replay import ReplayModel
 from .metrics import completion_order, solve_times, tracking
+
+if TYPE_CHECKING:
+    from mpl_toolkits.mplot3d import Axes3D
 
 # the paper's colours for Fig. 4: reference UAV blue, measured UAV green, extruder reference
 # red, measured extruder orange
@@ -30,7 +34,7 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
-def _equal_3d(ax: object, pts: np.ndarray) -> None:
+def _equal_3d(ax: Axes3D, pts: np.ndarray) -> None:
     if not len(pts):
         return
     lo, hi = np.nanmin(pts, axis=0), np.nanmax(pts, axis=0)
@@ -111,7 +115,7 @@ def fig5_axes(model: ReplayModel, out: Path, uav: str, window: tuple[float, floa
 def fig6_sequence(model: ReplayModel, out: Path, max_panels: int = 18) -> Path:
     """Deposition after each chunk: earlier chunks grey, the chunk just printed in colour."""
     order = [c for c in completion_order(model) if (model.marker_chunk == c).any()][:max_panels]
-    panels = order or [None]
+    panels: list[int | None] = list(order) or [None]
     cols = min(6, len(panels))
     rows = int(np.ceil(len(panels) / cols))
     fig = Figure(figsize=(2.8 * cols, 2.8 * rows + 0.4))

@@ -25,6 +25,8 @@ import enum
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from ...mission.schema import RunSettings
+
 RECOVER_FRACTION = 0.8  # errors must fall below this fraction of a limit to count as recovered
 
 
@@ -45,7 +47,7 @@ class SafetyLimits:
     recover_time: float = 3.0  # s of vehicle time held before the sortie is ended
 
     @classmethod
-    def from_run(cls, run: object) -> SafetyLimits:
+    def from_run(cls, run: RunSettings) -> SafetyLimits:
         return cls(run.extrude_error_max, run.hold_error_max, run.nmpc_failures_max,
                    run.recover_time)
 

@@ -17,6 +17,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import BinaryIO
 
 from sitl_emulator.errors import SitlNetworkError
 from sitl_emulator.ports import free_udp_port_block
@@ -142,17 +143,18 @@ class EmulatorProcess:
             # through a pipe: never in the run folder, the command line or the environment
             cmd += ["--signing-key-file", "/dev/stdin"]
         self.signing = key is not None
-        self._log = open(self.log_path, "wb")  # noqa: SIM115 - closed in stop()
+        self._log: BinaryIO | None = open(self.log_path, "wb")  # noqa: SIM115 - closed in stop()
         env = {k: v for k, v in os.environ.items() if k != SIGNING_KEY_ENV}
         self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT,
                                      stdin=subprocess.PIPE if key else subprocess.DEVNULL,
                                      start_new_session=True,
                                      env={**env, "PYTHONUNBUFFERED": "1"})
-        if key is not None:
+        stdin = self.proc.stdin
+        if key is not None and stdin is not None:
             with contextlib.suppress(OSError):  # an emulator that died at once: reported below
-                self.proc.stdin.write(key.hex().encode("ascii") + b"\n")
+                stdin.write(key.hex().encode("ascii") + b"\n")
             with contextlib.suppress(OSError):
-                self.proc.stdin.close()
+                stdin.close()
         time.sleep(0.3)
         if self.proc.poll() is not None:
             raise FleetError(f"the emulator exited at once (code {self.proc.returncode}); "
@@ -175,8 +177,9 @@ class EmulatorProcess:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(timeout)
-        if getattr(self, "_log", None) is not None:
-            self._log.close()
+        log = getattr(self, "_log", None)
+        if log is not None:
+            log.close()
             self._log = None
 
     def __enter__(self) -> EmulatorProcess:

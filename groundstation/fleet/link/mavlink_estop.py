@@ -20,6 +20,7 @@ import socket
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -141,7 +142,7 @@ class _VehicleStop:
             for msg in messages:
                 self._handle(msg, address)
 
-    def _handle(self, msg: object, address: tuple[str, int]) -> None:
+    def _handle(self, msg: Any, address: tuple[str, int]) -> None:  # a pymavlink message
         if msg.get_type() == "BAD_DATA":
             self.bad_frames += 1
             return
@@ -160,7 +161,7 @@ class _VehicleStop:
                 "acked" if accepted else f"refused ({RESULT_NAMES.get(msg.result, msg.result)})")
 
     def send_due(self, now: float) -> None:
-        if self.sock is None or self.peer is None:
+        if self.sock is None or self.peer is None or self.result.sysid is None:
             return
         for command in STOP_COMMANDS:
             if command in self.result.answers:
@@ -198,7 +199,7 @@ def stop_vehicles(vehicles: Sequence[LiveVehicle], key: bytes | None = None,
     stops = [_VehicleStop(v, key) for v in vehicles]
     selector = selectors.DefaultSelector()
     for s in stops:
-        if s.open():
+        if s.open() and s.sock is not None:
             selector.register(s.sock, selectors.EVENT_READ, s)
     deadline = time.monotonic() + timeout
     try:

@@ -27,6 +27,7 @@ import struct
 import threading
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 from pymavlink.dialects.v20 import all as dialect
 
@@ -178,7 +179,7 @@ class SigningBridge:
             raise FleetError(f"cannot listen on udp {host}:{port}: "
                              f"{exc.strerror or exc}") from None
         self.sock.settimeout(0.1)
-        self._mavsdk = None
+        self._mavsdk: Any = None  # a synchronous mavsdk.Mavsdk, once attached
         self._subscription = None
         self._closed = threading.Event()
         self._thread: threading.Thread | None = None
@@ -187,7 +188,7 @@ class SigningBridge:
     def counters(self) -> SigningCounters:
         return self.signer.counters
 
-    def attach(self, mavsdk: object) -> None:
+    def attach(self, mavsdk: Any) -> None:
         """Connect a synchronous ``mavsdk.Mavsdk`` through a raw connection and start reading."""
         result = mavsdk.add_any_connection("raw://")
         if int(result) != 0:  # ConnectionResult.SUCCESS
@@ -258,7 +259,7 @@ def parse_udpin(address: str) -> tuple[str, int]:
     return host or "0.0.0.0", number
 
 
-def connect_signed(mavsdk: object, address: str, key: bytes, link_id: int = 0) -> SigningBridge:
+def connect_signed(mavsdk: Any, address: str, key: bytes, link_id: int = 0) -> SigningBridge:
     """Open ``address`` (``udpin://host:port``) for ``mavsdk`` with signing; returns the bridge.
 
     Close the bridge *before* destroying MAVSDK: its reader thread feeds MAVSDK, and feeding a

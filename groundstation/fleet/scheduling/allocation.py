@@ -211,8 +211,9 @@ class Allocator:
         if candidates:
             # the fullest UAV takes it: it keeps the others' loads for the chunks that follow;
             # with an ETA estimate the one that can start soonest (critical chains wait least)
-            if self.eta is not None and len(candidates) > 1:
-                return min(candidates, key=lambda u: (self.eta(u, job), -u.material_m3,
+            eta = self.eta
+            if eta is not None and len(candidates) > 1:
+                return min(candidates, key=lambda u: (eta(u, job), -u.material_m3,
                                                       -u.battery_fraction)), None
             return max(candidates, key=lambda u: (u.material_m3, u.battery_fraction)), None
         if self.partial and job.layer_costs and not self._fresh_could_carry(fleet, job):

@@ -57,7 +57,8 @@ class UavShape:
 def _vertical_gap(a_lo: np.ndarray, a_hi: np.ndarray, b_lo: np.ndarray,
                   b_hi: np.ndarray) -> np.ndarray:
     """Vertical distance between z intervals [a_lo, a_hi] and [b_lo, b_hi] (0 if they overlap)."""
-    return np.maximum(0.0, np.maximum(a_lo - b_hi, b_lo - a_hi))
+    gap: np.ndarray = np.maximum(0.0, np.maximum(a_lo - b_hi, b_lo - a_hi))
+    return gap
 
 
 def uav_distance(pa: np.ndarray, pb: np.ndarray, shape: UavShape = UavShape(),

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ...slicing.timed_path import TimedPath
 from ..flight.legs import PolylinePath
 from .policy import FleetPolicy, TransitModel
 
@@ -24,11 +25,11 @@ from .policy import FleetPolicy, TransitModel
 class ChunkPaths:
     """Timed print paths per chunk and start layer (a resumed chunk re-plans its approach)."""
 
-    def __init__(self, paths: dict[int, object]) -> None:
+    def __init__(self, paths: dict[int, TimedPath]) -> None:
         self._paths = paths
-        self._cache: dict[tuple[int, int], object] = {}
+        self._cache: dict[tuple[int, int], TimedPath] = {}
 
-    def get(self, chunk_id: int, start_layer: int) -> object:
+    def get(self, chunk_id: int, start_layer: int) -> TimedPath:
         path = self._paths[chunk_id]
         if start_layer <= path.layers()[0]:
             return path
