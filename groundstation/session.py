@@ -34,7 +34,6 @@ from .planning import (
 )
 from .planning.plan_file import Plan
 from .recording.run_log import RunLog
-from .recording.summary_report import write_report
 from .slicing.plan_slicing import ChunkSlice, PlanSlices, slice_plan, write_slices
 
 if TYPE_CHECKING:  # the runner is imported when a run starts (it pulls in MAVSDK)
@@ -176,7 +175,9 @@ class RunSession:
         summary["run_dir"] = str(self.run_dir)
         summary["plan_cached"] = self.prepared.cached
         write_summary(summary, self.run_dir)
-        write_report(summary, self.run_dir)
+        from .reporting.markdown import write_report  # after the flight: reporting is heavy
+
+        write_report(self.run_dir, str(summary.get("mission", self.mission.name)), summary)
         self.summary = summary
         return summary
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -13,6 +14,7 @@ from . import figures
 from .deposition_figure import FIGURE as DEPOSITION_FIGURE
 from .deposition_figure import deviation_figure, score_replay
 from .deposition_score import DepositionScore
+from .markdown import render_report
 from .metrics import Tracking, busiest_uav, chunk_records, default_window, solve_times, tracking
 
 
@@ -65,6 +67,17 @@ def write_run_report(model: ReplayModel, out_dir: Path, window: tuple[float, flo
     return result
 
 
+def _summary_beside(model: ReplayModel) -> dict | None:
+    """The summary.json of the run folder the log sits in, if any (what only the run knew:
+    its outcome, errors, links)."""
+    path = Path(model.path).parent / "summary.json"
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return summary if isinstance(summary, dict) and "chunks_done" in summary else None
+
+
 def _cm(x: float) -> str:
     return "n/a" if not np.isfinite(x) else f"{100 * x:.1f} cm"
 
@@ -79,8 +92,7 @@ def render_markdown(model: ReplayModel, result: ReportResult, uav: str | None,
     name = model.metadata.get("run", {}).get("mission", model.path.stem)
     records = chunk_records(model)
     done = sum(1 for r in records if r.status == "done")
-    lines = [f"# Run report: {name}", "",
-             f"Log `{model.path.name}`: {model.loss_note}.", "",
+    lines = ["## The log", "", f"Log `{model.path.name}`: {model.loss_note}.", "",
              f"- {done} of {len(records)} chunks printed, {len(model.marker_t)} deposition "
              f"markers, {len(model.uavs)} UAV(s)",
              f"- vehicle time {model.t_start:.1f} to {model.t_end:.1f} s"]
@@ -123,7 +135,7 @@ def render_markdown(model: ReplayModel, result: ReportResult, uav: str | None,
               "![NMPC solve time](nmpc_solve_time.png)", ""]
     lines += ["## Warnings and errors", ""]
     lines += [f"- {t:.1f} s, {level}: {text}" for t, level, text in warnings] or ["- none"]
-    return "\n".join(lines) + "\n"
+    return render_report(name, summary=_summary_beside(model), log_sections=lines)
 
 
 def _deposition_lines(score: DepositionScore | None) -> list[str]:
