@@ -21,10 +21,13 @@ class PreflightCheck(NamedTuple):
     detail: str
 
 
-def layer_progress(layer: int, layers: list[int] | tuple[int, ...]) -> float:
-    """A UAV's progress through its chunk, one unit live and in replay: the fraction of the
-    chunk's layers printed before ``layer`` (0 before the print reaches one of them)."""
-    return layers.index(layer) / len(layers) if layer in layers else 0.0
+def layer_progress(layer: int, layers: list[int] | tuple[int, ...], within: float = 0.0) -> float:
+    """A UAV's progress through its chunk, one unit live and in replay: layers of the chunk, as
+    a fraction of them: those printed before ``layer`` plus ``within`` (the fraction of the
+    current layer's time flown, 0..1). 0 before the print reaches one of its layers."""
+    if layer not in layers:
+        return 0.0
+    return (layers.index(layer) + min(max(within, 0.0), 1.0)) / len(layers)
 
 
 @dataclass

@@ -34,6 +34,12 @@ class FakePath:
     def layers(self) -> list[int]:
         return self._layers
 
+    def layer_span(self, layer: int) -> tuple[float, float]:
+        """Each layer takes an equal share of the duration."""
+        k = self._layers.index(layer)
+        share = self.duration / len(self._layers)
+        return k * share, (k + 1) * share
+
     def layer_at(self, t: float) -> int:
         return self._layers[min(len(self._layers) - 1, int(t / self.duration * len(self._layers)))]
 

@@ -17,8 +17,10 @@ from groundstation.recording.run_log import RunLog
 from groundstation.run_state import UavView, layer_progress
 
 
-def test_progress_is_the_fraction_of_the_chunks_layers_printed_before_the_current_one() -> None:
+def test_progress_is_the_fraction_of_the_chunks_layers_flown() -> None:
     assert layer_progress(5, [4, 5, 6, 7]) == 0.25
+    assert layer_progress(5, [4, 5, 6, 7], within=0.5) == 0.375
+    assert layer_progress(7, [4, 5, 6, 7], within=3.0) == 1.0  # never past the chunk
     assert layer_progress(4, (4, 5, 6, 7)) == 0.0
     assert layer_progress(-1, [4, 5, 6, 7]) == 0.0  # on its way: nothing printed yet
     assert layer_progress(9, [4, 5]) == 0.0
@@ -47,10 +49,11 @@ def test_the_live_progress_is_in_layers_as_in_replay(tmp_path: Path,
     airborne(r, "uav1", flying_leg("print", FakePath([0, 0, 1.0], [1, 0, 1.0])), 0)
     u.pilot.layer = 2
     u.pilot.leg_progress = 0.9  # the leg's time: not what the views show
+    u.link.move(dt=6.25)  # half way through layer 2 (5 to 7.5 s of the 10 s leg)
     r._update_view(u)
     view = r.state.uavs["uav1"]
     assert (view.chunk, view.layer, view.layers) == (0, 2, 4)
-    assert view.progress == 0.5
+    assert view.progress == 0.625
 
 
 def _log_with_a_gap(path: Path, link_timeout: str | None) -> None:

@@ -51,6 +51,23 @@ class UavTrack:
     solve_time: np.ndarray  # s
     status_t: np.ndarray
     status: list[dict]
+    _layer_spans: dict[tuple[int, int], tuple[float, float]] | None = field(
+        default=None, repr=False, compare=False)
+
+    def within_layer(self, chunk: int, layer: int, t: float) -> float:
+        """The fraction of ``layer`` of ``chunk`` this UAV had flown at ``t``: from the first to
+        the last reference sample it logged for that layer (0 if it logged none)."""
+        spans = self._layer_spans
+        if spans is None:  # once per track: (chunk, layer) -> first and last reference time
+            spans = {}
+            for c, k, tr in zip(self.ref_chunk.tolist(), self.ref_layer.tolist(),
+                                self.ref_t.tolist()):
+                if c >= 0 and k >= 0:
+                    first = spans.get((c, k), (tr, tr))[0]
+                    spans[(c, k)] = (first, tr)
+            self._layer_spans = spans
+        start, end = spans.get((chunk, layer), (0.0, 0.0))
+        return (t - start) / (end - start) if end > start else 0.0
 
     def measured_at(self, t: np.ndarray) -> np.ndarray:
         """Measured body position interpolated at times ``t`` (n, 3)."""
@@ -257,7 +274,8 @@ class ReplayModel:
                 view.layer = chunk.layer
             chunk.layer = view.layer
             view.layers = len(layers)
-            view.progress = layer_progress(view.layer, layers)
+            view.progress = layer_progress(view.layer, layers,
+                                           track.within_layer(chunk.id, view.layer, t))
         return view
 
     def _phase_at(self, t: float, chunks: dict[int, ChunkView]) -> str:

@@ -101,6 +101,14 @@ class TimedPath:
         out = self.layer[k]
         return int(out) if out.ndim == 0 else out
 
+    def layer_span(self, k: int) -> tuple[float, float]:
+        """Times (s) of the first and the last sample of layer ``k`` (its approach included);
+        (0, 0) for a layer this path does not fly."""
+        idx = np.flatnonzero(self.layer == k)
+        if not len(idx):
+            return 0.0, 0.0
+        return float(self.t[idx[0]]), float(self.t[idx[-1]])
+
     def layers(self) -> list[int]:
         """Layers this path prints, increasing."""
         return sorted({int(k) for k in self.layer[self.extrude]})

@@ -8,7 +8,7 @@ implements it; so do the simple paths built here for take-off and transit).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -26,11 +26,14 @@ class ReferencePath(Protocol):
     def layer_at(self, t: float) -> int: ...
 
 
+@runtime_checkable
 class ChunkPath(ReferencePath, Protocol):
     """A chunk's print reference (the slicer's TimedPath): a timed path over world-grid layers
     that a hand-over resumes from any of them."""
 
     def layers(self) -> list[int]: ...
+
+    def layer_span(self, layer: int, /) -> tuple[float, float]: ...
 
     def from_layer(self, layer: int, /) -> ChunkPath: ...
 

@@ -11,6 +11,7 @@ import numpy as np
 
 from ...run_state import layer_progress
 from ..flight.deposition import MarkerStore
+from ..flight.legs import ChunkPath
 from .runtime import (
     UavRuntime,
 )
@@ -76,7 +77,7 @@ def _update_view(self: MissionRunner, u: UavRuntime) -> None:
     v.layer = u.pilot.layer
     v.layers = self.chunks[v.chunk].layers if v.chunk in self.chunks else 0
     layers = self.chunk_layers.get(v.chunk) if v.chunk is not None else None
-    v.progress = layer_progress(v.layer, layers) if layers else 0.0
+    v.progress = layer_progress(v.layer, layers, _within_layer(u, v.layer)) if layers else 0.0
     v.tracking_error = u.pilot.tracking_error
     if u.pilot.reference is not None:
         v.reference = _xyz(u.pilot.reference)
@@ -93,3 +94,13 @@ def _update_view(self: MissionRunner, u: UavRuntime) -> None:
 def _xyz(p: np.ndarray) -> tuple[float, float, float]:
     """A position as the views keep it: three plain floats (ENU, m)."""
     return float(p[0]), float(p[1]), float(p[2])
+
+
+def _within_layer(u: UavRuntime, layer: int) -> float:
+    """The fraction of ``layer``'s planned time the UAV's print leg has flown (0 off a print)."""
+    leg, od = u.pilot.leg, u.link.latest
+    if leg is None or leg.kind != "print" or leg.t0 is None or od is None \
+            or not isinstance(leg.path, ChunkPath):
+        return 0.0
+    start, end = leg.path.layer_span(layer)
+    return (od.t - leg.t0 - start) / (end - start) if end > start else 0.0
