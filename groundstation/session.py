@@ -38,6 +38,7 @@ from .slicing.plan_slicing import ChunkSlice, PlanSlices, slice_plan, write_slic
 
 if TYPE_CHECKING:  # the runner is imported when a run starts (it pulls in MAVSDK)
     from .fleet.run.runner import MissionRunner, PreparedChunk
+    from .recording.live import LiveView
 
 Phase = Callable[[str], None]
 
@@ -74,7 +75,7 @@ class RunSession:
 
     def __init__(self, mission: Mission, out_root: Path | None = None,
                  on_phase: Phase | None = None, resume_from: Path | None = None,
-                 live: object = None) -> None:
+                 live: LiveView | None = None) -> None:
         self.mission = mission
         self.live = live  # a recording.live.LiveView serving the log's channels, or None
         self.resume_from = resume_from

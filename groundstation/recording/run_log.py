@@ -28,12 +28,16 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..run_state import PreflightCheck
 from . import foxglove as fx
 from .mcap_writer import McapRecorder
+
+if TYPE_CHECKING:
+    from .live import LiveView
 
 UAV_STATE = "aerial_print.UavState"
 REFERENCE = "aerial_print.Reference"
@@ -71,7 +75,7 @@ class RunLog:
 
     def __init__(self, path: Path, *, flush_interval: float = 1.0, chunk_size: int = 262144,
                  compression: str = "zstd", epoch_ns: int | None = None,
-                 live: object = None) -> None:
+                 live: LiveView | None = None) -> None:
         self.recorder = McapRecorder(path, flush_interval=flush_interval, chunk_size=chunk_size,
                                      compression=compression, live=live)
         self.epoch_ns = time.time_ns() if epoch_ns is None else epoch_ns

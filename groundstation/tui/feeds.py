@@ -471,7 +471,7 @@ def merge_events(*lists: list[tuple[float, str, str]]) -> list[tuple[float, str,
     return sorted((e for lst in lists for e in lst), key=lambda e: e[0])
 
 
-def load_chunk_meshes(plan: object) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+def load_chunk_meshes(plan: Plan | None) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     """Vertices and faces of every chunk of a plan, read from its STL files (missing: skipped)."""
     import trimesh
 

@@ -113,11 +113,11 @@ class PlanPane(Vertical):
                            ("seed", "seed"), ("UAV", "uav"), ("status", "status"),
                            ("layers", "layers")):
             self.table.add_column(label, key=key)
-        self._tree_source: object | None = None
+        self._tree_source: dict | None = None
         self._leaves: dict[int, TreeNode] = {}
         self._rows: set[int] = set()
         self._picture: ChunkPicture | None = None
-        self._meshes: object | None = None
+        self._meshes: dict[int, tuple[np.ndarray, np.ndarray]] | None = None
 
     def _build_tree(self, tree_doc: dict | None, state: RunState) -> None:
         self.bsp_tree.clear()
