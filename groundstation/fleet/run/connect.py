@@ -49,9 +49,11 @@ async def _connect(self: MissionRunner) -> None:
             else "info", f"{n}: {text}")
         link.on_odometry_rejected = lambda reason, detail, n, name=s.name: (
             self._on_odometry_rejected(name, reason, detail, n))
-        self.state.uavs[s.name] = UavView(s.name, link="up")
+        self.state.uavs[s.name].link = "up"
         return UavRuntime(i, s.name, np.asarray(s.base, dtype=float), link, pilot, record)
 
+    for s in uav_settings:  # the views list the fleet in its order, whichever answers first
+        self.state.uavs[s.name] = UavView(s.name, link="connecting")
     runtimes = await asyncio.gather(*(one(i) for i in range(len(uav_settings))))
     self.uavs = {u.name: u for u in runtimes}
     self._event("info", f"connected to {len(self.uavs)} UAV(s)")
