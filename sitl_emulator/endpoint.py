@@ -20,7 +20,7 @@ from . import frames, telemetry
 from .autopilot import Result, Severity
 from .config import FaultConfig
 from .errors import SitlNetworkError
-from .link import FROM_VEHICLE, TO_VEHICLE, LinkModel
+from .link import DEBUG_VECT_ID, FROM_VEHICLE, TO_VEHICLE, LinkModel, message_id
 from .lockstep import BYE, NAME, LockstepGate
 from .modes import FlightMode, mode_from_px4, px4_mode_name
 from .params import Parameters
@@ -33,6 +33,7 @@ ATTITUDE_IGNORE = 128  # SET_ATTITUDE_TARGET type_mask bits
 THRUST_IGNORE = 64
 RATES_IGNORE = 7
 MAX_DATAGRAMS_PER_POLL = 256
+MAX_DATAGRAM = 1400  # bytes of MAVLink per datagram in a batch (under the usual 1500 MTU)
 FTP_NAK, FTP_ERROR_UNKNOWN_COMMAND = 129, 7
 REBOOT_AUTOPILOT = 1  # MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN param1
 ODOMETRY_ID = 331  # MAVLink message id, to spot a delayed ODOMETRY datagram leaving the link
@@ -61,7 +62,11 @@ class VehicleEndpoint:
         self.encoder = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=1)
         self.parser = mavlink.MAVLink(None)
         self.parser.robust_parsing = True
-        self.sent = 0
+        self.sent = 0  # messages sent
+        self.datagrams_sent = 0  # datagrams they left in (several per datagram in a batch)
+        self._batching = False
+        self._outgoing = bytearray()
+        self._from_delay_queue = False
         self.received = 0  # messages handled
         self.rejected = 0  # frames or messages dropped as malformed
         self.datagrams = 0  # datagrams read from the socket
@@ -105,17 +110,56 @@ class VehicleEndpoint:
         if self.link.admit(FROM_VEHICLE, buf, self.vehicle.time):
             self._transmit(buf)
 
-    def _transmit(self, buf: bytes) -> None:
+    def begin_batch(self) -> None:
+        """Collect what is sent until :meth:`end_batch` into as few datagrams as fit.
+
+        Why: one ``sendto`` per message was about 40 % of the emulator's busy time (a syscall
+        and a wake-up of the receiver each). PX4's MAVLink module does the same on UDP: the
+        messages of one loop iteration leave in one datagram; MAVLink parsers read a datagram
+        as a byte stream, so the ground station sees the same messages at the same time."""
+        self._batching = True
+
+    def end_batch(self) -> None:
+        """Send what was collected (see :meth:`begin_batch`)."""
+        self._batching = False
+        if self._outgoing:
+            self._flush()
+
+    def _flush(self) -> None:
+        data, self._outgoing = bytes(self._outgoing), bytearray()
         try:
-            self.sock.sendto(buf, self.remote)
-            self.sent += 1
+            self.sock.sendto(data, self.remote)
+            self.datagrams_sent += 1
         except OSError:  # nobody listening yet, or the buffer is full: drop, as radios do
-            return
+            pass
+
+    def _transmit(self, buf: bytes) -> None:
+        if self._batching:
+            if len(self._outgoing) + len(buf) > MAX_DATAGRAM and self._outgoing:
+                self._flush()
+            self._outgoing += buf
+            self.sent += 1
+        else:
+            try:
+                self.sock.sendto(buf, self.remote)
+                self.sent += 1
+                self.datagrams_sent += 1
+            except OSError:  # nobody listening yet, or the buffer is full: drop, as radios do
+                return
         if self.gate is not None and len(buf) >= 18 and buf[0] == 0xFD \
                 and int.from_bytes(buf[7:10], "little") == ODOMETRY_ID:
             # the sample's capture time is ODOMETRY's first field (time_usec)
-            capture = int.from_bytes(buf[10:18], "little") * 1e-6
-            self.gate.on_sample_sent(capture, self.vehicle.time)
+            capture_us = int.from_bytes(buf[10:18], "little")
+            self.gate.on_sample_sent(capture_us * 1e-6, self.vehicle.time)
+            if self._outgoing and self.gate.awaited_us == capture_us:
+                self._flush()  # the clock waits for its answer: the ground station needs it now
+
+    def lockstep_blocks(self, t_next: float) -> bool:
+        """Strict lockstep: stepping to ``t_next`` must wait for the ground station's answer.
+        Not while something it waits on is delayed on the link (see LinkModel.sync_in_flight):
+        the vehicle then flies on its last setpoint, as it would behind a slow network."""
+        return self.gate is not None and self.gate.blocks(t_next) \
+            and not self.link.sync_in_flight()
 
     def apply_lockstep(self, now: float) -> None:
         """Strict lockstep: the answered setpoints whose time has come reach the autopilot."""
@@ -130,8 +174,12 @@ class VehicleEndpoint:
         if link.delays:
             for buf in link.due(FROM_VEHICLE, now):
                 self._transmit(buf)
-            for data in link.due(TO_VEHICLE, now):
-                self.feed(data)
+            self._from_delay_queue = True  # a setpoint late on the network acts on arrival
+            try:
+                for data in link.due(TO_VEHICLE, now):
+                    self.feed(data)
+            finally:
+                self._from_delay_queue = False
         if v.reboots != self._reboots_seen:
             self._on_reboot()
         if v.rebooting:
@@ -173,7 +221,11 @@ class VehicleEndpoint:
             self.datagrams += 1
             if self.vehicle.rebooting:
                 continue
-            if self.link.admit(TO_VEHICLE, data, self.vehicle.time):
+            if self.gate is not None and message_id(data) == DEBUG_VECT_ID:
+                # the lockstep answers are the simulation's clock, not radio traffic (PX4's
+                # lockstep runs on the simulator's own link): the link's faults spare them
+                self.feed(data)
+            elif self.link.admit(TO_VEHICLE, data, self.vehicle.time):
                 self.feed(data)
 
     def _on_reboot(self) -> None:
@@ -392,9 +444,10 @@ class VehicleEndpoint:
                 return
             rates = frames.frd_to_flu(r)
         thrust = None if mask & THRUST_IGNORE else float(msg.thrust)
-        if self.gate is not None and self.gate.engaged:
+        if self.gate is not None and self.gate.engaged and not self._from_delay_queue:
             # strict lockstep: applied when the answer that names its sample says so; the
-            # client's own repeats of it change nothing
+            # client's own repeats of it change nothing. One that the link delayed acts on
+            # arrival, as behind a slow network (its answer may have come first)
             self._raw_setpoint = (attitude, rates, thrust)
             return
         self.vehicle.autopilot.offboard_setpoint(attitude, rates, thrust)
