@@ -9,7 +9,25 @@ from a log) and neither may import the other's side of it.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
+
+
+class PreflightCheck(NamedTuple):
+    """One preflight check of one UAV, as the runner took it and the log keeps it (a tuple,
+    so that ``name, passed, detail = check`` reads it as well)."""
+
+    name: str
+    passed: bool
+    detail: str
+
+
+def layer_progress(layer: int, layers: list[int] | tuple[int, ...], within: float = 0.0) -> float:
+    """A UAV's progress through its chunk, one unit live and in replay: layers of the chunk, as
+    a fraction of them: those printed before ``layer`` plus ``within`` (the fraction of the
+    current layer's time flown, 0..1). 0 before the print reaches one of its layers."""
+    if layer not in layers:
+        return 0.0
+    return (layers.index(layer) + min(max(within, 0.0), 1.0)) / len(layers)
 
 
 @dataclass
@@ -56,6 +74,8 @@ class RunState:
     uavs: dict[str, UavView] = field(default_factory=dict)
     chunks: dict[int, ChunkView] = field(default_factory=dict)
     events: list[tuple[float, str, str]] = field(default_factory=list)  # (t, level, text)
+    # the preflight checks each UAV took before arming, as taken (live) or logged (replay)
+    preflight: dict[str, list[PreflightCheck]] = field(default_factory=dict)
     markers: int = 0
     # marker centres so far, batches of (uav, (k, 3) array): the console's deposition view
     deposits: list[tuple[str, Any]] = field(default_factory=list)

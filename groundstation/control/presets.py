@@ -14,6 +14,7 @@ import dataclasses
 from ..mission.schema import NmpcSettings
 from .disturbance import DisturbanceObserver
 from .disturbance_kalman import GustModel, KalmanDisturbanceEstimator
+from .estimator import DisturbanceEstimator
 from .model import ModelParameters
 
 # the paper's NMPC (ICRA 2024): its model, weights, bounds and rate limit, no disturbance estimate
@@ -30,11 +31,11 @@ PAPER = {
 def effective(settings: NmpcSettings) -> NmpcSettings:
     """The settings the controller really uses (the preset applied)."""
     if settings.preset == "paper":
-        return dataclasses.replace(settings, **PAPER)
+        return dataclasses.replace(settings, **PAPER)  # type: ignore[arg-type]  # a table
     return settings
 
 
-def make_estimator(settings: NmpcSettings) -> DisturbanceObserver | KalmanDisturbanceEstimator:
+def make_estimator(settings: NmpcSettings) -> DisturbanceEstimator:
     """The disturbance estimator ``settings.estimator`` names (``estimate``/``applied``)."""
     s = effective(settings)
     model = ModelParameters.from_settings(s)

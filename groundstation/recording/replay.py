@@ -14,20 +14,22 @@ from __future__ import annotations
 
 import json
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import LogError
-from ..run_state import ChunkView, RunState, UavView
+from ..run_state import ChunkView, PreflightCheck, RunState, UavView, layer_progress
 from .reader import LogContents, read_log
 
-LINK_TIMEOUT = 1.0  # s without odometry: the console shows the link as lost
+LINK_TIMEOUT = 1.0  # s: run.link_timeout's default, for a log that does not record its own
 SOLVE_WINDOW = 40  # NMPC solves in the median shown per UAV
 _LEVELS = {0: "info", 1: "debug", 2: "info", 3: "warning", 4: "error", 5: "fatal"}
-_PREFLIGHT = re.compile(r"^(?P<uav>\S+) preflight (?P<check>.+?): (?P<result>pass|FAIL)\s*"
-                        r"(?P<detail>.*)$")
+# logs written before the /preflight topic existed said the checks only in words
+_LEGACY_PREFLIGHT = re.compile(r"^(?P<uav>\S+) preflight (?P<check>.+?): (?P<result>pass|FAIL)"
+                               r"\s*(?P<detail>.*)$")
 
 
 @dataclass
@@ -49,6 +51,23 @@ class UavTrack:
     solve_time: np.ndarray  # s
     status_t: np.ndarray
     status: list[dict]
+    _layer_spans: dict[tuple[int, int], tuple[float, float]] | None = field(
+        default=None, repr=False, compare=False)
+
+    def within_layer(self, chunk: int, layer: int, t: float) -> float:
+        """The fraction of ``layer`` of ``chunk`` this UAV had flown at ``t``: from the first to
+        the last reference sample it logged for that layer (0 if it logged none)."""
+        spans = self._layer_spans
+        if spans is None:  # once per track: (chunk, layer) -> first and last reference time
+            spans = {}
+            for c, k, tr in zip(self.ref_chunk.tolist(), self.ref_layer.tolist(),
+                                self.ref_t.tolist()):
+                if c >= 0 and k >= 0:
+                    first = spans.get((c, k), (tr, tr))[0]
+                    spans[(c, k)] = (first, tr)
+            self._layer_spans = spans
+        start, end = spans.get((chunk, layer), (0.0, 0.0))
+        return (t - start) / (end - start) if end > start else 0.0
 
     def measured_at(self, t: np.ndarray) -> np.ndarray:
         """Measured body position interpolated at times ``t`` (n, 3)."""
@@ -118,6 +137,9 @@ class ReplayModel:
     chunk_meshes: dict[int, tuple[np.ndarray, np.ndarray]]  # id -> (vertices, faces)
     plan_tree: dict | None
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    # (t, uav, checks) of every /preflight message, in time order
+    preflight: list[tuple[float, str, list[PreflightCheck]]] = field(default_factory=list)
+    link_timeout: float = LINK_TIMEOUT  # s: the mission's run.link_timeout, from the metadata
 
     # -- construction ----------------------------------------------------------------------------
     @classmethod
@@ -165,14 +187,22 @@ class ReplayModel:
             pts = self.marker_xyz[upto][self.marker_uav[upto] == i]
             if len(pts):
                 state.deposits.append((name, pts))
+        state.preflight = self.preflight_at(t)
         state.phase = self._phase_at(t, chunk_views)
         state.error = next((text for te, level, text in reversed(state.events)
                             if level in ("error", "fatal")), "")
         return state
 
-    def preflight_at(self, t: float) -> dict[str, list[tuple[str, bool, str]]]:
-        """Preflight checks logged up to ``t``: UAV -> [(check, passed, detail)]."""
-        return preflight_from_events(e for e in self.events if e[0] <= t)
+    def preflight_at(self, t: float) -> dict[str, list[PreflightCheck]]:
+        """Preflight checks logged up to ``t``: UAV -> its latest checks (the /preflight topic;
+        a log older than that topic has them in its event text only)."""
+        if not self.preflight:
+            return _legacy_preflight(e for e in self.events if e[0] <= t)
+        out: dict[str, list[PreflightCheck]] = {}
+        for te, uav, checks in self.preflight:
+            if te <= t:
+                out[uav] = list(checks)
+        return out
 
     def window(self, uav: str, t0: float, t1: float) -> AxisWindow:
         """Reference vs measured positions of one UAV between ``t0`` and ``t1``."""
@@ -214,8 +244,8 @@ class ReplayModel:
             view.link = "no data"
             return view
         view.heartbeat_age = float(t - track.state_t[i])
-        view.link = "up" if view.heartbeat_age <= LINK_TIMEOUT else "lost"
-        view.position = tuple(float(x) for x in track.position[i])
+        view.link = "up" if view.heartbeat_age <= self.link_timeout else "lost"
+        view.position = _xyz(track.position[i])
         s = int(np.searchsorted(track.status_t, t, side="right")) - 1
         if s >= 0:
             st = track.status[s]
@@ -227,7 +257,7 @@ class ReplayModel:
             view.state = str(st.get("state", "idle"))
         r = int(np.searchsorted(track.ref_t, t, side="right")) - 1
         if r >= 0:
-            view.reference = tuple(float(x) for x in track.ref_position[r])
+            view.reference = _xyz(track.ref_position[r])
             measured = track.measured_at(track.ref_t[r:r + 1])[0]
             view.tracking_error = float(np.linalg.norm(measured - track.ref_position[r]))
             view.layer = int(track.ref_layer[r])
@@ -244,8 +274,8 @@ class ReplayModel:
                 view.layer = chunk.layer
             chunk.layer = view.layer
             view.layers = len(layers)
-            if view.layer in layers:
-                view.progress = layers.index(view.layer) / len(layers)
+            view.progress = layer_progress(view.layer, layers,
+                                           track.within_layer(chunk.id, view.layer, t))
         return view
 
     def _phase_at(self, t: float, chunks: dict[int, ChunkView]) -> str:
@@ -281,15 +311,18 @@ def open_replay(path: str | Path) -> ReplayModel:
     return ReplayModel.from_contents(contents, plan_doc)
 
 
-def preflight_from_events(events: object) -> dict[str, list[tuple[str, bool, str]]]:
-    """Parse the runner's ``<uav> preflight <check>: pass|FAIL <detail>`` events."""
-    out: dict[str, list[tuple[str, bool, str]]] = {}
+def _legacy_preflight(events: Iterable[tuple[float, str, str]]
+                      ) -> dict[str, list[PreflightCheck]]:
+    """The checks of a log written before the /preflight topic, from the runner's
+    ``<uav> preflight <check>: pass|FAIL <detail>`` events (such logs are still replayed, e.g.
+    the fixed log of the replay tests)."""
+    out: dict[str, list[PreflightCheck]] = {}
     for _t, _level, text in events:
-        m = _PREFLIGHT.match(text)
+        m = _LEGACY_PREFLIGHT.match(text)
         if m:
             rows = out.setdefault(m["uav"], [])
-            rows[:] = [r for r in rows if r[0] != m["check"]]
-            rows.append((m["check"], m["result"] == "pass", m["detail"].strip()))
+            rows[:] = [r for r in rows if r.name != m["check"]]
+            rows.append(PreflightCheck(m["check"], m["result"] == "pass", m["detail"].strip()))
     return out
 
 
@@ -305,6 +338,7 @@ def _build(contents: LogContents, plan_doc: dict | None) -> ReplayModel:
     per_uav: dict[str, dict[str, list]] = {}
     lifecycle: list[LifecycleEvent] = []
     events: list[tuple[float, str, str]] = []
+    preflight: list[tuple[float, str, list[PreflightCheck]]] = []
     batches: list[tuple[float, str, np.ndarray]] = []
     meshes: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     for m in contents.messages:
@@ -316,6 +350,11 @@ def _build(contents: LogContents, plan_doc: dict | None) -> ReplayModel:
             p = m.payload
             lifecycle.append(LifecycleEvent(float(p["t"]), int(p["chunk"]), str(p["uav"]),
                                             str(p["event"]), int(p.get("layer", -1))))
+        elif topic == "/preflight":
+            p = m.payload
+            preflight.append((float(p["t"]), str(p["uav"]), [
+                PreflightCheck(str(c["check"]), bool(c["passed"]), str(c.get("detail", "")))
+                for c in p.get("checks", ())]))
         elif topic == "/events":
             p = m.payload
             level = _LEVELS.get(int(p.level), "info")
@@ -353,7 +392,18 @@ def _build(contents: LogContents, plan_doc: dict | None) -> ReplayModel:
         marker_xyz=m_xyz, marker_uav=m_uav, marker_chunk=m_chunk, uav_names=names,
         chunks=chunks, chunk_meshes=meshes,
         plan_tree=plan_doc.get("tree") if isinstance(plan_doc, dict) else None,
-        metadata=contents.metadata)
+        metadata=contents.metadata, preflight=sorted(preflight, key=lambda p: p[0]),
+        link_timeout=_link_timeout(contents.metadata))
+
+
+def _link_timeout(metadata: dict[str, dict[str, str]]) -> float:
+    """The run's ``run.link_timeout`` (s) as its ``run`` metadata records it; the default for a
+    log written before it did."""
+    try:
+        value = float(metadata.get("run", {}).get("link_timeout", LINK_TIMEOUT))
+    except ValueError:
+        return LINK_TIMEOUT
+    return value if value > 0 else LINK_TIMEOUT
 
 
 def _epoch(contents: LogContents) -> int:
@@ -455,3 +505,8 @@ def _interp3(t_src: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray
 
 def _num(x: object) -> float:
     return float(x) if isinstance(x, int | float) and not isinstance(x, bool) else float("nan")
+
+
+def _xyz(p: np.ndarray) -> tuple[float, float, float]:
+    """A position as the views keep it: three plain floats (ENU, m)."""
+    return float(p[0]), float(p[1]), float(p[2])

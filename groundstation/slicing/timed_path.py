@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import overload
 
 import numpy as np
 
@@ -69,6 +70,12 @@ class TimedPath:
         v = np.column_stack([np.interp(tq, self.t, self.v[:, i]) for i in range(3)])
         return p, v
 
+    @overload
+    def extruding_at(self, t: float) -> bool: ...
+
+    @overload
+    def extruding_at(self, t: np.ndarray) -> bool | np.ndarray: ...
+
     def extruding_at(self, t: float | np.ndarray) -> bool | np.ndarray:
         """Whether the extruder is on at time ``t`` (scalar in, bool out; array in, array out)."""
         tq = np.asarray(t, dtype=float)
@@ -81,12 +88,26 @@ class TimedPath:
             out = (k >= 0) & (tq < iv[kc, 1])
         return bool(out) if out.ndim == 0 else out
 
+    @overload
+    def layer_at(self, t: float) -> int: ...
+
+    @overload
+    def layer_at(self, t: np.ndarray) -> int | np.ndarray: ...
+
     def layer_at(self, t: float | np.ndarray) -> int | np.ndarray:
         """The layer printed (or approached) at time ``t``."""
         tq = np.asarray(t, dtype=float)
         k = np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, len(self.t) - 1)
         out = self.layer[k]
         return int(out) if out.ndim == 0 else out
+
+    def layer_span(self, k: int) -> tuple[float, float]:
+        """Times (s) of the first and the last sample of layer ``k`` (its approach included);
+        (0, 0) for a layer this path does not fly."""
+        idx = np.flatnonzero(self.layer == k)
+        if not len(idx):
+            return 0.0, 0.0
+        return float(self.t[idx[0]]), float(self.t[idx[-1]])
 
     def layers(self) -> list[int]:
         """Layers this path prints, increasing."""
