@@ -1,5 +1,6 @@
 """Meshes that are closed but mean something else than they say: overlapping bodies are planned
-by their union (and the plan says so), a void inside a body stays a void."""
+by their union (and the plan says so), a void inside a body stays a void, a surface that
+crosses itself is refused with exit code 3."""
 
 from __future__ import annotations
 
@@ -10,9 +11,12 @@ import numpy as np
 import pytest
 import trimesh
 
+from groundstation.cli import main
+from groundstation.errors import MeshError
 from groundstation.mission import load_mission
-from groundstation.planning import plan_mission
+from groundstation.planning import load_mesh, plan_mission
 from groundstation.planning.mesh_io import resolve_overlaps, solid_bodies, to_manifold
+from groundstation.planning.self_intersection import crossing_triangles
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / "missions/quick_demo.toml"
@@ -100,3 +104,61 @@ def test_chunks_picture_names_the_mesh_planned(two_boxes, tmp_path) -> None:
     assert chunks_title(result.plan, result.mesh_name).startswith("two_boxes.stl (")
     write_plan_outputs(result, tmp_path)
     assert (tmp_path / "chunks.png").stat().st_size > 10_000
+
+
+def _figure_eight_tube(width: float = 0.1, segments: int = 96) -> trimesh.Trimesh:
+    """A square tube swept along a figure-eight in the plane z = 0.3: one closed, consistently
+    wound surface (a torus) that passes through itself where the path crosses."""
+    t = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
+    path = np.column_stack([np.cos(t), np.sin(t) * np.cos(t), np.full(segments, 0.3)])
+    tangent = np.roll(path, -1, axis=0) - np.roll(path, 1, axis=0)
+    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+    side = np.column_stack([-tangent[:, 1], tangent[:, 0], np.zeros(segments)])
+    up = np.array([0.0, 0.0, 1.0])
+    corners = [path + 0.5 * width * (s * side + u * up) for s, u in
+               ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+    vertices = np.stack(corners, axis=1).reshape(-1, 3)
+    faces = []
+    for i in range(segments):
+        j = (i + 1) % segments
+        for c in range(4):
+            d = (c + 1) % 4
+            faces += [[4 * i + c, 4 * j + c, 4 * j + d], [4 * i + c, 4 * j + d, 4 * i + d]]
+    mesh = trimesh.Trimesh(vertices, np.array(faces))
+    if mesh.volume < 0:
+        mesh.invert()
+    return mesh
+
+
+def test_a_surface_that_crosses_itself_is_refused_with_exit_code_3(tmp_path, capsys) -> None:
+    tube = _figure_eight_tube()
+    assert tube.is_watertight and tube.is_winding_consistent and tube.volume > 0
+    path = tmp_path / "figure_eight.stl"
+    tube.export(path)
+    with pytest.raises(MeshError, match="crosses itself") as err:
+        load_mesh(path)
+    assert "near (" in err.value.message and "repair" in err.value.message
+    code = main(["plan", str(DEMO), "--mesh", str(path), "--out", str(tmp_path / "o"),
+                 "--quiet"])
+    text = capsys.readouterr().err
+    assert code == MeshError.exit_code == 3
+    assert "crosses itself" in text and "Traceback" not in text
+    assert not (tmp_path / "o" / "plan.json").exists()
+
+
+def test_crossing_triangles_finds_the_crossing_and_nothing_else() -> None:
+    """The crossing is at the figure-eight's middle (x = y = 0); clean shells, bodies that only
+    touch their neighbours and overlapping separate bodies (a union's job) report nothing."""
+    tube = _figure_eight_tube()
+    one = np.zeros(len(tube.faces), dtype=np.int64)
+    pairs = crossing_triangles(tube.vertices, tube.faces, one, 1e-9)
+    assert len(pairs) > 0
+    centres = tube.triangles_center[pairs.reshape(-1)]
+    assert np.all(np.abs(centres[:, :2]) < 0.2)
+    ring = trimesh.creation.annulus(0.4, 0.5, 0.2, sections=64)
+    assert len(crossing_triangles(ring.vertices, ring.faces, np.zeros(len(ring.faces)),
+                                  1e-9)) == 0
+    boxes = trimesh.util.concatenate([_box(0.3, (0, 0, 0)), _box(0.3, (0.2, 0, 0.1))])
+    labels = np.repeat([0, 1], 12)
+    assert len(crossing_triangles(boxes.vertices, boxes.faces, labels, 1e-9)) == 0
+    assert len(crossing_triangles(boxes.vertices, boxes.faces, np.zeros(24), 1e-9)) > 0

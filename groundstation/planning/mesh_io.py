@@ -15,6 +15,7 @@ import numpy as np
 import trimesh
 
 from ..errors import MeshError
+from .self_intersection import crossing_triangles
 
 UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 SUPPORTED_SUFFIXES = (".stl", ".obj", ".ply", ".3mf", ".off", ".glb", ".gltf")
@@ -22,6 +23,8 @@ SUPPORTED_SUFFIXES = (".stl", ".obj", ".ply", ".3mf", ".off", ".glb", ".gltf")
 MIN_EXTENT_M = 0.01
 MAX_EXTENT_M = 100.0
 FLOOR_TOLERANCE_M = 1e-3
+SELF_CROSSING_TOLERANCE = 1e-7  # of the mesh's extent: crossings shallower than this are touching
+SELF_CROSSING_REPORTED = 16     # the search for crossing triangles stops after this many
 
 
 def load_mesh(path: Path | str, units: str = "m",
@@ -120,6 +123,32 @@ def check_mesh(mesh: trimesh.Trimesh, label: str = "mesh", units: str = "m") -> 
     if volume < 0:
         raise MeshError(f"{label}: the mesh is inside out (negative volume {volume:.4g} m^3, "
                         "normals point inwards); flip its faces")
+    _check_self_crossing(mesh, label, extent)
+
+
+def _check_self_crossing(mesh: trimesh.Trimesh, label: str, extent: float) -> None:
+    """Refuse a surface that passes through itself (see :mod:`.self_intersection`).
+
+    Separate closed bodies may overlap each other: that is resolved by a union later
+    (:func:`resolve_overlaps`); only crossings within one connected surface are refused,
+    because no union of bodies can say what such a surface encloses.
+    """
+    component = trimesh.graph.connected_component_labels(mesh.face_adjacency,
+                                                         node_count=len(mesh.faces))
+    pairs = crossing_triangles(np.asarray(mesh.vertices), np.asarray(mesh.faces), component,
+                               SELF_CROSSING_TOLERANCE * max(extent, 1.0),
+                               SELF_CROSSING_REPORTED)
+    if len(pairs) == 0:
+        return
+    where = np.asarray(mesh.triangles_center)[pairs[0]].mean(axis=0)
+    count = f"{len(pairs)}" if len(pairs) < SELF_CROSSING_REPORTED else \
+        f"at least {SELF_CROSSING_REPORTED}"
+    raise MeshError(
+        f"{label}: the surface crosses itself ({count} pairs of its triangles pass through "
+        f"each other, the first near ({where[0]:.3f}, {where[1]:.3f}, {where[2]:.3f}) m, "
+        f"triangles {pairs[0][0]} and {pairs[0][1]}): the region it encloses twice has no "
+        "defined inside; repair the model (a boolean union of its parts, or remesh it) "
+        "before planning")
 
 
 def _count_open_edges(mesh: trimesh.Trimesh) -> int:
