@@ -12,7 +12,8 @@ import pytest
 
 from groundstation.errors import PlanningError
 from groundstation.mission import load_mission
-from groundstation.planning import plan_mission
+from groundstation.planning import plan_mission, planner
+from groundstation.planning.beam_search import BeamSearch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "missions" / "meshes"))
@@ -23,19 +24,62 @@ def _with_search(mission, **changes):
     return dataclasses.replace(mission, search=dataclasses.replace(mission.search, **changes))
 
 
-def test_the_tank_plans_with_the_papers_loads(tmp_path) -> None:
-    """A 1.5 m radius, 1 m high tank with 0.1 m walls (1.5 m^3) and loads of 0.06 m^3: the
-    paper's heuristic keeps rewarding seed slivers, the fit-first fallback finishes."""
+def test_the_tank_plans_with_the_papers_loads_and_default_search(tmp_path) -> None:
+    """A 1.5 m radius, 1 m high tank with 0.1 m walls (1.5 m^3) and loads of 0.06 m^3, with
+    the paper mission's search as it is (max_cuts left to auto): the paper's heuristic keeps
+    rewarding seed slivers, the fit-first fallback finishes."""
     mesh = tank(1.5, 1.0, 0.1, 32)
     path = tmp_path / "tank.stl"
     mesh.export(path)
-    mission = _with_search(load_mission(ROOT / "missions/paper_rectangle.toml"), max_cuts=30)
+    mission = load_mission(ROOT / "missions/paper_rectangle.toml")
+    assert mission.search.max_cuts == 0  # the default: auto
     result = plan_mission(mission, mesh_path=path)
     volumes = [c.volume_m3 for c in result.plan.chunks]
     assert max(volumes) < 0.06
     assert min(volumes) >= mission.search.min_chunk_volume
     assert sum(volumes) == pytest.approx(mesh.volume, rel=1e-6)
     assert all(m.is_watertight for m in result.chunk_meshes.values())
+    assert any("fit-first" in n for n in result.notes), result.notes
+    assert len(result.plan.planes) <= planner.cut_limit(0, mesh.volume, 0.06)
+
+
+def test_auto_cut_limit_follows_the_chunks_the_fleet_needs() -> None:
+    assert planner.cut_limit(0, 0.38, 0.06) == 12        # the paper's rectangle: the minimum
+    assert planner.cut_limit(0, 1.517, 0.06) == 26       # the tank: one per chunk needed
+    assert planner.cut_limit(0, 100.0, 0.06) == 64       # never more than a chunk can track
+    assert planner.cut_limit(5, 1.517, 0.06) == 5        # an explicit limit is kept
+
+
+def test_a_dead_end_retries_fit_first_over_the_next_seeds(monkeypatch) -> None:
+    """Seed 0's searches are made to dead-end (both rankings); the plan comes from seed 1's
+    candidates, is a real plan of the mesh, and the notes say so."""
+    real_run = BeamSearch.run
+    calls: list[bool] = []
+
+    def run(self, fit_first: bool = False):
+        calls.append(fit_first)
+        if len(calls) <= 2:
+            raise PlanningError("no decomposition found (made to fail by the test)")
+        return real_run(self, fit_first=fit_first)
+
+    monkeypatch.setattr(BeamSearch, "run", run)
+    mission = load_mission(ROOT / "missions/quick_demo.toml")
+    result = plan_mission(mission, seed=0)
+    assert calls == [False, True, True]
+    assert any("planned over the candidates of seed 1" in n for n in result.notes), result.notes
+    volumes = [c.volume_m3 for c in result.plan.chunks]
+    assert sum(volumes) == pytest.approx(result.mesh.volume, rel=1e-6)
+    assert max(volumes) < max(u.material_m3 for u in mission.fleet.uavs)
+
+
+def test_a_dead_end_on_every_seed_says_so(monkeypatch) -> None:
+    def run(self, fit_first: bool = False):
+        raise PlanningError("no decomposition found (made to fail by the test)")
+
+    monkeypatch.setattr(BeamSearch, "run", run)
+    with pytest.raises(PlanningError, match=r"also ranked fit-first over the candidates of "
+                                            r"seeds 0\.\.3"):
+        plan_mission(load_mission(ROOT / "missions/quick_demo.toml"), seed=0)
 
 
 def test_multi_start_is_stable_under_a_1_mm_shift(tmp_path) -> None:

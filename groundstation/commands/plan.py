@@ -45,12 +45,13 @@ def run(args: argparse.Namespace) -> int:
     with Progress(TextColumn("[bold]search[/]"), BarColumn(), MofNCompleteColumn(),
                   TextColumn("cuts  {task.fields[info]}"), TimeElapsedColumn(),
                   console=console, disable=args.quiet, transient=True) as bar:
-        task = bar.add_task("search", total=mission.search.max_cuts, info="")
+        task = bar.add_task("search", total=mission.search.max_cuts or None, info="")
 
         def on_progress(p: SearchProgress) -> None:
             info = (f"best h {p.best_h:.1f}, {p.best_chunks} chunks, "
                     f"{p.candidates_evaluated} candidates")
-            bar.update(task, completed=p.max_iterations if p.done else p.iteration, info=info)
+            bar.update(task, total=p.max_iterations,  # the cut limit may be derived (auto)
+                       completed=p.max_iterations if p.done else p.iteration, info=info)
 
         result = plan_mission(mission, mesh_path=args.mesh, seed=args.seed,
                               progress=on_progress, units=args.units)

@@ -113,7 +113,9 @@ class SearchSettings(Section):
     g_disp: float = setting(200.0, ge=0, doc="G_disp: weight of the volume dispersion")
     g_part: float = setting(10.0, ge=0, doc="G_part: reward per seed chunk")
     g_faces: float = setting(20.0, ge=0, doc="G_faces: reward per positive face of a seed")
-    max_cuts: int = setting(12, ge=1, le=64, doc="give up after this many cuts")
+    max_cuts: int = setting(0, ge=0, le=64, doc="give up after this many cuts; 0 = auto: "
+                                                "at least 12, more for a mesh that needs many "
+                                                "chunks (its volume over the largest load)")
     min_chunk_volume: float = setting(1e-6, ge=0, doc="ignore slivers smaller than this (m^3)")
     seed: int = setting(0, ge=0, doc="random seed of the normal sampling")
     restarts: int = setting(1, ge=1, le=64, doc="searches from seeds seed..seed+restarts-1 "

@@ -34,6 +34,7 @@ class SearchTree:
     max_volume: float
     terminal: bool
     excess: float = 0.0
+    dispersion: float = 0.0  # c_v of the chunk volumes (the fit-first ranking's second key)
 
     @property
     def key(self) -> frozenset[int]:
@@ -81,6 +82,7 @@ class BeamSettings:
 
 ProgressCallback = Callable[[SearchProgress], None]
 FIT_WEIGHT = 1000.0  # h units per UAV load of excess volume in fit-first mode (>> seed rewards)
+FIT_TIE_WEIGHT = 1e-3  # fit-first: h only breaks ties between equally even trees
 
 
 class BeamSearch:
@@ -112,18 +114,28 @@ class BeamSearch:
         scores = np.array([c.score(self.score_weights) for c in chunks])
         max_volume = float(volumes.max())
         excess = float(np.maximum(volumes - self.weights.max_load, 0.0).sum())
+        dispersion = float(volume_dispersion(volumes.shape[0], volumes.sum(),
+                                             float(np.sum(volumes**2))))
         return SearchTree(chunks=chunks, plane_ids=plane_ids,
                           h=tree_score(volumes, scores, self.weights), max_volume=max_volume,
                           terminal=bool(is_terminal(max_volume, self.weights.max_load)),
-                          excess=excess)
+                          excess=excess, dispersion=dispersion)
 
-    def rank(self, h: np.ndarray | float, excess: np.ndarray | float) -> np.ndarray:
+    def rank(self, h: np.ndarray | float, excess: np.ndarray | float,
+             dispersion: np.ndarray | float = 0.0) -> np.ndarray:
         """The beam's sort key: h, rounded so that float noise (a 1 mm shift of the mesh) does
-        not reorder near-ties (they fall to the candidate index); in fit-first mode every load
-        of excess volume outweighs any seed reward."""
+        not reorder near-ties (they fall to the candidate index).
+
+        In fit-first mode the key is excess volume (in loads, x 1000), then G_disp c_v, with h
+        only a tie-break (x 1e-3). Why drop the seed rewards there: they are what drives the
+        paper's ranking to cut seed slivers off a shell; even pieces instead leave the later
+        planes room to cut without a sliver (on the tank, 1 dead end in 11 seeds against 3 with
+        h as the second key).
+        """
         key = np.asarray(h, dtype=np.float64)
         if self.fit_first:
-            key = key + FIT_WEIGHT * np.asarray(excess) / self.weights.max_load
+            key = (FIT_WEIGHT * np.asarray(excess) / self.weights.max_load
+                   + self.weights.g_disp * np.asarray(dispersion) + FIT_TIE_WEIGHT * key)
         return np.round(key, 6)
 
     def child_scores(self, tree: SearchTree) -> tuple[np.ndarray, np.ndarray]:
@@ -148,10 +160,11 @@ class BeamSearch:
         sum_x = merged("sum_x", np.maximum(vol - self.weights.max_load, 0.0)).sum(axis=0)
         meets = touched.any(axis=0)
         valid = meets & (min_v >= self.settings.min_chunk_volume)
-        h = self.weights.g_disp * volume_dispersion(n, sum_v, sum_v2) - sum_g
+        dispersion = volume_dispersion(n, sum_v, sum_v2)
+        h = self.weights.g_disp * dispersion - sum_g
         self.candidates_evaluated += int(meets.sum())
         self.slivers_rejected += int((meets & ~valid).sum())
-        return self.rank(h, sum_x), valid
+        return self.rank(h, sum_x, dispersion), valid
 
     def cut(self, tree: SearchTree, plane_id: int) -> SearchTree | None:
         """Cut every chunk of ``tree`` that ``plane_id`` meets, exactly, with manifold3d."""
@@ -234,7 +247,8 @@ class BeamSearch:
             pool: list[tuple[float, int, int, SearchTree, int]] = []
             for rank, tree in enumerate(beam):
                 if tree.terminal:
-                    pool.append((float(self.rank(tree.h, tree.excess)), rank, -1, tree, -1))
+                    pool.append((float(self.rank(tree.h, tree.excess, tree.dispersion)), rank,
+                                 -1, tree, -1))
                     continue
                 h, valid = self.child_scores(tree)
                 candidates = np.flatnonzero(valid)
@@ -279,7 +293,8 @@ class BeamSearch:
                 continue
             seen.add(tree.key)
             chosen.append(tree)
-        chosen.sort(key=lambda t: (float(self.rank(t.h, t.excess)), sorted(t.plane_ids)))
+        chosen.sort(key=lambda t: (float(self.rank(t.h, t.excess, t.dispersion)),
+                                   sorted(t.plane_ids)))
         return chosen
 
     def _report(self, iteration: int, beam: list[SearchTree], done: bool) -> None:

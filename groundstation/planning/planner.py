@@ -136,7 +136,8 @@ def plan_mission(mission: Mission, mesh_path: Path | str | None = None, seed: in
                                                     progress)
         notes.insert(0, proxy_note)
     elif len(seeds) == 1:
-        beam, result, planes, notes = _search(mission, mesh, solid, use_seed, progress)
+        beam, result, planes, notes = _search(mission, mesh, solid, use_seed, progress,
+                                              FALLBACK_SEEDS)
     else:
         beam, result, planes, notes = _multi_start(mission, path, unit, mesh, solid, seeds)
     plan, meshes, repaired, assembly_notes = _assemble(mission, result, planes)
@@ -149,20 +150,64 @@ def plan_mission(mission: Mission, mesh_path: Path | str | None = None, seed: in
 
 
 def _search(mission: Mission, mesh: trimesh.Trimesh, solid, seed: int,
-            progress: ProgressCallback | None = None
+            progress: ProgressCallback | None = None, fallback_seeds: int = 0
             ) -> tuple[BeamSearch, SearchResult, CandidatePlanes, list[str]]:
-    """One beam search from one seed: the paper's ranking, then fit-first if it dead-ends."""
+    """One beam search from one seed: the paper's ranking, then fit-first if it dead-ends,
+    then (``fallback_seeds`` > 0) fit-first over the candidates of the next seeds.
+
+    Why the other seeds: on shells the fit-first search can still run out of cuts that leave
+    no sliver; whether it does hangs on the sampled normals, so a few other samples make a
+    dead end on a feasible mesh unlikely. Each retry is said in the plan's notes.
+    """
     beam, planes = _search_setup(mission, mesh, solid, seed, progress)
     try:
         return beam, beam.run(), planes, []
     except PlanningError as first:
+        failure = first
+    note = ("the paper's heuristic found no tree whose chunks all fit a UAV; planned with the "
+            "fit-first ranking (excess volume over the largest load first, then even chunk "
+            "volumes, then h)")
+    fit_limit = cut_limit(mission.search.max_cuts, float(mesh.volume),
+                          max(u.material_m3 for u in mission.fleet.uavs))
+    tried: list[int] = []
+    for retry in [seed] + [seed + k for k in range(1, fallback_seeds + 1)]:
+        if retry != seed:
+            beam, planes = _search_setup(mission, mesh, solid, retry, progress)
+        beam.settings = dataclasses.replace(beam.settings, max_cuts=fit_limit)
         try:
             result = beam.run(fit_first=True)
         except PlanningError:
-            raise first from None
-    note = ("the paper's heuristic found no tree whose chunks all fit a UAV; planned with the "
-            "fit-first ranking (excess volume over the largest load first, then h)")
-    return beam, result, planes, [note]
+            tried.append(retry)
+            continue
+        notes = [note]
+        if retry != seed:
+            notes.append(f"seed {seed}'s candidate planes dead-ended (every cut left a sliver "
+                         f"or the cuts ran out); planned over the candidates of seed {retry}")
+        return beam, result, planes, notes
+    also = (f" (also ranked fit-first over the candidates of seeds {tried[0]}..{tried[-1]})"
+            if len(tried) > 1 else " (also ranked fit-first)")
+    raise PlanningError(failure.message + also) from None
+
+
+AUTO_MIN_CUTS = 12   # [search].max_cuts = 0: at least this many cuts...
+AUTO_MAX_CUTS = 64   # ...and at most this many (a chunk tracks up to 64 cut planes)
+FALLBACK_SEEDS = 3   # a single-seed search that dead-ends retries fit-first from this many more
+
+
+def cut_limit(max_cuts: int, volume: float, max_load: float) -> int:
+    """The fit-first search's cut limit: ``max_cuts``, or for 0 (auto) one cut per chunk the
+    fleet needs at least (volume / largest load), never fewer than 12 nor more than 64. The
+    paper's ranking gets 12 in auto mode: more do not help it where it dead-ends (it keeps
+    cutting seed slivers off a shell; the tank fails with 40 cuts from every seed tried).
+
+    Why one per chunk: a plane cutting a convex solid multiplies its pieces, so 12 are plenty
+    for a solid; on a thin shell (a tank, a ring) each plane adds only a few pieces, and the
+    fit-first search of the tank needs 10 to 16 cuts for its 26 chunks.
+    """
+    if max_cuts > 0:
+        return max_cuts
+    needed = int(math.floor(volume / max_load)) + 1
+    return min(AUTO_MAX_CUTS, max(AUTO_MIN_CUTS, needed))
 
 
 def _search_setup(mission: Mission, mesh: trimesh.Trimesh, solid, seed: int,
@@ -179,7 +224,8 @@ def _search_setup(mission: Mission, mesh: trimesh.Trimesh, solid, seed: int,
     tolerance = 1e-7 * max(extent, 1.0)
     weights = Weights(search.g_disp, search.g_part, search.g_faces,
                       max(u.material_m3 for u in mission.fleet.uavs))
-    settings = BeamSettings(search.w_inner, search.w_outer, search.max_cuts,
+    # the paper's ranking gets the auto minimum; only the fit-first fallback more (_search)
+    settings = BeamSettings(search.w_inner, search.w_outer, search.max_cuts or AUTO_MIN_CUTS,
                             search.min_chunk_volume, tolerance)
     _set_threads(search.workers)
     return BeamSearch(solid, planes, weights, settings, progress), planes
@@ -223,7 +269,8 @@ def _proxy_search(mission: Mission, mesh: trimesh.Trimesh, solid, proxy, seed: i
     best = full.replay(coarse.best.plane_ids)
     fits = best.terminal and min(c.volume for c in best.chunks) >= mission.search.min_chunk_volume
     if not fits:
-        beam, result, planes, more = _search(mission, mesh, solid, seed, progress)
+        beam, result, planes, more = _search(mission, mesh, solid, seed, progress,
+                                             FALLBACK_SEEDS)
         return beam, result, planes, notes + more + [
             "the proxy's plan did not fit once cut exactly; searched the full mesh"]
     result = dataclasses.replace(coarse, best=best, beam=(best,),
