@@ -4,7 +4,7 @@ Plans the paper mission (hollow rectangle, 64 normals, planes every 0.05 m, W = 
 generated hemispherical dome shell of about 52k triangles with the same search settings, and
 prints one JSON line at the end: wall times, candidate cuts evaluated per second (only cuts that
 meet at least one chunk are counted) and the process's peak resident memory. The large case, a
-dome shell of about 390k triangles (candidates scored on a simplified proxy, the chosen cuts made
+dome shell of about 407k triangles (candidates scored on a simplified proxy, the chosen cuts made
 on the full mesh), runs in a child process of its own so its wall time and peak memory are its
 own: ``large_triangles``, ``large_wall_s`` (mesh file to plan, loading included),
 ``large_peak_rss_mb``. ``--large-only`` runs just that case.
@@ -70,7 +70,7 @@ def run(mission, mesh_path=None) -> dict:
     }
 
 
-LARGE_SEGMENTS = 880  # about 389k triangles
+LARGE_SEGMENTS = 900  # 406,800 triangles
 
 
 def scaled_mission(paper, mesh, name: str):
@@ -82,7 +82,7 @@ def scaled_mission(paper, mesh, name: str):
 
 
 def large_case() -> dict:
-    """Plan the ~390k-triangle dome shell from its file; run in a child process."""
+    """Plan the ~407k-triangle dome shell from its file; run in a child process."""
     paper = load_mission(ROOT / "missions" / "paper_rectangle.toml")
     with tempfile.TemporaryDirectory() as tmp:
         mesh = dome_shell(1.0, 0.1, LARGE_SEGMENTS)

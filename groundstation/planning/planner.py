@@ -39,7 +39,7 @@ from .plan_file import (
 from .render import render_chunks, render_tree
 from .sampling import CandidatePlanes, plane_families, sample_normals
 
-ALGORITHM_VERSION = "beam-v1"
+ALGORITHM_VERSION = "beam-v2"  # v2: fit-first by even volumes, auto cut limit, c_v floor
 CHUNK_DIR = "chunks"
 
 
@@ -162,21 +162,23 @@ def _search(mission: Mission, mesh: trimesh.Trimesh, solid, seed: int,
     beam, planes = _search_setup(mission, mesh, solid, seed, progress)
     try:
         return beam, beam.run(), planes, []
-    except PlanningError as first:
-        failure = first
+    except PlanningError:
+        pass  # the fit-first search's own failure, closer to a plan, is the one reported
     note = ("the paper's heuristic found no tree whose chunks all fit a UAV; planned with the "
             "fit-first ranking (excess volume over the largest load first, then even chunk "
             "volumes, then h)")
     fit_limit = cut_limit(mission.search.max_cuts, float(mesh.volume),
                           max(u.material_m3 for u in mission.fleet.uavs))
     tried: list[int] = []
+    failure: PlanningError | None = None
     for retry in [seed] + [seed + k for k in range(1, fallback_seeds + 1)]:
         if retry != seed:
             beam, planes = _search_setup(mission, mesh, solid, retry, progress)
         beam.settings = dataclasses.replace(beam.settings, max_cuts=fit_limit)
         try:
             result = beam.run(fit_first=True)
-        except PlanningError:
+        except PlanningError as exc:
+            failure = failure or exc
             tried.append(retry)
             continue
         notes = [note]
@@ -186,6 +188,7 @@ def _search(mission: Mission, mesh: trimesh.Trimesh, solid, seed: int,
         return beam, result, planes, notes
     also = (f" (also ranked fit-first over the candidates of seeds {tried[0]}..{tried[-1]})"
             if len(tried) > 1 else " (also ranked fit-first)")
+    assert failure is not None
     raise PlanningError(failure.message + also) from None
 
 
