@@ -162,3 +162,21 @@ def test_crossing_triangles_finds_the_crossing_and_nothing_else() -> None:
     labels = np.repeat([0, 1], 12)
     assert len(crossing_triangles(boxes.vertices, boxes.faces, labels, 1e-9)) == 0
     assert len(crossing_triangles(boxes.vertices, boxes.faces, np.zeros(24), 1e-9)) > 0
+
+
+def test_a_finely_meshed_flat_face_stored_as_float32_is_not_a_crossing(tmp_path) -> None:
+    """A tank wall refined into thousands of coplanar triangles, rounded to float32 by STL:
+    neighbours a few millimetres apart are a thousandth of a degree from parallel, which an
+    earlier version of the test took for crossings."""
+    import sys
+
+    sys.path.insert(0, str(ROOT / "missions" / "meshes"))
+    from generate import tank
+
+    solid = to_manifold(tank(1.5, 1.0, 0.1, 64)).refine(6)
+    mesh = trimesh.Trimesh(*[np.asarray(a) for a in (solid.to_mesh().vert_properties,
+                                                      solid.to_mesh().tri_verts)])
+    path = tmp_path / "fine_tank.stl"
+    mesh.export(path)
+    loaded = load_mesh(path)
+    assert len(loaded.faces) > 15000

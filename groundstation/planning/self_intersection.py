@@ -13,6 +13,7 @@ share, so it is tested once. Narrow phase: each triangle's vertices against the 
 (a triangle wholly on one side cannot cross), then the two segments in which each triangle
 meets the other's plane, compared along the planes' common line. Touching (a vertex on a face,
 coplanar faces) is not counted as crossing: only an overlap longer than the tolerance is.
+Distances are not snapped to the planes (see ``_signed``).
 """
 
 from __future__ import annotations
@@ -56,9 +57,15 @@ def _plane_segment(a, b, c, da, db, dc, direction):
 
 
 @njit(cache=True)
-def _signed(n, offset, p, eps):
-    d = n[0] * p[0] + n[1] * p[1] + n[2] * p[2] - offset
-    return 0.0 if abs(d) <= eps else d
+def _signed(n, offset, p):
+    """Signed distance of ``p`` from a plane, unrounded.
+
+    Not snapped to 0 within a tolerance: for two nearly parallel triangles (float32 noise on a
+    flat, finely meshed face) a snapped vertex lies far from the planes' common line, and two
+    panels side by side were taken for crossing ones. Unsnapped, each segment lies on that
+    line; touching is excluded by the overlap tolerance instead.
+    """
+    return n[0] * p[0] + n[1] * p[1] + n[2] * p[2] - offset
 
 
 @njit(cache=True)
@@ -74,16 +81,16 @@ def _cross(vertices, triangles, normals, i, j, eps) -> bool:
     nb = normals[j]
     oa = na[0] * a0[0] + na[1] * a0[1] + na[2] * a0[2]
     ob = nb[0] * b0[0] + nb[1] * b0[1] + nb[2] * b0[2]
-    db0 = _signed(na, oa, b0, eps)
-    db1 = _signed(na, oa, b1, eps)
-    db2 = _signed(na, oa, b2, eps)
+    db0 = _signed(na, oa, b0)
+    db1 = _signed(na, oa, b1)
+    db2 = _signed(na, oa, b2)
     if (db0 > 0 and db1 > 0 and db2 > 0) or (db0 < 0 and db1 < 0 and db2 < 0):
         return False
     if db0 == 0.0 and db1 == 0.0 and db2 == 0.0:
         return False  # coplanar: touching faces, not a crossing
-    da0 = _signed(nb, ob, a0, eps)
-    da1 = _signed(nb, ob, a1, eps)
-    da2 = _signed(nb, ob, a2, eps)
+    da0 = _signed(nb, ob, a0)
+    da1 = _signed(nb, ob, a1)
+    da2 = _signed(nb, ob, a2)
     if (da0 > 0 and da1 > 0 and da2 > 0) or (da0 < 0 and da1 < 0 and da2 < 0):
         return False
     line = np.cross(na, nb)
