@@ -23,6 +23,7 @@ from numba import njit
 
 MAX_CELLS_PER_AXIS = 1 << 20
 MAX_ENTRIES_PER_TRIANGLE = 16  # the grid is coarsened until the average is below this
+CELL_PER_TRIANGLE = 4.0  # cell edge over the square root of the median triangle area
 
 
 @njit(cache=True)
@@ -106,8 +107,8 @@ def _cross(vertices, triangles, normals, i, j, eps) -> bool:
 
 
 @njit(cache=True)
-def _find_crossings(vertices, triangles, normals, component, lo_cell, hi_cell, dims, eps,
-                    limit):
+def _find_crossings(vertices, triangles, normals, component, box_lo, box_hi, lo_cell, hi_cell,
+                    dims, eps, limit):
     """Pairs (i, j) of crossing triangles of the same component, at most ``limit`` of them."""
     n = triangles.shape[0]
     counts = np.empty(n, dtype=np.int64)
@@ -150,6 +151,10 @@ def _find_crossings(vertices, triangles, normals, component, lo_cell, hi_cell, d
                         or max(lo_cell[i, 1], lo_cell[j, 1]) != cy
                         or max(lo_cell[i, 2], lo_cell[j, 2]) != cz):
                     continue
+                if (box_lo[i, 0] > box_hi[j, 0] or box_lo[j, 0] > box_hi[i, 0]
+                        or box_lo[i, 1] > box_hi[j, 1] or box_lo[j, 1] > box_hi[i, 1]
+                        or box_lo[i, 2] > box_hi[j, 2] or box_lo[j, 2] > box_hi[i, 2]):
+                    continue
                 shared = False
                 for u in range(3):
                     for v in range(3):
@@ -184,7 +189,9 @@ def crossing_triangles(vertices: np.ndarray, triangles: np.ndarray, component: n
     box_hi = corners.max(axis=1) + tolerance
     origin = box_lo.min(axis=0)
     span = float(np.max(box_hi.max(axis=0) - origin))
-    size = max(float(np.median(np.max(box_hi - box_lo, axis=1))),
+    # cells as large as a typical triangle's area, not its box: long thin triangles (a fan
+    # refined into strips) then span a few cells instead of crowding many into one
+    size = max(float(np.median(np.sqrt(0.5 * norm[:, 0]))) * CELL_PER_TRIANGLE,
                span / (MAX_CELLS_PER_AXIS - 1), 1e-12)
     while True:
         lo_cell = np.floor((box_lo - origin) / size).astype(np.int64)
@@ -194,5 +201,5 @@ def crossing_triangles(vertices: np.ndarray, triangles: np.ndarray, component: n
             break
         size *= 2.0
     dims = (hi_cell.max(axis=0) + 1).astype(np.int64)
-    return _find_crossings(vertices, triangles, normals, component, lo_cell, hi_cell, dims,
-                           float(tolerance), int(limit))
+    return _find_crossings(vertices, triangles, normals, component, box_lo, box_hi, lo_cell,
+                           hi_cell, dims, float(tolerance), int(limit))
