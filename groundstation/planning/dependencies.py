@@ -39,10 +39,14 @@ def plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _footprint(triangles: np.ndarray, u: np.ndarray, v: np.ndarray) -> shapely.Geometry:
+    """The union of a face's triangles in plane coordinates (built in one vectorised call: a
+    cut face of a large mesh has tens of thousands of triangles)."""
+    if len(triangles) == 0:
+        return Polygon()
     pts = np.stack([triangles @ u, triangles @ v], axis=-1)
-    polys = [Polygon(t) for t in pts]
-    polys = [p for p in polys if p.area > 0]
-    return shapely.union_all(polys) if polys else Polygon()
+    polys = shapely.polygons(np.concatenate([pts, pts[:, :1]], axis=1))
+    polys = polys[shapely.area(polys) > 0]
+    return shapely.union_all(polys) if len(polys) else Polygon()
 
 
 def dependency_graph(faces: Sequence[CutFace], normals: dict[int, np.ndarray],
