@@ -158,3 +158,24 @@ def test_equal_volumes_have_no_dispersion() -> None:
     assert volume_dispersion(7, v.sum(), float(np.sum(v * v))) == 0.0
     w = np.array([0.05, 0.05 * (1 + 1e-3)])
     assert volume_dispersion(2, w.sum(), float(np.sum(w * w))) == pytest.approx(5e-4, rel=1e-3)
+
+
+def test_a_proxy_plan_that_does_not_fit_is_redone_with_a_wider_margin(tmp_path,
+                                                                     monkeypatch) -> None:
+    """The first margin loosens the proxy's loads by half, so its plan cannot fit the real
+    loads once cut exactly; the next margin's plan does, without a search of the full mesh."""
+    from generate import ring
+
+    mesh = ring(0.5, 0.1, 0.2, 192)
+    path = tmp_path / "fine_ring.stl"
+    mesh.export(path)
+    monkeypatch.setattr(planner, "PROXY_TRIANGLES", len(mesh.faces) // 2)
+    monkeypatch.setattr(planner, "PROXY_MARGINS", (-0.5, 0.02))
+    mission = load_mission(ROOT / "missions/quick_demo.toml")
+    result = plan_mission(mission, mesh_path=path)
+    assert any("-50 % margin did not fit" in n and "2 % tighter" in n for n in result.notes), \
+        result.notes
+    assert not any("searched the full mesh" in n for n in result.notes)
+    volumes = [c.volume_m3 for c in result.plan.chunks]
+    assert sum(volumes) == pytest.approx(mesh.volume, rel=1e-6)
+    assert max(volumes) < max(u.material_m3 for u in mission.fleet.uavs)

@@ -223,6 +223,13 @@ def _search_setup(mission: Mission, mesh: trimesh.Trimesh, solid, seed: int,
     if len(planes) == 0:
         raise PlanningError(f"no candidate plane: the mesh is thinner than the plane spacing "
                             f"{search.plane_spacing} m along every sampled normal")
+    return _beam(mission, mesh, solid, planes, progress), planes
+
+
+def _beam(mission: Mission, mesh: trimesh.Trimesh, solid, planes: CandidatePlanes,
+          progress: ProgressCallback | None = None) -> BeamSearch:
+    """A search of ``solid`` over given candidate planes (those of ``mesh``'s vertices)."""
+    search = mission.search
     extent = float(np.max(mesh.extents))
     tolerance = 1e-7 * max(extent, 1.0)
     weights = Weights(search.g_disp, search.g_part, search.g_faces,
@@ -231,12 +238,12 @@ def _search_setup(mission: Mission, mesh: trimesh.Trimesh, solid, seed: int,
     settings = BeamSettings(search.w_inner, search.w_outer, search.max_cuts or AUTO_MIN_CUTS,
                             search.min_chunk_volume, tolerance)
     _set_threads(search.workers)
-    return BeamSearch(solid, planes, weights, settings, progress), planes
+    return BeamSearch(solid, planes, weights, settings, progress)
 
 
 PROXY_TRIANGLES = 20000    # above this, candidates are scored on a simplified copy of the mesh
 PROXY_TOLERANCE = 1.5e-3   # simplification tolerance, as a fraction of the mesh's extent
-PROXY_MARGIN = 0.02        # loads and sliver limit tightened by this fraction on the proxy
+PROXY_MARGINS = (0.02, 0.05, 0.1)  # loads and sliver limit tightened on the proxy, in turn
 
 
 def _proxy(solid, mesh: trimesh.Trimesh):
@@ -257,28 +264,43 @@ def _proxy_search(mission: Mission, mesh: trimesh.Trimesh, solid, proxy, seed: i
                   progress: ProgressCallback | None
                   ) -> tuple[BeamSearch, SearchResult, CandidatePlanes, list[str]]:
     """Search on the proxy with loads and sliver limit tightened by a margin, then cut the
-    full mesh by the chosen planes; if the exact chunks break a limit anyway, search the full
-    mesh (slow, but never a plan that does not fit)."""
-    tight = dataclasses.replace(
-        mission,
-        fleet=dataclasses.replace(mission.fleet, uavs=[
-            dataclasses.replace(u, material_m3=u.material_m3 * (1 - PROXY_MARGIN))
-            for u in mission.fleet.uavs]),
-        search=dataclasses.replace(mission.search, min_chunk_volume=(
-            mission.search.min_chunk_volume * (1 + PROXY_MARGIN))))
+    full mesh by the chosen planes; if the exact chunks break a limit, again with a wider
+    margin; if none fits, search the full mesh (slow, but never a plan that does not fit).
+
+    The proxy search falls back to other seeds' candidates like a full one; those planes are
+    the same for the proxy and the full mesh (both sampled on the full mesh's vertices).
+    """
     start = time.perf_counter()
-    _, coarse, planes, notes = _search(tight, mesh, proxy, seed, progress)
-    full, _ = _search_setup(mission, mesh, solid, seed)
-    best = full.replay(coarse.best.plane_ids)
-    fits = best.terminal and min(c.volume for c in best.chunks) >= mission.search.min_chunk_volume
-    if not fits:
-        beam, result, planes, more = _search(mission, mesh, solid, seed, progress,
-                                             FALLBACK_SEEDS)
-        return beam, result, planes, notes + more + [
-            "the proxy's plan did not fit once cut exactly; searched the full mesh"]
-    result = dataclasses.replace(coarse, best=best, beam=(best,),
-                                 wall_time_s=time.perf_counter() - start)
-    return full, result, planes, notes
+    broken = ""
+    for margin in PROXY_MARGINS:
+        tight = dataclasses.replace(
+            mission,
+            fleet=dataclasses.replace(mission.fleet, uavs=[
+                dataclasses.replace(u, material_m3=u.material_m3 * (1 - margin))
+                for u in mission.fleet.uavs]),
+            search=dataclasses.replace(mission.search, min_chunk_volume=(
+                mission.search.min_chunk_volume * (1 + margin))))
+        try:
+            _, coarse, planes, notes = _search(tight, mesh, proxy, seed, progress,
+                                               FALLBACK_SEEDS)
+        except PlanningError as exc:
+            broken = f"the proxy's search found no plan ({exc.message})"
+            break
+        full = _beam(mission, mesh, solid, planes)
+        best = full.replay(coarse.best.plane_ids)
+        smallest = min(c.volume for c in best.chunks)
+        if best.terminal and smallest >= mission.search.min_chunk_volume:
+            if margin != PROXY_MARGINS[0]:
+                notes.append(f"{broken}; planned with the proxy's limits {100 * margin:g} % "
+                             "tighter")
+            result = dataclasses.replace(coarse, best=best, beam=(best,),
+                                         wall_time_s=time.perf_counter() - start)
+            return full, result, planes, notes
+        broken = (f"the proxy's plan at a {100 * margin:g} % margin did not fit once cut "
+                  f"exactly (largest chunk {best.max_volume:.4g} m^3, smallest "
+                  f"{smallest:.4g} m^3)")
+    beam, result, planes, more = _search(mission, mesh, solid, seed, progress, FALLBACK_SEEDS)
+    return beam, result, planes, more + [f"{broken}; searched the full mesh"]
 
 
 def _seed_outcome(mission: Mission, path: Path, unit: str, seed: int
