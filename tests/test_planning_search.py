@@ -179,3 +179,13 @@ def test_a_proxy_plan_that_does_not_fit_is_redone_with_a_wider_margin(tmp_path,
     volumes = [c.volume_m3 for c in result.plan.chunks]
     assert sum(volumes) == pytest.approx(mesh.volume, rel=1e-6)
     assert max(volumes) < max(u.material_m3 for u in mission.fleet.uavs)
+
+
+def test_loads_under_the_sliver_limit_are_refused_at_once() -> None:
+    mission = load_mission(ROOT / "missions/quick_demo.toml")
+    fleet = dataclasses.replace(mission.fleet, uavs=[
+        dataclasses.replace(u, material_m3=1e-4) for u in mission.fleet.uavs])
+    mission = _with_search(dataclasses.replace(mission, fleet=fleet), min_chunk_volume=2e-4)
+    with pytest.raises(PlanningError, match="no chunk can both fit a UAV") as err:
+        plan_mission(mission)
+    assert "min_chunk_volume" in err.value.message and "material_m3" in err.value.message

@@ -128,6 +128,12 @@ def plan_mission(mission: Mission, mesh_path: Path | str | None = None, seed: in
     search = mission.search
     if not mission.fleet.uavs:
         raise PlanningError("the fleet has no UAV to print with")
+    largest = max(u.material_m3 for u in mission.fleet.uavs)
+    if largest <= search.min_chunk_volume:
+        raise PlanningError(
+            f"no chunk can both fit a UAV (less than the largest load, {largest:g} m^3) and "
+            f"reach [search].min_chunk_volume = {search.min_chunk_volume:g} m^3: lower "
+            "min_chunk_volume or carry more material (material_m3)")
     use_seed = search.seed if seed is None else int(seed)
     seeds = [use_seed + i for i in range(search.restarts)]
     proxy, proxy_note = _proxy(solid, mesh)
