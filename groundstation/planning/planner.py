@@ -248,22 +248,33 @@ def _beam(mission: Mission, mesh: trimesh.Trimesh, solid, planes: CandidatePlane
 
 
 PROXY_TRIANGLES = 20000    # above this, candidates are scored on a simplified copy of the mesh
-PROXY_TOLERANCE = 1.5e-3   # simplification tolerance, as a fraction of the mesh's extent
+PROXY_TOLERANCES = (1.5e-3, 5e-4, 1.5e-4)  # simplification, as fractions of the extent
+PROXY_VOLUME_ERROR = 0.005  # a proxy whose volume is off by more than this is not used
+PROXY_MAX_FRACTION = 0.5    # nor one that keeps more than this fraction of the triangles
 PROXY_MARGINS = (0.02, 0.05, 0.1)  # loads and sliver limit tightened on the proxy, in turn
 
 
 def _proxy(solid, mesh: trimesh.Trimesh):
     """A simplified copy of a large solid to score candidates on, and a note; (None, None)
-    when the mesh is small or the copy is not faithful (volume off by more than 0.5 %)."""
+    when the mesh is small or no copy is faithful (volume off by more than 0.5 %) and small.
+
+    Tolerances are tried coarse to fine: a refined tank simplified at 0.15 % of its extent
+    lost 0.8 % of its volume (the facets cut into its curved walls) and used to fall to a
+    search of the full 400k triangles (minutes, over 1.5 GB); at 0.05 % it kept 954 triangles
+    within 0.01 %.
+    """
     if solid.num_tri() <= PROXY_TRIANGLES:
         return None, None
-    proxy = solid.simplify(PROXY_TOLERANCE * float(np.max(mesh.extents)))
-    error = abs(proxy.volume() - solid.volume()) / solid.volume()
-    if proxy.is_empty() or error > 0.005 or proxy.num_tri() >= solid.num_tri():
-        return None, None
-    return proxy, (f"candidates scored on a simplified copy ({proxy.num_tri()} of "
-                   f"{solid.num_tri()} triangles, volume within {100 * error:.2g} %); the "
-                   "chosen cuts were made on the full mesh")
+    for tolerance in PROXY_TOLERANCES:
+        proxy = solid.simplify(tolerance * float(np.max(mesh.extents)))
+        if proxy.is_empty() or proxy.num_tri() > PROXY_MAX_FRACTION * solid.num_tri():
+            break  # finer tolerances simplify less still
+        error = abs(proxy.volume() - solid.volume()) / solid.volume()
+        if error <= PROXY_VOLUME_ERROR:
+            return proxy, (f"candidates scored on a simplified copy ({proxy.num_tri()} of "
+                           f"{solid.num_tri()} triangles, volume within {100 * error:.2g} %); "
+                           "the chosen cuts were made on the full mesh")
+    return None, None
 
 
 def _proxy_search(mission: Mission, mesh: trimesh.Trimesh, solid, proxy, seed: int,
