@@ -7,7 +7,10 @@ meet at least one chunk are counted) and the process's peak resident memory. The
 dome shell of about 407k triangles (candidates scored on a simplified proxy, the chosen cuts made
 on the full mesh), runs in a child process of its own so its wall time and peak memory are its
 own: ``large_triangles``, ``large_wall_s`` (mesh file to plan, loading included),
-``large_peak_rss_mb``. ``--large-only`` runs just that case.
+``large_peak_rss_mb``. A second large case, the issue's tank shell (radius 1.5 m, height 1 m,
+0.1 m walls) refined to about 400k triangles and planned with the paper mission's settings and
+loads as they are (the fit-first fallback plans it), gives ``large_tank_*``. ``--large-only``
+(``--large-tank-only``) runs just that case.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "missions" / "meshes"))
 
-from generate import dome_shell  # noqa: E402
+from generate import _to_trimesh, dome_shell, tank  # noqa: E402
 
 from groundstation.mission import load_mission  # noqa: E402
 from groundstation.planning import plan_mission  # noqa: E402
@@ -95,9 +98,34 @@ def large_case() -> dict:
     return figures
 
 
+def large_tank_case() -> dict:
+    """Plan the ~400k-triangle tank from its file with the paper's loads; in a child process."""
+    from groundstation.planning.mesh_io import to_manifold
+
+    paper = load_mission(ROOT / "missions" / "paper_rectangle.toml")
+    with tempfile.TemporaryDirectory() as tmp:
+        mesh = _to_trimesh(to_manifold(tank(1.5, 1.0, 0.1, 256)).refine(14))
+        path = Path(tmp) / "large_tank.stl"
+        mesh.export(path)
+        del mesh
+        figures = run(paper, path)
+    figures["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    return figures
+
+
+def child(flag: str) -> dict:
+    """One large case in a process of its own, so its peak memory is its own."""
+    out = subprocess.run([sys.executable, __file__, flag], capture_output=True, text=True,
+                         check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
 def main() -> None:
     if "--large-only" in sys.argv:
         print(json.dumps(large_case()), flush=True)
+        return
+    if "--large-tank-only" in sys.argv:
+        print(json.dumps(large_tank_case()), flush=True)
         return
     compile_s = warm_up()
     paper = load_mission(ROOT / "missions" / "paper_rectangle.toml")
@@ -112,10 +140,10 @@ def main() -> None:
         dome_figures = run(dome_mission, dome_path)
         print("dome shell:", dome_figures, flush=True)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    child = subprocess.run([sys.executable, __file__, "--large-only"], capture_output=True,
-                           text=True, check=True)
-    large = json.loads(child.stdout.strip().splitlines()[-1])
+    large = child("--large-only")
     print("large dome shell:", large, flush=True)
+    large_tank = child("--large-tank-only")
+    print("large tank:", large_tank, flush=True)
     print(json.dumps({
         "benchmark": "decompose",
         "kernel_compile_or_cache_load_s": round(compile_s, 3),
@@ -138,6 +166,12 @@ def main() -> None:
         "large_peak_rss_mb": large["peak_rss_mb"],
         "large_planes": large["planes"],
         "large_chunks": large["chunks"],
+        "large_tank_triangles": large_tank["triangles"],
+        "large_tank_wall_s": large_tank["wall_s"],
+        "large_tank_cpu_s": large_tank["cpu_s"],
+        "large_tank_peak_rss_mb": large_tank["peak_rss_mb"],
+        "large_tank_planes": large_tank["planes"],
+        "large_tank_chunks": large_tank["chunks"],
     }))
 
 
