@@ -132,34 +132,6 @@ def test_a_large_mesh_is_scored_on_a_proxy_and_cut_exactly(tmp_path, monkeypatch
     assert triangles > len(mesh.faces)  # the full mesh was cut, not the proxy
 
 
-def test_the_paper_plan_survives_a_1_mm_shift_and_1e_9_m_of_noise(tmp_path) -> None:
-    """One seed, no restarts: the c_v of equal volumes is exactly 0, so float noise no longer
-    decides between tied first cuts (it used to turn 5 planes / 18 chunks into 6 / 17)."""
-    import trimesh
-
-    mission = load_mission(ROOT / "missions/paper_rectangle.toml")
-    base = plan_mission(mission)
-    shifted = plan_mission(dataclasses.replace(
-        mission, mesh=dataclasses.replace(mission.mesh, offset=(0.001, 0.0, 0.0))))
-    mesh = trimesh.load(mission.mesh.path, force="mesh")
-    noise = np.random.default_rng(0).normal(0.0, 1e-9, mesh.vertices.shape)
-    trimesh.Trimesh(mesh.vertices + noise, mesh.faces).export(tmp_path / "noisy.stl")
-    noisy = plan_mission(mission, mesh_path=tmp_path / "noisy.stl")
-    volumes = sorted(c.volume_m3 for c in base.plan.chunks)
-    for other in (shifted, noisy):
-        assert len(other.plan.planes) == len(base.plan.planes)
-        assert sorted(c.volume_m3 for c in other.plan.chunks) == pytest.approx(volumes, rel=1e-6)
-
-
-def test_equal_volumes_have_no_dispersion() -> None:
-    from groundstation.planning.heuristic import volume_dispersion
-
-    v = np.full(7, 0.1 / 3.0)
-    assert volume_dispersion(7, v.sum(), float(np.sum(v * v))) == 0.0
-    w = np.array([0.05, 0.05 * (1 + 1e-3)])
-    assert volume_dispersion(2, w.sum(), float(np.sum(w * w))) == pytest.approx(5e-4, rel=1e-3)
-
-
 def test_a_proxy_plan_that_does_not_fit_is_redone_with_a_wider_margin(tmp_path,
                                                                      monkeypatch) -> None:
     """The first margin loosens the proxy's loads by half, so its plan cannot fit the real

@@ -13,8 +13,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-VARIANCE_FLOOR = 1e-12  # relative to mean^2: smaller variances are rounding noise
-
 
 @dataclass(frozen=True)
 class Weights:
@@ -31,12 +29,7 @@ def volume_dispersion(n: np.ndarray | float, sum_v: np.ndarray | float,
     """c_v = std / mean of N volumes given N, sum V and sum V^2 (0 for a single chunk)."""
     n = np.asarray(n, dtype=np.float64)
     mean = np.asarray(sum_v, dtype=np.float64) / np.maximum(n, 1.0)
-    var = np.asarray(sum_v2) / np.maximum(n, 1.0) - mean * mean
-    # E[V^2] - mean^2 of equal volumes is rounding noise of order 1e-16 mean^2, and the square
-    # root blows it up to c_v ~ 1e-8: enough to move h across its 1e-6 rounding, so a 1 mm
-    # shift of the mesh changed which of the tied first cuts won. Below 1e-12 mean^2 (c_v under
-    # 1e-6) the variance is taken as zero.
-    var = np.where(var > VARIANCE_FLOOR * mean * mean, var, 0.0)
+    var = np.maximum(np.asarray(sum_v2) / np.maximum(n, 1.0) - mean * mean, 0.0)
     with np.errstate(divide="ignore", invalid="ignore"):
         cv = np.where(mean > 0, np.sqrt(var) / mean, 0.0)
     return cv

@@ -39,7 +39,7 @@ from .plan_file import (
 from .render import render_chunks, render_tree
 from .sampling import CandidatePlanes, plane_families, sample_normals
 
-ALGORITHM_VERSION = "beam-v2"  # v2: fit-first by even volumes, auto cut limit, c_v floor
+ALGORITHM_VERSION = "beam-v2"  # v2: fit-first by even volumes, auto cut limit, seed fallback
 CHUNK_DIR = "chunks"
 
 
