@@ -39,7 +39,7 @@ from .plan_file import (
 from .render import render_chunks, render_tree
 from .sampling import CandidatePlanes, plane_families, sample_normals
 
-ALGORITHM_VERSION = "beam-v1"
+ALGORITHM_VERSION = "beam-v2"  # v2: fit-first by even volumes, auto cut limit, seed fallback
 CHUNK_DIR = "chunks"
 
 
@@ -128,6 +128,12 @@ def plan_mission(mission: Mission, mesh_path: Path | str | None = None, seed: in
     search = mission.search
     if not mission.fleet.uavs:
         raise PlanningError("the fleet has no UAV to print with")
+    largest = max(u.material_m3 for u in mission.fleet.uavs)
+    if largest <= search.min_chunk_volume:
+        raise PlanningError(
+            f"no chunk can both fit a UAV (less than the largest load, {largest:g} m^3) and "
+            f"reach [search].min_chunk_volume = {search.min_chunk_volume:g} m^3: lower "
+            "min_chunk_volume or carry more material (material_m3)")
     use_seed = search.seed if seed is None else int(seed)
     seeds = [use_seed + i for i in range(search.restarts)]
     proxy, proxy_note = _proxy(solid, mesh)
@@ -136,7 +142,8 @@ def plan_mission(mission: Mission, mesh_path: Path | str | None = None, seed: in
                                                     progress)
         notes.insert(0, proxy_note)
     elif len(seeds) == 1:
-        beam, result, planes, notes = _search(mission, mesh, solid, use_seed, progress)
+        beam, result, planes, notes = _search(mission, mesh, solid, use_seed, progress,
+                                              FALLBACK_SEEDS)
     else:
         beam, result, planes, notes = _multi_start(mission, path, unit, mesh, solid, seeds)
     plan, meshes, repaired, assembly_notes = _assemble(mission, result, planes)
@@ -149,20 +156,67 @@ def plan_mission(mission: Mission, mesh_path: Path | str | None = None, seed: in
 
 
 def _search(mission: Mission, mesh: trimesh.Trimesh, solid, seed: int,
-            progress: ProgressCallback | None = None
+            progress: ProgressCallback | None = None, fallback_seeds: int = 0
             ) -> tuple[BeamSearch, SearchResult, CandidatePlanes, list[str]]:
-    """One beam search from one seed: the paper's ranking, then fit-first if it dead-ends."""
+    """One beam search from one seed: the paper's ranking, then fit-first if it dead-ends,
+    then (``fallback_seeds`` > 0) fit-first over the candidates of the next seeds.
+
+    Why the other seeds: on shells the fit-first search can still run out of cuts that leave
+    no sliver; whether it does hangs on the sampled normals, so a few other samples make a
+    dead end on a feasible mesh unlikely. Each retry is said in the plan's notes.
+    """
     beam, planes = _search_setup(mission, mesh, solid, seed, progress)
     try:
         return beam, beam.run(), planes, []
-    except PlanningError as first:
+    except PlanningError:
+        pass  # the fit-first search's own failure, closer to a plan, is the one reported
+    note = ("the paper's heuristic found no tree whose chunks all fit a UAV; planned with the "
+            "fit-first ranking (excess volume over the largest load first, then even chunk "
+            "volumes, then h)")
+    fit_limit = cut_limit(mission.search.max_cuts, float(mesh.volume),
+                          max(u.material_m3 for u in mission.fleet.uavs))
+    tried: list[int] = []
+    failure: PlanningError | None = None
+    for retry in [seed] + [seed + k for k in range(1, fallback_seeds + 1)]:
+        if retry != seed:
+            beam, planes = _search_setup(mission, mesh, solid, retry, progress)
+        beam.settings = dataclasses.replace(beam.settings, max_cuts=fit_limit)
         try:
             result = beam.run(fit_first=True)
-        except PlanningError:
-            raise first from None
-    note = ("the paper's heuristic found no tree whose chunks all fit a UAV; planned with the "
-            "fit-first ranking (excess volume over the largest load first, then h)")
-    return beam, result, planes, [note]
+        except PlanningError as exc:
+            failure = failure or exc
+            tried.append(retry)
+            continue
+        notes = [note]
+        if retry != seed:
+            notes.append(f"seed {seed}'s candidate planes dead-ended (every cut left a sliver "
+                         f"or the cuts ran out); planned over the candidates of seed {retry}")
+        return beam, result, planes, notes
+    also = (f" (also ranked fit-first over the candidates of seeds {tried[0]}..{tried[-1]})"
+            if len(tried) > 1 else " (also ranked fit-first)")
+    assert failure is not None
+    raise PlanningError(failure.message + also) from None
+
+
+AUTO_MIN_CUTS = 12   # [search].max_cuts = 0: at least this many cuts...
+AUTO_MAX_CUTS = 64   # ...and at most this many (a chunk tracks up to 64 cut planes)
+FALLBACK_SEEDS = 3   # a single-seed search that dead-ends retries fit-first from this many more
+
+
+def cut_limit(max_cuts: int, volume: float, max_load: float) -> int:
+    """The fit-first search's cut limit: ``max_cuts``, or for 0 (auto) one cut per chunk the
+    fleet needs at least (volume / largest load), never fewer than 12 nor more than 64. The
+    paper's ranking gets 12 in auto mode: more do not help it where it dead-ends (it keeps
+    cutting seed slivers off a shell; the tank fails with 40 cuts from every seed tried).
+
+    Why one per chunk: a plane cutting a convex solid multiplies its pieces, so 12 are plenty
+    for a solid; on a thin shell (a tank, a ring) each plane adds only a few pieces, and the
+    fit-first search of the tank needs 10 to 16 cuts for its 26 chunks.
+    """
+    if max_cuts > 0:
+        return max_cuts
+    needed = int(math.floor(volume / max_load)) + 1
+    return min(AUTO_MAX_CUTS, max(AUTO_MIN_CUTS, needed))
 
 
 def _search_setup(mission: Mission, mesh: trimesh.Trimesh, solid, seed: int,
@@ -175,60 +229,95 @@ def _search_setup(mission: Mission, mesh: trimesh.Trimesh, solid, seed: int,
     if len(planes) == 0:
         raise PlanningError(f"no candidate plane: the mesh is thinner than the plane spacing "
                             f"{search.plane_spacing} m along every sampled normal")
+    return _beam(mission, mesh, solid, planes, progress), planes
+
+
+def _beam(mission: Mission, mesh: trimesh.Trimesh, solid, planes: CandidatePlanes,
+          progress: ProgressCallback | None = None) -> BeamSearch:
+    """A search of ``solid`` over given candidate planes (those of ``mesh``'s vertices)."""
+    search = mission.search
     extent = float(np.max(mesh.extents))
     tolerance = 1e-7 * max(extent, 1.0)
     weights = Weights(search.g_disp, search.g_part, search.g_faces,
                       max(u.material_m3 for u in mission.fleet.uavs))
-    settings = BeamSettings(search.w_inner, search.w_outer, search.max_cuts,
+    # the paper's ranking gets the auto minimum; only the fit-first fallback more (_search)
+    settings = BeamSettings(search.w_inner, search.w_outer, search.max_cuts or AUTO_MIN_CUTS,
                             search.min_chunk_volume, tolerance)
     _set_threads(search.workers)
-    return BeamSearch(solid, planes, weights, settings, progress), planes
+    return BeamSearch(solid, planes, weights, settings, progress)
 
 
 PROXY_TRIANGLES = 20000    # above this, candidates are scored on a simplified copy of the mesh
-PROXY_TOLERANCE = 1.5e-3   # simplification tolerance, as a fraction of the mesh's extent
-PROXY_MARGIN = 0.02        # loads and sliver limit tightened by this fraction on the proxy
+PROXY_TOLERANCES = (1.5e-3, 5e-4, 1.5e-4)  # simplification, as fractions of the extent
+PROXY_VOLUME_ERROR = 0.005  # a proxy whose volume is off by more than this is not used
+PROXY_MAX_FRACTION = 0.5    # nor one that keeps more than this fraction of the triangles
+PROXY_MARGINS = (0.02, 0.05, 0.1)  # loads and sliver limit tightened on the proxy, in turn
 
 
 def _proxy(solid, mesh: trimesh.Trimesh):
     """A simplified copy of a large solid to score candidates on, and a note; (None, None)
-    when the mesh is small or the copy is not faithful (volume off by more than 0.5 %)."""
+    when the mesh is small or no copy is faithful (volume off by more than 0.5 %) and small.
+
+    Tolerances are tried coarse to fine: a refined tank simplified at 0.15 % of its extent
+    lost 0.8 % of its volume (the facets cut into its curved walls) and used to fall to a
+    search of the full 400k triangles (minutes, over 1.5 GB); at 0.05 % it kept 954 triangles
+    within 0.01 %.
+    """
     if solid.num_tri() <= PROXY_TRIANGLES:
         return None, None
-    proxy = solid.simplify(PROXY_TOLERANCE * float(np.max(mesh.extents)))
-    error = abs(proxy.volume() - solid.volume()) / solid.volume()
-    if proxy.is_empty() or error > 0.005 or proxy.num_tri() >= solid.num_tri():
-        return None, None
-    return proxy, (f"candidates scored on a simplified copy ({proxy.num_tri()} of "
-                   f"{solid.num_tri()} triangles, volume within {100 * error:.2g} %); the "
-                   "chosen cuts were made on the full mesh")
+    for tolerance in PROXY_TOLERANCES:
+        proxy = solid.simplify(tolerance * float(np.max(mesh.extents)))
+        if proxy.is_empty() or proxy.num_tri() > PROXY_MAX_FRACTION * solid.num_tri():
+            break  # finer tolerances simplify less still
+        error = abs(proxy.volume() - solid.volume()) / solid.volume()
+        if error <= PROXY_VOLUME_ERROR:
+            return proxy, (f"candidates scored on a simplified copy ({proxy.num_tri()} of "
+                           f"{solid.num_tri()} triangles, volume within {100 * error:.2g} %); "
+                           "the chosen cuts were made on the full mesh")
+    return None, None
 
 
 def _proxy_search(mission: Mission, mesh: trimesh.Trimesh, solid, proxy, seed: int,
                   progress: ProgressCallback | None
                   ) -> tuple[BeamSearch, SearchResult, CandidatePlanes, list[str]]:
     """Search on the proxy with loads and sliver limit tightened by a margin, then cut the
-    full mesh by the chosen planes; if the exact chunks break a limit anyway, search the full
-    mesh (slow, but never a plan that does not fit)."""
-    tight = dataclasses.replace(
-        mission,
-        fleet=dataclasses.replace(mission.fleet, uavs=[
-            dataclasses.replace(u, material_m3=u.material_m3 * (1 - PROXY_MARGIN))
-            for u in mission.fleet.uavs]),
-        search=dataclasses.replace(mission.search, min_chunk_volume=(
-            mission.search.min_chunk_volume * (1 + PROXY_MARGIN))))
+    full mesh by the chosen planes; if the exact chunks break a limit, again with a wider
+    margin; if none fits, search the full mesh (slow, but never a plan that does not fit).
+
+    The proxy search falls back to other seeds' candidates like a full one; those planes are
+    the same for the proxy and the full mesh (both sampled on the full mesh's vertices).
+    """
     start = time.perf_counter()
-    _, coarse, planes, notes = _search(tight, mesh, proxy, seed, progress)
-    full, _ = _search_setup(mission, mesh, solid, seed)
-    best = full.replay(coarse.best.plane_ids)
-    fits = best.terminal and min(c.volume for c in best.chunks) >= mission.search.min_chunk_volume
-    if not fits:
-        beam, result, planes, more = _search(mission, mesh, solid, seed, progress)
-        return beam, result, planes, notes + more + [
-            "the proxy's plan did not fit once cut exactly; searched the full mesh"]
-    result = dataclasses.replace(coarse, best=best, beam=(best,),
-                                 wall_time_s=time.perf_counter() - start)
-    return full, result, planes, notes
+    broken = ""
+    for margin in PROXY_MARGINS:
+        tight = dataclasses.replace(
+            mission,
+            fleet=dataclasses.replace(mission.fleet, uavs=[
+                dataclasses.replace(u, material_m3=u.material_m3 * (1 - margin))
+                for u in mission.fleet.uavs]),
+            search=dataclasses.replace(mission.search, min_chunk_volume=(
+                mission.search.min_chunk_volume * (1 + margin))))
+        try:
+            _, coarse, planes, notes = _search(tight, mesh, proxy, seed, progress,
+                                               FALLBACK_SEEDS)
+        except PlanningError as exc:
+            broken = f"the proxy's search found no plan ({exc.message})"
+            break
+        full = _beam(mission, mesh, solid, planes)
+        best = full.replay(coarse.best.plane_ids)
+        smallest = min(c.volume for c in best.chunks)
+        if best.terminal and smallest >= mission.search.min_chunk_volume:
+            if margin != PROXY_MARGINS[0]:
+                notes.append(f"{broken}; planned with the proxy's limits {100 * margin:g} % "
+                             "tighter")
+            result = dataclasses.replace(coarse, best=best, beam=(best,),
+                                         wall_time_s=time.perf_counter() - start)
+            return full, result, planes, notes
+        broken = (f"the proxy's plan at a {100 * margin:g} % margin did not fit once cut "
+                  f"exactly (largest chunk {best.max_volume:.4g} m^3, smallest "
+                  f"{smallest:.4g} m^3)")
+    beam, result, planes, more = _search(mission, mesh, solid, seed, progress, FALLBACK_SEEDS)
+    return beam, result, planes, more + [f"{broken}; searched the full mesh"]
 
 
 def _seed_outcome(mission: Mission, path: Path, unit: str, seed: int
