@@ -257,10 +257,13 @@ class EmulatedFleet:
                 self.lockstep_waits += 1
             self._wall_heartbeats(now)
             return True
-        if self._waiting_since is not None:  # go on at the set speed, no catch-up burst
+        if self._waiting_since is not None:
+            # the short waits of strict lockstep (a millisecond or two per control step) are
+            # caught up: the clock keeps its schedule, so the run keeps the set speed on
+            # average instead of losing every wait for good. The flight does not depend on
+            # the pace here; a long wait re-anchors the schedule (MAX_LAG in run())
             self.lockstep_wait_wall += now - self._waiting_since
             self._waiting_since = None
-            self._wall0, self._sim0 = now, self.time
         return False
 
     def _say_all(self, text: str) -> None:
