@@ -3,7 +3,8 @@
 The benchmark's 50k-triangle dome is generated on the fly (``dome_shell``) rather than shipped.
 
 The paper's structure is a 2 m x 2 m x 0.5 m hollow rectangle with 0.1 m walls, standing on the
-floor (z = 0) and centred on the origin of the ENU world frame.
+floor (z = 0) and centred on the origin of the ENU world frame. The pavilion (``pavilion.stl``) is the same shape
+at building scale, for a fleet of eight.
 """
 
 from __future__ import annotations
@@ -55,6 +56,8 @@ def _to_trimesh(solid: m3d.Manifold) -> trimesh.Trimesh:
 def main() -> None:
     hollow_rectangle(2.0, 2.0, 0.5, 0.1).export(HERE / "paper_rectangle.stl")
     ring(0.5, 0.1, 0.2).export(HERE / "small_ring.stl")
+    # building scale (issue 15): 6 m x 6 m outside, 0.6 m tall, 0.12 m walls, about 1.69 m^3
+    hollow_rectangle(6.0, 6.0, 0.6, 0.12).export(HERE / "pavilion.stl")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,107 @@
+"""The schedule optimiser (CP-SAT) on small dependency graphs whose optimum is known by hand."""
+
+from __future__ import annotations
+
+import pytest
+
+from groundstation.errors import FleetError
+from groundstation.fleet.scheduling.optimiser import (
+    PlannedSortie,
+    Problem,
+    Task,
+    Vehicle,
+    check,
+    critical_chain,
+    solve,
+)
+
+
+def _problem(tasks, vehicles, transit=5.0, **kw) -> Problem:
+    out = {(v.name, t.chunk_id): transit for v in vehicles for t in tasks}
+    return Problem(tuple(tasks), tuple(vehicles), out, dict(out), **kw)
+
+
+def _uavs(n: int, load: float = 1.0, usable: float = 1e4) -> list[Vehicle]:
+    return [Vehicle(f"u{i}", load, usable) for i in range(n)]
+
+
+def test_diamond_graph_reaches_its_known_optimum():
+    # 0 (100 s) carries 1 (50 s) and 2 (80 s), which carry 3 (40 s); two UAVs, transit 5 s each
+    # way, no service: the chain 0 -> 2 -> 3 is 220 s of printing, so the optimum is
+    # 5 + 220 + 5 = 230 s, with 1 printed beside 2 by the other UAV.
+    tasks = [Task(0, 100, 0.1), Task(1, 50, 0.1, (0,)), Task(2, 80, 0.1, (0,)),
+             Task(3, 40, 0.1, (1, 2))]
+    p = _problem(tasks, _uavs(2), service_time=0.0)
+    s = solve(p, time_limit=10)
+    assert s.makespan == pytest.approx(230.0)
+    assert s.lower_bound == pytest.approx(230.0)
+    assert s.status == "optimal"
+    assert check(s, p) == []
+    assert critical_chain(p) == pytest.approx(230.0)
+    by = {x.chunk_id: x for x in s.sorties}
+    assert by[1].uav != by[2].uav  # they print side by side
+
+
+def test_separation_conflict_forces_the_two_walls_apart_in_time():
+    # two independent chunks of 100 s on two UAVs: 110 s together, but their working volumes
+    # meet, so one must wait for the other: 5 + 100 + 100 + 5 = 210 s
+    tasks = [Task(0, 100, 0.1), Task(1, 100, 0.1)]
+    free = solve(_problem(tasks, _uavs(2), service_time=0.0), time_limit=10)
+    assert free.makespan == pytest.approx(110.0)
+    p = _problem(tasks, _uavs(2), service_time=0.0, conflicts=frozenset({frozenset((0, 1))}))
+    s = solve(p, time_limit=10)
+    assert s.makespan == pytest.approx(210.0)
+    a, b = sorted(s.sorties, key=lambda x: x.start)
+    assert b.start >= a.end - 1e-9
+    assert check(s, p) == []
+
+
+def test_service_on_the_pad_and_material_per_sortie():
+    # one UAV, two chunks: fly, land, 30 s service, fly again: 2 x (5 + 60 + 5) + 30 = 170 s;
+    # a chunk heavier than the small UAV's load must go to the large one
+    tasks = [Task(0, 60, 0.05), Task(1, 60, 0.05)]
+    p = _problem(tasks, _uavs(1), service_time=30.0)
+    s = solve(p, time_limit=10)
+    assert s.makespan == pytest.approx(170.0)
+    assert s.services() == [("u0", pytest.approx(70.0), pytest.approx(100.0))]
+    heavy = [Task(0, 60, 0.06), Task(1, 60, 0.01)]
+    fleet = [Vehicle("small", 0.05, 1e4), Vehicle("large", 0.06, 1e4)]
+    s = solve(_problem(heavy, fleet, service_time=30.0), time_limit=10)
+    assert s.assignment()[0] == "large"
+
+
+def test_battery_per_sortie_and_chunks_nobody_can_fly():
+    # the short-endurance UAV cannot fly the long chunk (5 + 200 + 5 > 150 s usable)
+    tasks = [Task(0, 200, 0.01), Task(1, 20, 0.01)]
+    fleet = [Vehicle("short", 1.0, 150.0), Vehicle("long", 1.0, 1e4)]
+    s = solve(_problem(tasks, fleet, service_time=0.0), time_limit=10)
+    assert s.assignment()[0] == "long"
+    with pytest.raises(FleetError, match="no UAV can print chunk"):
+        solve(_problem([Task(0, 200, 2.0)], fleet), time_limit=5)
+
+
+def test_lower_bound_never_above_the_schedule_on_a_larger_graph():
+    # a ring of 12 chunks in two layers, each top chunk resting on two bottom ones, neighbours
+    # in conflict; four UAVs
+    tasks = [Task(i, 40 + 7 * (i % 3), 0.05) for i in range(6)]
+    tasks += [Task(6 + i, 30 + 5 * (i % 2), 0.05, (i, (i + 1) % 6)) for i in range(6)]
+    conflicts = frozenset(frozenset((i, (i + 1) % 6)) for i in range(6)) | frozenset(
+        frozenset((6 + i, 6 + (i + 1) % 6)) for i in range(6))
+    p = _problem(tasks, _uavs(4, load=0.06), service_time=30.0, conflicts=conflicts,
+                 approach=2.0)
+    s = solve(p, time_limit=5)
+    assert s.lower_bound <= s.makespan + 1e-9
+    assert s.lower_bound >= critical_chain(p) - 0.1 * len(tasks)
+    assert check(s, p) == []
+
+
+def test_check_catches_a_broken_schedule():
+    tasks = [Task(0, 100, 0.1), Task(1, 50, 0.1, (0,))]
+    p = _problem(tasks, _uavs(2), service_time=0.0, conflicts=frozenset({frozenset((0, 1))}))
+    s = solve(p, time_limit=5)
+    early = [PlannedSortie(1, "u1", 0.0, 5.0, 55.0, 60.0), *[x for x in s.sorties
+                                                             if x.chunk_id == 0]]
+    bad = type(s)(early, s.makespan, s.lower_bound, s.status, 0.0, 0.0, ["u0", "u1"])
+    problems = check(bad, p)
+    assert any("before its support" in m for m in problems)
+    assert any("print together" in m for m in problems)
