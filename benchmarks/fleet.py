@@ -1,19 +1,28 @@
-"""Benchmark of fleet scheduling: ``python benchmarks/fleet.py``.
+"""Benchmark of fleet scheduling: ``python benchmarks/fleet.py [--missions a,b] [--uavs 1,2,4,8]``.
 
-Plans and slices the paper structure once (``missions/fleet_parallel.toml``: the paper mission
-with four UAVs), then simulates the print with the first 1, 2 and 4 UAVs of that fleet, in
-sequential (the paper's rule) and parallel mode, with deconfliction on. Reports per case the
-makespan, the speed-up over one UAV of the same mode, the utilisation (share of fleet time
-spent printing) and the minimum clearance between UAVs flying at the same time, measured on the
-simulated tracks. Target: four UAVs in parallel need at most 40 % of the sequential makespan,
-and the clearance never drops below the separation. Also reports the parallel makespan with
-deconfliction off (unsafe: it shows what the schedule itself costs) and the critical chain (the
-longest chain of printing along the dependency graph, a bound no fleet can beat). The service
-time is the mission's ``run.service_time``. One JSON line at the end.
+For each mission (``paper_rectangle``: the paper's 2 m ring; ``pavilion``: the 6 m ring of
+issue 15) the plan is made and sliced once, then printed on paper by the first 1, 2, 4 and 8
+UAVs of its fleet (the paper mission has two pads; the benchmark adds six more around the
+ring, loads alternating 0.06 and 0.05 m^3):
+
+* ``sequential``: the paper's rule, simulated (:func:`forecast.simulate`);
+* ``reactive``: the parallel policy with deconfliction, simulated (what the runner flies today);
+* ``optimised``: the CP-SAT schedule (:mod:`fleet.scheduling.optimised_plan`), its proven
+  ``lower_bound`` and the clearance on its tracks at the planned pace.
+
+Keys of the last line (one JSON object): per mission the cases, ``parallel4_over_sequential4``
+and ``parallel8_over_sequential8`` (the best schedule the runner would fly, reactive or
+optimised when its clearance holds, over sequential with as many UAVs),
+``optimised4_over_lower_bound4``, and ``min_clearance_m`` (smallest clearance of the
+schedules counted as flown). Targets (issue 15): pavilion 4 UAVs <= 0.35, 8 UAVs <= 0.22;
+paper ring 4 UAVs <= 0.65; optimised within 5 % of its bound; clearance >= separation.
+Progress goes to stderr and every finished case to ``--partial`` (JSON), so a long run that
+is cut short still leaves its figures.
 """
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import sys
@@ -25,57 +34,117 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from groundstation.fleet.scheduling.forecast import (  # noqa: E402
-    ScheduleSimulation,
+    FleetUav,
     chunks_from_slices,
     fleet_from_mission,
     settings_from_mission,
     simulate,
 )
+from groundstation.fleet.scheduling.optimised_plan import optimise  # noqa: E402
 from groundstation.mission import load_mission  # noqa: E402
 from groundstation.planning import plan_mission, write_plan_outputs  # noqa: E402
 from groundstation.slicing import slice_plan  # noqa: E402
 
+# pads added to the paper mission's two, around its 2 m ring (over 2 m from each other)
+PAPER_EXTRA_PADS = [(2.0, 2.0), (-2.0, 2.0), (0.0, -2.9), (2.9, 0.0), (0.0, 2.9), (-2.9, 0.0)]
 
-def main() -> None:
-    mission = load_mission(ROOT / "missions" / "fleet_parallel.toml")
+
+def fleet_of(mission, n: int) -> list[FleetUav]:
+    fleet = fleet_from_mission(mission)
+    for i, (x, y) in enumerate(PAPER_EXTRA_PADS):
+        if len(fleet) >= n:
+            break
+        fleet.append(dataclasses.replace(fleet[i % 2], name=f"uav{len(fleet) + 1}",
+                                         base=(x, y, 0.0)))
+    return fleet[:n]
+
+
+def clearance(schedule) -> float | None:
+    sep = schedule.min_separation()
+    return round(sep, 3) if sep != float("inf") else None
+
+
+def run_mission(name: str, counts: list[int], time_limit: float, partial: dict,
+                partial_path: Path | None) -> dict:
+    mission = load_mission(ROOT / "missions" / f"{name}.toml")
     with tempfile.TemporaryDirectory() as tmp:
         plan = write_plan_outputs(plan_mission(mission), Path(tmp) / "plan")
         chunks = chunks_from_slices(plan, slice_plan(plan, mission))
-    fleet = fleet_from_mission(mission)
     base = settings_from_mission(mission)
-    cases: dict[str, dict] = {}
-    for policy in ("sequential", "parallel"):
-        for n in (1, 2, 4):
+    out: dict = {"chunks": len(chunks), "separation_m": base.separation,
+                 "print_time_s": round(sum(c.path.duration for c in chunks), 1)}
+    partial[name] = out
+    for n in counts:
+        fleet = fleet_of(mission, n)
+        case: dict = {}
+        for policy in ("sequential", "parallel"):
             start = time.perf_counter()
-            s = simulate(chunks, fleet[:n], dataclasses.replace(base, policy=policy))
-            wall = time.perf_counter() - start
-            sep = s.min_separation()
-            cases[f"{policy}_{n}"] = {**s.figures(), "min_separation_m":
-                                      round(sep, 3) if sep != float("inf") else None,
-                                      "sim_wall_s": round(wall, 2)}
-            print(f"{policy} x{n}: makespan {s.makespan:.0f} s, min separation {sep:.2f} m",
-                  file=sys.stderr)
-    for policy in ("sequential", "parallel"):
-        one = cases[f"{policy}_1"]["makespan_s"]
-        for n in (1, 2, 4):
-            cases[f"{policy}_{n}"]["speedup"] = round(one / cases[f"{policy}_{n}"]["makespan_s"], 3)
-    unsafe = simulate(chunks, fleet, dataclasses.replace(base, policy="parallel",
-                                                         deconflict=False))
-    ratio = cases["parallel_4"]["makespan_s"] / cases["sequential_4"]["makespan_s"]
-    chain = max(ScheduleSimulation(chunks, fleet, base).allocator.chain(c.chunk_id)
-                for c in chunks)
-    seps = [c["min_separation_m"] for c in cases.values() if c["min_separation_m"] is not None]
-    figures = {"benchmark": "fleet", "mission": mission.name, "chunks": len(chunks),
-               "separation_m": base.separation, "body_radius_m": base.shape.body_radius,
-               "service_time_s": base.service_time, "cases": cases,
-               "parallel4_over_sequential4": round(ratio, 3), "target_ratio": 0.4,
-               "min_separation_m": min(seps),
-               "separation_held": min(seps) >= base.separation,
-               "parallel4_without_deconfliction_s": round(unsafe.makespan, 1),
-               "parallel4_without_deconfliction_ratio":
-                   round(unsafe.makespan / cases["sequential_4"]["makespan_s"], 3),
-               "critical_chain_s": round(chain, 1),
-               "critical_chain_ratio": round(chain / cases["sequential_4"]["makespan_s"], 3)}
+            s = simulate(chunks, fleet, dataclasses.replace(base, policy=policy))
+            key = "reactive" if policy == "parallel" else policy
+            case[f"{key}_s"] = round(s.makespan, 1)
+            case[f"{key}_clearance_m"] = clearance(s)
+            case[f"{key}_wall_s"] = round(time.perf_counter() - start, 1)
+            print(f"{name} x{n} {key}: {s.makespan:.0f} s, clearance {case[key + '_clearance_m']}"
+                  f" ({case[key + '_wall_s']} s)", file=sys.stderr, flush=True)
+        start = time.perf_counter()
+        result, sched, problem = optimise(chunks, fleet, dataclasses.replace(
+            base, policy="parallel"), time_limit=time_limit)
+        case.update({"optimised_s": round(result.makespan, 1),
+                     "lower_bound_s": round(result.lower_bound, 1),
+                     "optimised_status": result.status, "optimised_rounds": result.rounds,
+                     "optimised_clearance_m": clearance(sched),
+                     "optimised_wall_s": round(time.perf_counter() - start, 1),
+                     "conflict_pairs": len(problem.conflicts)})
+        print(f"{name} x{n} optimised: {result.makespan:.0f} s, bound {result.lower_bound:.0f} s"
+              f", clearance {case['optimised_clearance_m']} ({case['optimised_wall_s']} s)",
+              file=sys.stderr, flush=True)
+        out[str(n)] = case
+        if partial_path is not None:
+            partial_path.write_text(json.dumps(partial, indent=1))
+    for n in (4, 8):
+        c = out.get(str(n))
+        if c is None:
+            continue
+        best = best_flown(c, base.separation)
+        out[f"parallel{n}_over_sequential{n}"] = round(best[0] / c["sequential_s"], 3)
+        out[f"parallel{n}_schedule"] = best[1]
+    if "4" in out:
+        c = out["4"]
+        out["optimised4_over_lower_bound4"] = round(c["optimised_s"] / c["lower_bound_s"], 3) \
+            if c["lower_bound_s"] > 0 else None
+    flown = []
+    for n in counts:
+        c = out[str(n)]
+        flown += [c[k] for k in ("sequential_clearance_m", "reactive_clearance_m")
+                  if c[k] is not None]
+        if best_flown(c, base.separation)[1] == "optimised" and c["optimised_clearance_m"]:
+            flown.append(c["optimised_clearance_m"])
+    out["min_clearance_m"] = min(flown) if flown else None
+    return out
+
+
+def best_flown(case: dict, separation: float) -> tuple[float, str]:
+    """The schedule the runner would fly: the optimised one if it is shorter and keeps the
+    separation on its tracks, else the reactive one."""
+    opt_ok = (case["optimised_clearance_m"] is None
+              or case["optimised_clearance_m"] >= separation)
+    if opt_ok and case["optimised_s"] < case["reactive_s"]:
+        return case["optimised_s"], "optimised"
+    return case["reactive_s"], "reactive"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--missions", default="paper_rectangle,pavilion")
+    parser.add_argument("--uavs", default="1,2,4,8")
+    parser.add_argument("--time-limit", type=float, default=15.0, help="optimiser time (s)")
+    parser.add_argument("--partial", type=Path, help="write finished cases here as they come")
+    args = parser.parse_args()
+    counts = [int(x) for x in args.uavs.split(",")]
+    partial: dict = {}
+    figures = {"benchmark": "fleet"}
+    for name in args.missions.split(","):
+        figures[name] = run_mission(name, counts, args.time_limit, partial, args.partial)
     print(json.dumps(figures))
 
 

@@ -113,6 +113,8 @@ class SearchSettings(Section):
     g_disp: float = setting(200.0, ge=0, doc="G_disp: weight of the volume dispersion")
     g_part: float = setting(10.0, ge=0, doc="G_part: reward per seed chunk")
     g_faces: float = setting(20.0, ge=0, doc="G_faces: reward per positive face of a seed")
+    g_fleet: float = setting(0.0, ge=0, doc="fleet-aware term: weight of the tree's bound on the "
+                             "parallel makespan (share of the sequential time); 0: the paper's")
     max_cuts: int = setting(12, ge=1, le=64, doc="give up after this many cuts")
     min_chunk_volume: float = setting(1e-6, ge=0, doc="ignore slivers smaller than this (m^3)")
     seed: int = setting(0, ge=0, doc="random seed of the normal sampling")

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..errors import PlanningError
 from .chunk import Chunk, ScoreWeights, cut_pieces, make_chunk
+from .fleet_weight import FleetWeight, tree_share
 from .heuristic import Weights, is_terminal, tree_score, volume_dispersion
 from .mesh_io import solid_bodies
 from .sampling import CandidatePlanes
@@ -34,6 +35,7 @@ class SearchTree:
     max_volume: float
     terminal: bool
     excess: float = 0.0
+    fleet_share: float = 0.0  # f(T) of the fleet-aware term (0 when it is off)
 
     @property
     def key(self) -> frozenset[int]:
@@ -87,9 +89,11 @@ class BeamSearch:
     """Runs the search for one mesh against one fixed set of candidate planes."""
 
     def __init__(self, solid: m3d.Manifold, planes: CandidatePlanes, weights: Weights,
-                 settings: BeamSettings, progress: ProgressCallback | None = None) -> None:
+                 settings: BeamSettings, progress: ProgressCallback | None = None,
+                 fleet: FleetWeight | None = None) -> None:
         self.planes = planes
         self.weights = weights
+        self.fleet = fleet if fleet is not None else FleetWeight()  # off: the paper's h(T)
         self.settings = settings
         self.progress = progress
         self.score_weights = ScoreWeights(weights.g_part, weights.g_faces, settings.tolerance,
@@ -112,10 +116,14 @@ class BeamSearch:
         scores = np.array([c.score(self.score_weights) for c in chunks])
         max_volume = float(volumes.max())
         excess = float(np.maximum(volumes - self.weights.max_load, 0.0).sum())
-        return SearchTree(chunks=chunks, plane_ids=plane_ids,
-                          h=tree_score(volumes, scores, self.weights), max_volume=max_volume,
+        h = tree_score(volumes, scores, self.weights)
+        share = 0.0
+        if self.fleet.active:
+            share = tree_share(chunks, self.planes.normal, self.fleet)
+            h += self.fleet.g_fleet * share
+        return SearchTree(chunks=chunks, plane_ids=plane_ids, h=h, max_volume=max_volume,
                           terminal=bool(is_terminal(max_volume, self.weights.max_load)),
-                          excess=excess)
+                          excess=excess, fleet_share=share)
 
     def rank(self, h: np.ndarray | float, excess: np.ndarray | float) -> np.ndarray:
         """The beam's sort key: h, rounded so that float noise (a 1 mm shift of the mesh) does
@@ -149,6 +157,9 @@ class BeamSearch:
         meets = touched.any(axis=0)
         valid = meets & (min_v >= self.settings.min_chunk_volume)
         h = self.weights.g_disp * volume_dispersion(n, sum_v, sum_v2) - sum_g
+        # the fleet term needs the children's dependency graphs: estimated by the parent's,
+        # then computed exactly once a child is cut (only those entering the beam)
+        h = h + self.fleet.g_fleet * tree.fleet_share
         self.candidates_evaluated += int(meets.sum())
         self.slivers_rejected += int((meets & ~valid).sum())
         return self.rank(h, sum_x), valid

@@ -25,6 +25,7 @@ from .beam_search import BeamSearch, BeamSettings, ProgressCallback, SearchResul
 from .bsp import OrderedPlane, build_bsp, in_order_chunks, order_planes_by_origin_z, relabel
 from .chunk import Chunk
 from .dependencies import CutFace, dependency_graph, respecting_order, violations
+from .fleet_weight import FleetWeight
 from .heuristic import Weights
 from .mesh_io import load_mesh, resolve_overlaps, to_manifold, to_trimesh
 from .plan_file import (
@@ -94,6 +95,10 @@ def plan_settings_hash(mission: Mission, mesh_path: Path | str | None = None,
     search = dataclasses.asdict(mission.search)
     if seed is not None:
         search["seed"] = seed
+    if search.get("g_fleet"):  # the fleet-aware term also depends on the fleet and its spacing
+        search["fleet"] = dataclasses.asdict(fleet_weight(mission))
+    else:  # off: plans made before the term existed keep their hash
+        search.pop("g_fleet", None)
     settings = {
         "format": PLAN_FORMAT_VERSION, "algorithm": ALGORITHM_VERSION, "units": unit,
         "offset": list(mission.mesh.offset), "on_floor": mission.mesh.on_floor,
@@ -182,7 +187,14 @@ def _search_setup(mission: Mission, mesh: trimesh.Trimesh, solid, seed: int,
     settings = BeamSettings(search.w_inner, search.w_outer, search.max_cuts,
                             search.min_chunk_volume, tolerance)
     _set_threads(search.workers)
-    return BeamSearch(solid, planes, weights, settings, progress), planes
+    return BeamSearch(solid, planes, weights, settings, progress, fleet_weight(mission)), planes
+
+
+def fleet_weight(mission: Mission) -> FleetWeight:
+    """The fleet-aware term of the mission's search: its gain, the fleet's size, and how far
+    apart two chunks must be to print at once (the separation plus two UAV bodies)."""
+    return FleetWeight(mission.search.g_fleet, len(mission.fleet.uavs),
+                       mission.run.separation + 2 * mission.run.body_radius)
 
 
 PROXY_TRIANGLES = 20000    # above this, candidates are scored on a simplified copy of the mesh

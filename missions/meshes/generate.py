@@ -3,8 +3,8 @@
 The benchmark's 50k-triangle dome is generated on the fly (``dome_shell``) rather than shipped.
 
 The paper's structure is a 2 m x 2 m x 0.5 m hollow rectangle with 0.1 m walls, standing on the
-floor (z = 0) and centred on the origin of the ENU world frame. The pavilion (``pavilion.stl``) is the same shape
-at building scale, for a fleet of eight.
+floor (z = 0) and centred on the origin of the ENU world frame. The pavilion
+(``pavilion.stl``) is the same shape at building scale, for a fleet of eight.
 """
 
 from __future__ import annotations

@@ -20,13 +20,14 @@ measurement are the forecast's own.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..flight.legs import PolylinePath
-from .deconfliction import WorkingVolume, volume_clearance
+from .deconfliction import WorkingVolume, resample_polyline, uav_distance, volume_clearance
 from .forecast import ChunkWork, FleetUav, Schedule, ScheduleSettings, SortieRecord
 from .optimiser import (
     DEFAULT_TIME_LIMIT,
@@ -34,7 +35,6 @@ from .optimiser import (
     Problem,
     Task,
     Vehicle,
-    as_hint,
     solve,
 )
 from .policy import FleetPolicy, TransitModel
@@ -52,19 +52,58 @@ class SortieGeometry:
     transit_speed: float
     transit_accel: float
 
-    def legs(self, uav: FleetUav, chunk_id: int) -> list[PolylinePath | object]:
-        """Out to the staging point, down, the print path, home: the sortie as flown."""
+    def legs(self, uav: FleetUav, chunk_id: int, came_from: int | None = None
+             ) -> list[PolylinePath | object]:
+        """Out to the staging point (from the pad, or from the end of chunk ``came_from``),
+        down, the print path, home: the sortie as flown."""
         path = self.paths.get(chunk_id, self._first_layer(chunk_id))
         start = np.asarray(path.p)[0]
         end = np.asarray(path.p)[-1]
         stage = self.space.staging_point(uav.name, chunk_id, self._first_layer(chunk_id))
-        out = self.space.corridor(uav.name, np.asarray(uav.base, dtype=float), stage)
+        here = np.asarray(uav.base, dtype=float) if came_from is None else self.end_of(came_from)
+        out = self.space.corridor(uav.name, here, stage)
         down = PolylinePath(np.array([stage, start]), self.transit_speed, self.transit_accel)
         home = self.space.corridor(uav.name, end, np.asarray(uav.base, dtype=float))
         return [out, down, path, home]
 
+    def end_of(self, chunk_id: int) -> np.ndarray:
+        return np.asarray(self.paths.get(chunk_id, self._first_layer(chunk_id)).p)[-1]
+
+    def start_of(self, chunk_id: int) -> np.ndarray:
+        return np.asarray(self.paths.get(chunk_id, self._first_layer(chunk_id)).p)[0]
+
+    def transfers(self, uav: FleetUav) -> dict[tuple[int, int], float]:
+        """(a, b) -> time from the end of chunk a's print to the start of b's, straight on:
+        climb to the UAV's altitude, cross, descend (the corridor's segments, each from rest
+        to rest as :class:`PolylinePath` flies them)."""
+        ids = sorted(self.chunks)
+        alt = self.space.altitude(uav.name)
+        ends = np.array([self.end_of(c) for c in ids])
+        starts = np.array([self.start_of(c) for c in ids])
+        z = np.maximum(alt, np.maximum(ends[:, None, 2], starts[None, :, 2]))
+        t = self.space.transit.time
+        time = np.vectorize(t)
+        climb = time(z - ends[:, None, 2])
+        cross = time(np.hypot(ends[:, None, 0] - starts[None, :, 0],
+                              ends[:, None, 1] - starts[None, :, 1]))
+        down = time(z - starts[None, :, 2])
+        total = climb + cross + down
+        return {(a, b): float(total[i, j]) for i, a in enumerate(ids) for j, b in enumerate(ids)
+                if a != b}
+
     def _first_layer(self, chunk_id: int) -> int:
         return self.chunks[chunk_id].path.layers()[0]
+
+
+@dataclass(frozen=True)
+class _Hover:
+    """Waiting at one point (above a chunk whose supports are not printed yet)."""
+
+    point: np.ndarray
+    duration: float
+
+    def sample(self, tau: np.ndarray) -> tuple[np.ndarray]:
+        return (np.repeat(np.asarray(self.point, dtype=float)[None, :], len(tau), axis=0),)
 
 
 def sortie_geometry(chunks: Sequence[ChunkWork], fleet: Sequence[FleetUav],
@@ -78,17 +117,36 @@ def sortie_geometry(chunks: Sequence[ChunkWork], fleet: Sequence[FleetUav],
                           settings.transit_speed, settings.transit_accel)
 
 
-def chunk_volumes(geometry: SortieGeometry) -> dict[int, WorkingVolume]:
+VOLUME_STEP = 0.2  # m between the samples of a chunk's working volume (the conflict check)
+
+
+def chunk_volumes(geometry: SortieGeometry, step: float = VOLUME_STEP
+                  ) -> dict[int, WorkingVolume]:
     """Each chunk's working volume: its print path and the columns above its two ends up to
-    the lowest transit altitude (where descending and climbing UAVs pass printing ones)."""
+    the lowest transit altitude (where descending and climbing UAVs pass printing ones),
+    sampled ``step`` apart (half of it is added as tolerance, so the check stays safe)."""
     space = geometry.space
     lowest = space.policy.transit_altitude(0, space.top)
     out = {}
     for cid in geometry.chunks:
         p = np.asarray(geometry.paths.get(cid, geometry._first_layer(cid)).p, dtype=float)
         columns = [np.array([q, [q[0], q[1], max(lowest, q[2])]]) for q in (p[0], p[-1])]
-        out[cid] = WorkingVolume.from_paths([p, *columns], space.shape)
+        parts = [_every(x, step) for x in (p, *columns)]
+        pts = np.vstack([q for q, _ in parts])
+        out[cid] = WorkingVolume(pts, space.shape, tolerance=max(g for _, g in parts) / 2)
     return out
+
+
+def _every(points: np.ndarray, step: float) -> tuple[np.ndarray, float]:
+    """Samples of a densely sampled polyline about ``step`` apart along it, the ends kept, and
+    the largest distance left between two kept neighbours (vectorised: print paths are long)."""
+    pts = resample_polyline(points, step) if len(points) == 2 else np.asarray(points, float)
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    keep = np.flatnonzero(np.diff(np.floor(arc / step), prepend=-1.0) > 0)
+    keep = np.union1d(keep, [len(pts) - 1])
+    kept = pts[keep]
+    gap = float(np.linalg.norm(np.diff(kept, axis=0), axis=1).max()) if len(kept) > 1 else 0.0
+    return kept, gap
 
 
 def conflict_pairs(geometry: SortieGeometry, settings: ScheduleSettings
@@ -119,8 +177,9 @@ def build_problem(chunks: Sequence[ChunkWork], fleet: Sequence[FleetUav],
                   for c in chunks)
     vehicles = tuple(Vehicle(u.name, u.material_m3, u.endurance_s * (1 - settings.battery_reserve))
                      for u in fleet)
-    problem = Problem(tasks, vehicles, out_s, back_s, conflict_pairs(geometry, settings),
-                      settings.service_time, 0.0, approach)
+    transfer = {(u.name, a, b): x for u in fleet for (a, b), x in geometry.transfers(u).items()}
+    problem = Problem(tasks, vehicles, out_s, back_s, conflicts=conflict_pairs(geometry, settings),
+                      service_time=settings.service_time, approach=approach, transfer_s=transfer)
     return problem, geometry
 
 
@@ -132,11 +191,19 @@ def to_schedule(result: OptimisedSchedule, geometry: SortieGeometry,
     dt = settings.forecast_step
     pieces: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {u.name: [] for u in geometry.fleet}
     records = []
-    for s in result.sorties:
+    previous: dict[str, int] = {}
+    for s in sorted(result.sorties, key=lambda s: s.start):
         uav = by_name[s.uav]
-        legs = geometry.legs(uav, s.chunk_id)
+        came = None if s.from_pad else previous.get(s.uav)
+        legs = geometry.legs(uav, s.chunk_id, came)
+        previous[s.uav] = s.chunk_id
+        flown = legs if s.lands else legs[:3]
         t = s.start - legs[0].duration - legs[1].duration
-        for leg in legs:
+        if came is not None:  # left the previous chunk at its end and may hover above this one
+            t = s.takeoff
+            hover = s.start - legs[1].duration - (t + legs[0].duration)
+            flown = [legs[0], _Hover(legs[0].end_position, max(0.0, hover)), *flown[1:]]
+        for leg in flown:
             tau = np.append(np.arange(0.0, leg.duration, dt), leg.duration)
             pieces[s.uav].append((t + tau, np.asarray(leg.sample(tau)[0], dtype=float)))
             t += leg.duration
@@ -154,12 +221,54 @@ def to_schedule(result: OptimisedSchedule, geometry: SortieGeometry,
                     tracks, result.makespan, [u.name for u in geometry.fleet], settings.shape)
 
 
+def meeting_sorties(schedule: Schedule, separation: float) -> frozenset[frozenset[int]]:
+    """Chunk pairs whose sorties, flown at the planned pace, come within ``separation`` of
+    each other anywhere (transits included)."""
+    out = set()
+    flights = [(s, schedule.tracks[s.uav]) for s in schedule.sorties]
+    for i, (a, (ta, pa)) in enumerate(flights):
+        for b, (tb, pb) in flights[i + 1:]:
+            lo, hi = max(a.takeoff, b.takeoff), min(a.home, b.home)
+            if a.uav == b.uav or hi <= lo:
+                continue
+            t = np.unique(np.concatenate([ta[(ta >= lo) & (ta <= hi)],
+                                          tb[(tb >= lo) & (tb <= hi)], [lo, hi]]))
+            qa = np.column_stack([np.interp(t, ta, pa[:, k]) for k in range(3)])
+            qb = np.column_stack([np.interp(t, tb, pb[:, k]) for k in range(3)])
+            if float(uav_distance(qa, qb, schedule.shape).min()) < separation:
+                out.add(frozenset((a.chunk_id, b.chunk_id)))
+    return frozenset(out)
+
+
+MAX_ROUNDS = 3  # solves with transit pairs added before giving up on a clean schedule
+
+
 def optimise(chunks: Sequence[ChunkWork], fleet: Sequence[FleetUav], settings: ScheduleSettings,
-             hint: Schedule | None = None, time_limit: float = DEFAULT_TIME_LIMIT,
+             time_limit: float = DEFAULT_TIME_LIMIT,
              workers: int = 2) -> tuple[OptimisedSchedule, Schedule, Problem]:
-    """Solve the model for the plan (``hint``: a schedule to start from, e.g. the reactive
-    forecast's); return the solver's result, the same as a forecast schedule, and the model."""
+    """Solve the model for the plan; return the solver's result, the same as a forecast
+    schedule, and the model.
+
+    The model keeps printing chunks apart; transits are checked on the solution's tracks
+    afterwards: where two sorties meet (a UAV's column crossing another's altitude near a
+    corner), the pair may not be in the air together and the model is solved again from the
+    last schedule, up to :data:`MAX_ROUNDS` times (the first round gets ``time_limit``, later
+    ones half of it). The lower bound is the first round's: the later constraints forbid more
+    than safety needs, so their bounds would not be proven for the real problem.
+    """
     problem, geometry = build_problem(chunks, fleet, settings)
-    result = solve(problem, as_hint(hint.sorties) if hint is not None else None,
-                   time_limit=time_limit, workers=workers)
-    return result, to_schedule(result, geometry, settings), problem
+    bound = None
+    need = settings.separation + settings.live_margin
+    for round_ in range(MAX_ROUNDS):
+        result = solve(problem, time_limit=time_limit if round_ == 0 else time_limit / 2,
+                       workers=workers, bound_time=5.0 if round_ == 0 else 0.0)
+        bound = result.lower_bound if bound is None else bound
+        schedule = to_schedule(result, geometry, settings)
+        meeting = meeting_sorties(schedule, need) - problem.flight_conflicts
+        if not meeting:
+            break
+        problem = dataclasses.replace(problem,
+                                      flight_conflicts=problem.flight_conflicts | meeting)
+    result.lower_bound = min(bound, result.makespan)
+    result.rounds = round_ + 1
+    return result, schedule, problem

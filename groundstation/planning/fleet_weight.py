@@ -1,0 +1,105 @@
+"""The fleet-aware term of the search: how fast could a fleet print this tree at best?
+
+The paper's score h(T) knows one UAV printing at a time. A fleet prints a tree faster when its
+dependency chains are short and its chunks lie far enough apart for several UAVs to print at
+once. This term estimates, for a tree of chunks, a lower bound on the parallel makespan as a
+share of the sequential print time (1: no fleet helps, 1/n: n UAVs all busy all the time):
+
+    f(T) = max(chain, total / n, clique) / total
+
+with print time taken proportional to volume (constant bead section and speed), ``chain`` the
+heaviest path through the dependency graph (chunk A rests on chunk B across a cut face, as the
+plan's graph), ``total`` the whole volume, ``n`` the fleet size, and ``clique`` the volume of
+a set of chunks that are pairwise too close to print at the same time (their horizontal
+bounding boxes within ``clearance``: separation plus two UAV bodies), found greedily. The search
+adds ``g_fleet * f(T)`` to h(T); with ``g_fleet = 0`` (the default) nothing changes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .dependencies import CutFace, dependency_graph
+
+
+@dataclass(frozen=True)
+class FleetWeight:
+    """Gain of the term, fleet size and the horizontal distance two printing chunks need (m)."""
+
+    g_fleet: float = 0.0
+    uavs: int = 1
+    clearance: float = 1.6
+
+    @property
+    def active(self) -> bool:
+        return self.g_fleet > 0
+
+
+def heaviest_chain(volumes: Sequence[float], depends: dict[int, tuple[int, ...]]) -> float:
+    """Largest sum of volumes along a path of the dependency graph."""
+    best: dict[int, float] = {}
+
+    def chain(c: int) -> float:
+        if c not in best:
+            best[c] = volumes[c] + max((chain(d) for d in depends.get(c, ())), default=0.0)
+        return best[c]
+
+    return max((chain(c) for c in range(len(volumes))), default=0.0)
+
+
+def footprint_conflicts(lo: np.ndarray, hi: np.ndarray, clearance: float) -> np.ndarray:
+    """n x n booleans: the horizontal bounding boxes of two chunks come within ``clearance``."""
+    gap_x = np.maximum(0.0, np.maximum(lo[:, None, 0] - hi[None, :, 0],
+                                       lo[None, :, 0] - hi[:, None, 0]))
+    gap_y = np.maximum(0.0, np.maximum(lo[:, None, 1] - hi[None, :, 1],
+                                       lo[None, :, 1] - hi[:, None, 1]))
+    near = np.hypot(gap_x, gap_y) < clearance
+    np.fill_diagonal(near, False)
+    return near
+
+
+def greedy_clique(volumes: np.ndarray, near: np.ndarray) -> float:
+    """Volume of a heavy set of pairwise conflicting chunks (greedy from every chunk): they
+    must be printed one after the other, whatever the fleet."""
+    order = np.argsort(-volumes)
+    best = 0.0
+    for seed in range(len(volumes)):
+        members = [seed]
+        for c in order:
+            if c != seed and all(near[c, m] for m in members):
+                members.append(int(c))
+        best = max(best, float(volumes[members].sum()))
+    return best
+
+
+def parallel_share(volumes: Sequence[float], depends: dict[int, tuple[int, ...]],
+                   lo: np.ndarray, hi: np.ndarray, weight: FleetWeight) -> float:
+    """f(T): the fleet's makespan bound over the sequential print time (see the docstring)."""
+    v = np.asarray(volumes, dtype=float)
+    total = float(v.sum())
+    if total <= 0:
+        return 1.0
+    near = footprint_conflicts(np.asarray(lo), np.asarray(hi), weight.clearance)
+    bound = max(heaviest_chain(list(v), depends), total / max(1, weight.uavs),
+                greedy_clique(v, near))
+    return bound / total
+
+
+def tree_dependencies(chunks: Sequence[object], normal_of) -> dict[int, tuple[int, ...]]:
+    """The dependency graph of a search tree's chunks (indices into ``chunks``), from their
+    faces on the candidate planes, the same rule as the plan's graph."""
+    faces = [CutFace(i, j, c.side_of(j), c.face_triangles(j))
+             for i, c in enumerate(chunks) for j in c.plane_ids]
+    normals = {j: np.asarray(normal_of(j)) for c in chunks for j in c.plane_ids}
+    return dependency_graph(faces, normals, len(chunks))
+
+
+def tree_share(chunks: Sequence[object], normal_of, weight: FleetWeight) -> float:
+    """f(T) of a search tree (chunks with ``volume``, ``vertices`` and their cut faces)."""
+    depends = tree_dependencies(chunks, normal_of)
+    lo = np.array([c.vertices.min(axis=0) for c in chunks])
+    hi = np.array([c.vertices.max(axis=0) for c in chunks])
+    return parallel_share([c.volume for c in chunks], depends, lo, hi, weight)
