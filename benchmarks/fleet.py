@@ -7,8 +7,11 @@ ring, loads alternating 0.06 and 0.05 m^3):
 
 * ``sequential``: the paper's rule, simulated (:func:`forecast.simulate`);
 * ``reactive``: the parallel policy with deconfliction, simulated (what the runner flies today);
-* ``optimised``: the CP-SAT schedule (:mod:`fleet.scheduling.optimised_plan`), its proven
-  ``lower_bound`` and the clearance on its tracks at the planned pace.
+* ``model``: the CP-SAT schedule (:mod:`fleet.scheduling.optimised_plan`), its proven
+  ``lower_bound`` (for the model's rules: static working-volume separation) and the clearance
+  on its tracks at the planned pace (transits are left to the live rule);
+* ``optimised``: that schedule flown as the plan of record (same simulation as reactive, the
+  allocator following the plan's assignment and order, live rule on).
 
 Keys of the last line (one JSON object): per mission the cases, ``parallel4_over_sequential4``
 and ``parallel8_over_sequential8`` (the best schedule the runner would fly, reactive or
@@ -35,6 +38,7 @@ sys.path.insert(0, str(ROOT))
 
 from groundstation.fleet.scheduling.forecast import (  # noqa: E402
     FleetUav,
+    check_dependencies,
     chunks_from_slices,
     fleet_from_mission,
     settings_from_mission,
@@ -65,12 +69,13 @@ def clearance(schedule) -> float | None:
 
 
 def run_mission(name: str, counts: list[int], time_limit: float, partial: dict,
-                partial_path: Path | None) -> dict:
+                partial_path: Path | None, step: float) -> dict:
     mission = load_mission(ROOT / "missions" / f"{name}.toml")
     with tempfile.TemporaryDirectory() as tmp:
         plan = write_plan_outputs(plan_mission(mission), Path(tmp) / "plan")
         chunks = chunks_from_slices(plan, slice_plan(plan, mission))
-    base = settings_from_mission(mission)
+    base = settings_from_mission(mission, step=step)
+    parallel = dataclasses.replace(base, policy="parallel")
     out: dict = {"chunks": len(chunks), "separation_m": base.separation,
                  "print_time_s": round(sum(c.path.duration for c in chunks), 1)}
     partial[name] = out
@@ -87,17 +92,27 @@ def run_mission(name: str, counts: list[int], time_limit: float, partial: dict,
             print(f"{name} x{n} {key}: {s.makespan:.0f} s, clearance {case[key + '_clearance_m']}"
                   f" ({case[key + '_wall_s']} s)", file=sys.stderr, flush=True)
         start = time.perf_counter()
-        result, sched, problem = optimise(chunks, fleet, dataclasses.replace(
-            base, policy="parallel"), time_limit=time_limit)
-        case.update({"optimised_s": round(result.makespan, 1),
+        result, sched, problem = optimise(chunks, fleet, parallel, time_limit=time_limit,
+                                          rounds=1)
+        case.update({"model_s": round(result.makespan, 1),
                      "lower_bound_s": round(result.lower_bound, 1),
-                     "optimised_status": result.status, "optimised_rounds": result.rounds,
-                     "optimised_clearance_m": clearance(sched),
-                     "optimised_wall_s": round(time.perf_counter() - start, 1),
+                     "model_status": result.status,
+                     "model_clearance_m": clearance(sched),
+                     "solve_wall_s": round(time.perf_counter() - start, 1),
                      "conflict_pairs": len(problem.conflicts)})
-        print(f"{name} x{n} optimised: {result.makespan:.0f} s, bound {result.lower_bound:.0f} s"
-              f", clearance {case['optimised_clearance_m']} ({case['optimised_wall_s']} s)",
-              file=sys.stderr, flush=True)
+        # the optimised schedule flown as the plan of record (live rule on, as in flight)
+        start = time.perf_counter()
+        flown = simulate(chunks, fleet, parallel, plan=result.plan_of_record())
+        case.update({"optimised_s": round(flown.makespan, 1),
+                     "optimised_clearance_m": clearance(flown),
+                     "optimised_same_uav": sum(result.assignment()[s.chunk_id] == s.uav
+                                               for s in flown.sorties) / len(flown.sorties),
+                     "optimised_dependency_errors": len(check_dependencies(flown, chunks)),
+                     "optimised_wall_s": round(time.perf_counter() - start, 1)})
+        print(f"{name} x{n} optimised: model {result.makespan:.0f} s, bound "
+              f"{result.lower_bound:.0f} s, flown {flown.makespan:.0f} s, clearance "
+              f"{case['optimised_clearance_m']} ({case['solve_wall_s']} + "
+              f"{case['optimised_wall_s']} s)", file=sys.stderr, flush=True)
         out[str(n)] = case
         if partial_path is not None:
             partial_path.write_text(json.dumps(partial, indent=1))
@@ -112,6 +127,8 @@ def run_mission(name: str, counts: list[int], time_limit: float, partial: dict,
         c = out["4"]
         out["optimised4_over_lower_bound4"] = round(c["optimised_s"] / c["lower_bound_s"], 3) \
             if c["lower_bound_s"] > 0 else None
+        out["model4_over_lower_bound4"] = round(c["model_s"] / c["lower_bound_s"], 3) \
+            if c["lower_bound_s"] > 0 else None
     flown = []
     for n in counts:
         c = out[str(n)]
@@ -124,8 +141,8 @@ def run_mission(name: str, counts: list[int], time_limit: float, partial: dict,
 
 
 def best_flown(case: dict, separation: float) -> tuple[float, str]:
-    """The schedule the runner would fly: the optimised one if it is shorter and keeps the
-    separation on its tracks, else the reactive one."""
+    """The schedule the runner would fly: the optimised plan of record (flown with the live
+    rule) if it is shorter and keeps the separation, else the reactive one."""
     opt_ok = (case["optimised_clearance_m"] is None
               or case["optimised_clearance_m"] >= separation)
     if opt_ok and case["optimised_s"] < case["reactive_s"]:
@@ -139,12 +156,15 @@ def main() -> None:
     parser.add_argument("--uavs", default="1,2,4,8")
     parser.add_argument("--time-limit", type=float, default=15.0, help="optimiser time (s)")
     parser.add_argument("--partial", type=Path, help="write finished cases here as they come")
+    parser.add_argument("--step", type=float, default=1.0,
+                        help="simulation step (s); the forecast's 0.5 s is twice as slow")
     args = parser.parse_args()
     counts = [int(x) for x in args.uavs.split(",")]
     partial: dict = {}
     figures = {"benchmark": "fleet"}
     for name in args.missions.split(","):
-        figures[name] = run_mission(name, counts, args.time_limit, partial, args.partial)
+        figures[name] = run_mission(name, counts, args.time_limit, partial, args.partial,
+                                    args.step)
     print(json.dumps(figures))
 
 

@@ -75,17 +75,38 @@ def greedy_clique(volumes: np.ndarray, near: np.ndarray) -> float:
     return best
 
 
+def makespan_bound(times: Sequence[float], depends: dict[int, tuple[int, ...]],
+                   lo: np.ndarray, hi: np.ndarray, weight: FleetWeight) -> dict[str, float]:
+    """The fleet's makespan from per-chunk print times (s): ``parallel_bound_s``, a lower
+    bound (the heaviest chain, or the total shared by the whole fleet), and ``clique_s``, an
+    estimate of what the separation costs (chunks whose bounding boxes come within the
+    clearance printed one after the other; boxes overstate closeness, so it is no bound)."""
+    v = np.asarray(times, dtype=float)
+    total = float(v.sum())
+    near = footprint_conflicts(np.asarray(lo), np.asarray(hi), weight.clearance)
+    chain = float(heaviest_chain(list(v), depends))
+    shared = total / max(1, weight.uavs)
+    return {"critical_chain_s": chain, "shared_s": shared,
+            "clique_s": greedy_clique(v, near), "sequential_s": total,
+            "parallel_bound_s": max(chain, shared)}
+
+
 def parallel_share(volumes: Sequence[float], depends: dict[int, tuple[int, ...]],
                    lo: np.ndarray, hi: np.ndarray, weight: FleetWeight) -> float:
     """f(T): the fleet's makespan bound over the sequential print time (see the docstring)."""
-    v = np.asarray(volumes, dtype=float)
-    total = float(v.sum())
-    if total <= 0:
-        return 1.0
-    near = footprint_conflicts(np.asarray(lo), np.asarray(hi), weight.clearance)
-    bound = max(heaviest_chain(list(v), depends), total / max(1, weight.uavs),
-                greedy_clique(v, near))
-    return bound / total
+    bound = makespan_bound(volumes, depends, lo, hi, weight)
+    total = bound["sequential_s"]
+    worst = max(bound["parallel_bound_s"], bound["clique_s"])
+    return worst / total if total > 0 else 1.0
+
+
+def print_time_estimate(volume: float, height: float, slicer: object) -> float:
+    """Estimated print time of a chunk (s) before it is sliced: its volume laid as beads of the
+    slicer's width and layer height at the print speed, plus the hover at each layer change.
+    Travel and approach are left out, so it errs short (a bound stays a bound)."""
+    bead = slicer.bead_width * slicer.layer_height * slicer.print_speed
+    layers = max(1, int(np.ceil(height / slicer.layer_height - 1e-9)))
+    return float(volume / bead + layers * slicer.layer_hover)
 
 
 def tree_dependencies(chunks: Sequence[object], normal_of) -> dict[int, tuple[int, ...]]:

@@ -46,6 +46,7 @@ class PlanChunk:
     order: int
     depends_on: tuple[int, ...]
     bounds: Bounds
+    print_time_s: float | None = None  # estimated before slicing (fleet_weight)
 
 
 @dataclass(frozen=True)
@@ -60,6 +61,9 @@ class Plan:
     # ("parts": a half-space that holds several disconnected bodies, one sub-tree each)
     tree: dict = field(hash=False, compare=True)
     settings_hash: str = ""
+    # the mission's fleet: size and lower bounds on its makespan (s), from the estimated print
+    # times (fleet_weight.makespan_bound); None in plans made before it existed
+    fleet: dict | None = field(default=None, hash=False, compare=False)
 
     def chunk(self, chunk_id: int) -> PlanChunk:
         """The chunk with this id (raises KeyError if there is none)."""
@@ -106,6 +110,7 @@ def plan_to_dict(plan: Plan, out_dir: Path) -> dict[str, Any]:
             "order": int(c.order),
             "depends_on": [int(d) for d in c.depends_on],
             "bounds": [_vec(c.bounds[0]), _vec(c.bounds[1])],
+            **({} if c.print_time_s is None else {"print_time_s": float(c.print_time_s)}),
         })
     return {
         "version": PLAN_FORMAT_VERSION,
@@ -116,6 +121,7 @@ def plan_to_dict(plan: Plan, out_dir: Path) -> dict[str, Any]:
         "chunks": chunks,
         "order": [int(i) for i in plan.order],
         "tree": plan.tree,
+        **({} if plan.fleet is None else {"fleet": plan.fleet}),
     }
 
 
@@ -205,6 +211,7 @@ class _ChunkDoc(_Doc):
     order: int = setting()
     depends_on: list[int] = setting()
     bounds: list[Vec3] = setting()
+    print_time_s: float | None = setting(None, ge=0)
 
     read_depends_on = classmethod(lambda cls, raw: _ids(raw))
 
@@ -230,6 +237,7 @@ class _PlanDoc(_Doc):
     order: list[int] = setting()
     tree: dict[str, Any] = setting()
     settings_hash: str = setting("")
+    fleet: dict[str, Any] | None = setting(None)
 
     read_order = classmethod(lambda cls, raw: _ids(raw))
     read_planes = classmethod(lambda cls, raw: [] if isinstance(raw, list) else ["expected a list"])
@@ -286,7 +294,7 @@ def read_plan(path_or_dir: Path | str) -> Plan:
         if chunk is not None and mesh_path is not None:
             chunks.append(PlanChunk(chunk.id, mesh_path, chunk.volume_m3, chunk.seed,
                                     chunk.positive_faces, chunk.order, tuple(chunk.depends_on),
-                                    (chunk.bounds[0], chunk.bounds[1])))
+                                    (chunk.bounds[0], chunk.bounds[1]), chunk.print_time_s))
     order = tuple(o for o in _list(doc.get("order"))
                   if isinstance(o, int) and not isinstance(o, bool))
     tree = doc.get("tree") if isinstance(doc.get("tree"), dict) else None
@@ -297,7 +305,7 @@ def read_plan(path_or_dir: Path | str) -> Plan:
         lines = "\n".join(f"  - {p}" for p in problems)
         raise PlanningError(f"{path}: {len(problems)} problem(s):\n{lines}")
     return Plan(mission_name=top.mission, planes=tuple(planes), chunks=tuple(chunks),
-                order=order, tree=tree, settings_hash=top.settings_hash)
+                order=order, tree=tree, settings_hash=top.settings_hash, fleet=top.fleet)
 
 
 def _list(value: Any) -> list:

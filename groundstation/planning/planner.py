@@ -25,7 +25,7 @@ from .beam_search import BeamSearch, BeamSettings, ProgressCallback, SearchResul
 from .bsp import OrderedPlane, build_bsp, in_order_chunks, order_planes_by_origin_z, relabel
 from .chunk import Chunk
 from .dependencies import CutFace, dependency_graph, respecting_order, violations
-from .fleet_weight import FleetWeight
+from .fleet_weight import FleetWeight, makespan_bound, print_time_estimate
 from .heuristic import Weights
 from .mesh_io import load_mesh, resolve_overlaps, to_manifold, to_trimesh
 from .plan_file import (
@@ -72,6 +72,12 @@ class PlanResult:
             f"  search {s.iterations} iterations, {s.candidates_evaluated} candidate cuts "
             f"({self.candidate_planes} planes) in {s.wall_time_s:.2f} s",
         ]
+        if p.fleet:
+            f = p.fleet
+            lines.append(f"  fleet of {f['uavs']}: estimated print {f['sequential_s']:.0f} s, "
+                         f"makespan bound {f['parallel_bound_s']:.0f} s (chain "
+                         f"{f['critical_chain_s']:.0f} s), separation estimate "
+                         f"{f['clique_s']:.0f} s")
         lines.extend(f"  note: {n}" for n in self.notes)
         return "\n".join(lines)
 
@@ -336,9 +342,25 @@ def _assemble(mission: Mission, result: SearchResult, planes: CandidatePlanes
             id=cid, mesh_path=Path(CHUNK_DIR) / f"chunk_{cid:03d}.stl", volume_m3=chunk.volume,
             seed=chunk.seed, positive_faces=chunk.positive_faces, order=position[cid],
             depends_on=depends[cid], bounds=(_tuple(lo), _tuple(hi))))
+    plan_chunks, fleet = _fleet_estimates(mission, plan_chunks)
     plan = Plan(mission_name=mission.name, planes=plan_planes, chunks=tuple(plan_chunks),
-                order=tuple(p_ord), tree=relabel(tree, chunk_id, plane_id))
+                order=tuple(p_ord), tree=relabel(tree, chunk_id, plane_id), fleet=fleet)
     return plan, meshes, repaired, notes
+
+
+def _fleet_estimates(mission: Mission, chunks: list[PlanChunk]
+                     ) -> tuple[list[PlanChunk], dict]:
+    """Each chunk's estimated print time, and the plan's bounds on the makespan of the
+    mission's fleet (see :func:`fleet_weight.makespan_bound`)."""
+    times = [print_time_estimate(c.volume_m3, c.bounds[1][2] - c.bounds[0][2], mission.slicer)
+             for c in chunks]
+    chunks = [dataclasses.replace(c, print_time_s=round(t, 1)) for c, t in zip(chunks, times)]
+    weight = fleet_weight(mission)
+    bound = makespan_bound(times, {c.id: c.depends_on for c in chunks},
+                           np.array([c.bounds[0] for c in chunks]),
+                           np.array([c.bounds[1] for c in chunks]), weight)
+    return chunks, {"uavs": weight.uavs, "clearance_m": weight.clearance,
+                    **{k: round(v, 1) for k, v in bound.items()}}
 
 
 def _tuple(v: np.ndarray) -> tuple[float, float, float]:

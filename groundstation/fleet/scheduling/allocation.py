@@ -32,6 +32,11 @@ Optional extensions (all off by default):
 * ``partial``: a chunk larger than a full load (material or battery) is handed out in pieces:
   the sortie ends after the last layer the UAV can carry (``Assignment.end_layer``), and the
   rest is resumed from that layer by whoever comes next. Needs ``Job.layer_costs``.
+* ``plan``: a plan of record (parallel mode), chunk id -> (UAV, planned start), e.g. the
+  optimised schedule's (:mod:`.optimiser`). Each UAV takes only its own chunks, in planned
+  order, each once it is ready (and passes the conflict check); the queue runs in planned
+  order. Reactive fallback: a chunk whose planned UAV is out of the print (inactive), or that
+  was handed back part-printed, goes to whoever can take it, by the rules above.
 """
 
 from __future__ import annotations
@@ -113,6 +118,7 @@ class Allocator:
     # estimated time (s) until the UAV could start printing the job; with it, of the UAVs that
     # can carry a job the soonest there takes it (ties: the fullest), else the fullest
     eta: EtaEstimate | None = None
+    plan: dict[int, tuple[str, float]] | None = None  # plan of record (see the docstring)
 
     def __post_init__(self) -> None:
         if self.policy not in ("sequential", "parallel"):
@@ -202,11 +208,41 @@ class Allocator:
         soon = set(soon)
         queue = [j for j in self.pending()
                  if all(self.jobs[d].done or d in soon for d in j.depends_on if d in self.jobs)]
+        if self.plan is not None:
+            return sorted(queue, key=lambda j: (self._planned(j)[1], j.order))
         return sorted(queue, key=lambda j: (-self._chain[j.chunk_id], j.order))
+
+    def _planned(self, job: Job) -> tuple[str | None, float]:
+        """(planned UAV, planned start) of a job; (None, inf) when the plan has no say: not in
+        it, or handed back part-printed (then it is anyone's)."""
+        entry = (self.plan or {}).get(job.chunk_id)
+        if entry is None or job.next_layer > (job.layer_costs[0][0] if job.layer_costs else 0):
+            return None, float("inf")
+        return entry
+
+    def planned_next(self, uav: str) -> Job | None:
+        """The UAV's next chunk in the plan of record (not done, not being printed)."""
+        mine = [j for j in self.pending() if self._planned(j)[0] == uav]
+        return min(mine, key=lambda j: self._planned(j)[1]) if mine else None
+
+    def _plan_allows(self, job: Job, uav: UavRecord, fleet: Sequence[UavRecord]) -> bool:
+        """With a plan of record: the job is this UAV's next planned one, or its planned UAV
+        is out of the print (reactive fallback), or the plan has no say."""
+        if self.plan is None:
+            return True
+        owner = self._planned(job)[0]
+        if owner is None:
+            return True
+        out = {u.name for u in fleet if u.state is UavState.INACTIVE}
+        if owner in out or all(u.name != owner for u in fleet):
+            return True
+        nxt = self.planned_next(owner)
+        return owner == uav.name and nxt is not None and nxt.chunk_id == job.chunk_id
 
     def _taker(self, job: Job, free: Sequence[UavRecord], fleet: Sequence[UavRecord]
                ) -> tuple[UavRecord, int | None] | None:
         """Which of ``free`` takes ``job`` (and the partial sortie's end layer), if any."""
+        free = [u for u in free if self._plan_allows(job, u, fleet)]
         candidates = [u for u in free if self.can_carry(u, job)]
         if candidates:
             # the fullest UAV takes it: it keeps the others' loads for the chunks that follow;

@@ -243,7 +243,8 @@ class ScheduleSimulation:
 
     def __init__(self, chunks: Sequence[ChunkWork], fleet: Sequence[FleetUav],
                  settings: ScheduleSettings = ScheduleSettings(),
-                 slowdowns: Sequence[Slowdown] = ()) -> None:
+                 slowdowns: Sequence[Slowdown] = (),
+                 plan: dict[int, tuple[str, float]] | None = None) -> None:
         if not fleet:
             raise FleetError("the schedule needs at least one UAV")
         if not chunks:
@@ -274,7 +275,8 @@ class ScheduleSimulation:
         self.allocator = Allocator(jobs, policy=settings.policy,
                                    battery_reserve=settings.battery_reserve,
                                    conflicts=self._conflicts if self.checked else None,
-                                   partial=True, eta=self._eta if parallel else None)
+                                   partial=True, eta=self._eta if parallel else None,
+                                   plan=plan if parallel else None)
         impossible = self.allocator.impossible([u.record for u in self.uavs])
         if impossible:
             ids = ", ".join(str(j.chunk_id) for j in impossible)
@@ -620,9 +622,11 @@ def chunks_from_slices(plan: object, slices: object) -> list[ChunkWork]:
 
 def simulate(chunks: Sequence[ChunkWork], fleet: Sequence[FleetUav],
              settings: ScheduleSettings = ScheduleSettings(),
-             slowdowns: Sequence[Slowdown] = ()) -> Schedule:
-    """Run the schedule simulation once (see :class:`ScheduleSimulation`)."""
-    return ScheduleSimulation(chunks, fleet, settings, slowdowns).run()
+             slowdowns: Sequence[Slowdown] = (),
+             plan: dict[int, tuple[str, float]] | None = None) -> Schedule:
+    """Run the schedule simulation once (see :class:`ScheduleSimulation`); ``plan``: a plan of
+    record the allocator follows (chunk id -> (UAV, planned start), parallel mode)."""
+    return ScheduleSimulation(chunks, fleet, settings, slowdowns, plan).run()
 
 
 def check_dependencies(schedule: Schedule, chunks: Sequence[ChunkWork]) -> list[str]:

@@ -240,27 +240,27 @@ def meeting_sorties(schedule: Schedule, separation: float) -> frozenset[frozense
     return frozenset(out)
 
 
-MAX_ROUNDS = 3  # solves with transit pairs added before giving up on a clean schedule
+MAX_ROUNDS = 8  # solves with transit pairs added before giving up on a clean schedule
 
 
 def optimise(chunks: Sequence[ChunkWork], fleet: Sequence[FleetUav], settings: ScheduleSettings,
-             time_limit: float = DEFAULT_TIME_LIMIT,
-             workers: int = 2) -> tuple[OptimisedSchedule, Schedule, Problem]:
+             time_limit: float = DEFAULT_TIME_LIMIT, workers: int = 2,
+             rounds: int = MAX_ROUNDS) -> tuple[OptimisedSchedule, Schedule, Problem]:
     """Solve the model for the plan; return the solver's result, the same as a forecast
     schedule, and the model.
 
     The model keeps printing chunks apart; transits are checked on the solution's tracks
     afterwards: where two sorties meet (a UAV's column crossing another's altitude near a
     corner), the pair may not be in the air together and the model is solved again from the
-    last schedule, up to :data:`MAX_ROUNDS` times (the first round gets ``time_limit``, later
-    ones half of it). The lower bound is the first round's: the later constraints forbid more
+    last schedule, up to ``rounds`` times (the first round gets ``time_limit``, later
+    ones a quarter of it). The lower bound is the first round's: the later constraints forbid more
     than safety needs, so their bounds would not be proven for the real problem.
     """
     problem, geometry = build_problem(chunks, fleet, settings)
     bound = None
     need = settings.separation + settings.live_margin
-    for round_ in range(MAX_ROUNDS):
-        result = solve(problem, time_limit=time_limit if round_ == 0 else time_limit / 2,
+    for round_ in range(max(1, rounds)):
+        result = solve(problem, time_limit=time_limit if round_ == 0 else time_limit / 4,
                        workers=workers, bound_time=5.0 if round_ == 0 else 0.0)
         bound = result.lower_bound if bound is None else bound
         schedule = to_schedule(result, geometry, settings)

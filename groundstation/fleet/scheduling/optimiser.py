@@ -46,6 +46,7 @@ from ...errors import FleetError
 RESOLUTION = 0.1  # s: one model time unit
 SUCCESSORS = 8  # arcs kept per chunk and UAV (nearest next chunks), besides the greedy one
 BOUND_TIME = 5.0  # s of solver time for the lower bound
+HOVER_MAX = 10.0  # s a UAV flying straight on may wait above its next chunk
 DEFAULT_TIME_LIMIT = 20.0  # s of solver time
 DEFAULT_WORKERS = 2  # solver threads (the ground station's machine is shared)
 
@@ -133,6 +134,10 @@ class OptimisedSchedule:
     def assignment(self) -> dict[int, str]:
         """Chunk id -> the UAV that prints it."""
         return {s.chunk_id: s.uav for s in self.sorties}
+
+    def plan_of_record(self) -> dict[int, tuple[str, float]]:
+        """Chunk id -> (UAV, planned print start): what :class:`.allocation.Allocator` follows."""
+        return {s.chunk_id: (s.uav, s.start) for s in self.sorties}
 
     def sequences(self) -> dict[str, list[int]]:
         """UAV -> the chunks it prints, in order (the plan of record)."""
@@ -227,6 +232,7 @@ def solve(problem: Problem, time_limit: float = DEFAULT_TIME_LIMIT, workers: int
     near = {c: m.NewIntervalVar(start[c] - approach, dur[c] + 2 * approach,
                                 start[c] + dur[c] + approach, f"near{c}") for c in dur}
     plan = greedy(problem, able)
+    hover_max = _units(HOVER_MAX)
     pruned = 0  # arcs left out of the model (its own bound is proven only without any)
     uses: dict[tuple[str, int], object] = {}
     lands: dict[tuple[str, int], object] = {}
@@ -284,6 +290,9 @@ def solve(problem: Problem, time_limit: float = DEFAULT_TIME_LIMIT, workers: int
                     m.AddImplication(arc, la)
                     continue
                 m.Add(start[b] >= start[a] + dur[a] + _units(hop)).OnlyEnforceIf(
+                    [arc, la.Not()])
+                # no long wait in the air above the next chunk (it would hover in others' way)
+                m.Add(start[b] <= start[a] + dur[a] + _units(hop) + hover_max).OnlyEnforceIf(
                     [arc, la.Not()])
                 m.Add(load[b] == load[a] + _cm3(by_id[b].material_m3)).OnlyEnforceIf(
                     [arc, la.Not()])
@@ -421,6 +430,9 @@ def greedy(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None = None
             wide[a].add(b)
             wide[b].add(a)
     lead = {c: max(out[(v.name, c)] for v in able[c]) for c in tasks}
+    for (_, _, b), x in problem.transfer_s.items():
+        if b in lead and wide[b]:
+            lead[b] = max(lead[b], _units(x) + _units(HOVER_MAX))
     trail = {c: max(back[(v.name, c)] for v in able[c]) for c in tasks}
     placed: dict[int, _Greedy] = {}
     # per UAV: last chunk (None: on the pad), pad free at, material and flight since take-off
@@ -465,7 +477,8 @@ def greedy(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None = None
                 s = clear(c, s0)
                 if prev is not None:
                     e = placed[prev].start + dur[prev]
-                    if air + (s - e) + dur[c] + back[(v.name, c)] > _units(v.usable_s):
+                    if air + (s - e) + dur[c] + back[(v.name, c)] > _units(v.usable_s) or \
+                            s > s0 + _units(HOVER_MAX):
                         continue
                 if best[1] is None or s < best[0]:
                     best = (s, v.name, prev)
@@ -591,6 +604,8 @@ def _ancestors(by_id: Mapping[int, Task], c: int) -> set[int]:
 def _flight(m, problem: Problem, able, start, dur, c: int):
     """A fixed-length window round chunk c's print covering the longest way in and out."""
     lead = max(_units(problem.out_s[(v.name, c)]) for v in able[c])
+    hops = [_units(x) for (_, _, b), x in problem.transfer_s.items() if b == c]
+    lead = max([lead] + [h + _units(HOVER_MAX) for h in hops])
     tail = max(_units(problem.back_s[(v.name, c)]) for v in able[c])
     return m.NewIntervalVar(start[c] - lead, lead + dur[c] + tail, start[c] + dur[c] + tail,
                             f"flight{c}_{len(m.Proto().constraints)}")
