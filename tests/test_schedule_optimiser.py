@@ -12,6 +12,7 @@ from groundstation.fleet.scheduling.optimiser import (
     Vehicle,
     check,
     critical_chain,
+    greedy,
     solve,
 )
 
@@ -105,3 +106,43 @@ def test_check_catches_a_broken_schedule():
     problems = check(bad, p)
     assert any("before its support" in m for m in problems)
     assert any("print together" in m for m in problems)
+
+
+def test_straight_on_between_chunks_when_load_and_battery_allow():
+    # one UAV, two chunks of 60 s, 2 s from one to the other: straight on is
+    # 5 + 60 + 2 + 60 + 5 = 132 s; with a load for one chunk only it must land in between:
+    # 2 x (5 + 60 + 5) + 30 = 170 s
+    tasks = [Task(0, 60, 0.02), Task(1, 60, 0.02)]
+    hops = {("u0", 0, 1): 2.0, ("u0", 1, 0): 2.0}
+    big = _problem(tasks, _uavs(1, load=0.05), service_time=30.0, transfer_s=hops)
+    s = solve(big, time_limit=10)
+    assert s.makespan == pytest.approx(132.0)
+    assert [x.lands for x in s.sorties] == [False, True]
+    assert check(s, big) == []
+    small = _problem(tasks, _uavs(1, load=0.03), service_time=30.0, transfer_s=hops)
+    s = solve(small, time_limit=10)
+    assert s.makespan == pytest.approx(170.0)
+    assert check(s, small) == []
+    # the battery too: 120 s usable cannot hold both prints in one flight (132 s)
+    tired = _problem(tasks, _uavs(1, load=0.05, usable=120.0), service_time=30.0,
+                     transfer_s=hops)
+    assert solve(tired, time_limit=10).makespan == pytest.approx(170.0)
+
+
+def test_greedy_first_solution_keeps_the_rules():
+    tasks = [Task(i, 40 + 7 * (i % 3), 0.02) for i in range(6)]
+    tasks += [Task(6 + i, 30, 0.02, (i, (i + 1) % 6)) for i in range(6)]
+    conflicts = frozenset(frozenset((i, (i + 1) % 6)) for i in range(6))
+    fleet = _uavs(3, load=0.05, usable=400.0)
+    hops = {(v.name, a.chunk_id, b.chunk_id): 3.0 for v in fleet for a in tasks for b in tasks
+            if a is not b}
+    p = _problem(tasks, fleet, service_time=30.0, conflicts=conflicts, approach=2.0,
+                 transfer_s=hops)
+    plan = greedy(p)
+    assert set(plan) == {t.chunk_id for t in tasks}
+    s = solve(p, time_limit=5)
+    assert check(s, p) == []
+    greedy_end = max(g.start + 10 * t.print_s + 50 for t in tasks
+                     for c, g in plan.items() if c == t.chunk_id and g.lands) * 0.1
+    assert s.makespan <= greedy_end + 1e-6  # the solver starts from the greedy schedule
+    assert s.lower_bound <= s.makespan

@@ -8,7 +8,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from ..fleet.scheduling.forecast_output import forecast_schedule, schedule_text
+from ..fleet.scheduling.forecast_output import forecast_schedule, optimised_text, schedule_text
 from ..mission import load_mission
 from ..planning import SearchProgress, plan_mission, write_plan_outputs
 
@@ -59,6 +59,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"  wrote {out_dir / 'plan.json'}, {len(result.plan.chunks)} chunk STLs, "
           f"chunks.png, bsp_tree.png")
     if not args.no_schedule:
-        print(schedule_text(forecast_schedule(plan, mission, out_dir)))
-        print(f"  wrote {out_dir / 'schedule.csv'}, schedule.png")
+        schedule = forecast_schedule(plan, mission, out_dir)
+        if schedule.optimised is not None:
+            print(optimised_text(schedule.optimised))
+        print(schedule_text(schedule))
+        print(f"  wrote {out_dir / 'schedule.csv'}, schedule.png"
+              + (", optimised.csv, optimised.png" if schedule.optimised is not None else ""))
     return 0

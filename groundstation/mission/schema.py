@@ -277,6 +277,11 @@ class RunSettings(Section):
 
     allocation: Literal["sequential", "parallel"] = setting("sequential",
                                                             doc="paper's rule or parallel")
+    schedule: Literal["reactive", "optimised"] = setting("reactive", doc="parallel: "
+                                                         "\"optimised\" follows the CP-SAT "
+                                                         "schedule as plan of record")
+    optimiser_time: float = setting(20.0, gt=0, le=600, doc="solver time for the optimised "
+                                    "schedule (s)")
     separation: float = setting(1.0, gt=0, doc="minimum distance between UAVs, bodies and "
                                                 "extruders included (m)")
     body_radius: float = setting(0.3, gt=0, le=5, doc="UAV body radius, propellers included "

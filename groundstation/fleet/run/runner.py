@@ -35,6 +35,7 @@ from ..link import estop_marker
 from ..link.vehicle_link import VehicleLink
 from ..scheduling.allocation import Allocator, Assignment, Job, UavRecord, UavState
 from ..scheduling.deconfliction import LiveUav, uav_distance
+from ..scheduling.optimised_plan import plan_of_record
 from ..scheduling.policy import (
     IDLE_HOVER_MAX,
     FleetPolicy,
@@ -160,6 +161,9 @@ class MissionRunner:
             # that can carry a chunk the one that can start it soonest takes it
             self.allocator.conflicts = self._conflicts
             self.allocator.eta = self._eta
+        # run.schedule = "optimised" (parallel): the CP-SAT schedule is the plan of record;
+        # the allocator falls back on the reactive rules for a chunk whose UAV drops out
+        self.allocator.plan, self.optimised = plan_of_record(mission, chunks)
         self._verdicts: dict[tuple, tuple[float, bool]] = {}
         self.min_separation = float("inf")  # smallest clearance flown between two UAVs
         self.deconflict_holds = 0

@@ -148,6 +148,7 @@ class Schedule:
     uavs: list[str]
     shape: UavShape
     stage_waits: dict[str, float] = field(default_factory=dict)  # s above a chunk, per UAV
+    optimised: object | None = None  # the optimised schedule it followed (optimiser.py), if any
 
     def table(self) -> list[dict]:
         """Rows chunk, UAV, start, end, layers (one per sortie, in start order)."""

@@ -1,7 +1,10 @@
 """The expected schedule for people: a table (console and ``schedule.csv``) and a Gantt chart.
 
 ``groundstation plan`` calls :func:`forecast_schedule` after writing the plan, so the operator
-sees who is expected to print what, and when, before anything flies.
+sees who is expected to print what, and when, before anything flies. With ``run.schedule =
+"optimised"`` the optimised schedule (CP-SAT, with its proven lower bound) is solved first,
+written as ``optimised.csv`` and ``optimised.png``, and the forecast flies it as the plan of
+record, as the runner will.
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ from .forecast import (
 
 SCHEDULE_CSV = "schedule.csv"
 SCHEDULE_PNG = "schedule.png"
+OPTIMISED_CSV = "optimised.csv"
+OPTIMISED_PNG = "optimised.png"
 
 
 def schedule_text(schedule: Schedule) -> str:
@@ -35,6 +40,14 @@ def schedule_text(schedule: Schedule) -> str:
     return "\n".join(lines)
 
 
+def optimised_text(result: object) -> str:
+    """The optimised schedule's figures in one line (the table is the forecast's format)."""
+    f = result.figures()
+    return (f"optimised schedule ({f['status']}): makespan {f['makespan_s']:.0f} s, proven "
+            f"lower bound {f['lower_bound_s']:.0f} s (gap {100 * f['gap']:.1f} %), "
+            f"{f['sorties']} chunks, {f['landings']} landings, solved in {f['solve_s']:.1f} s")
+
+
 def write_schedule_csv(schedule: Schedule, path: Path) -> Path:
     rows = schedule.table()
     with path.open("w", newline="", encoding="utf-8") as fh:
@@ -44,7 +57,7 @@ def write_schedule_csv(schedule: Schedule, path: Path) -> Path:
     return path
 
 
-def plot_gantt(schedule: Schedule, path: Path) -> Path:
+def plot_gantt(schedule: Schedule, path: Path, title: str = "expected schedule") -> Path:
     """One row per UAV: print sorties (labelled with the chunk), services, transits."""
     import matplotlib
 
@@ -68,7 +81,7 @@ def plot_gantt(schedule: Schedule, path: Path) -> Path:
     ax.set_yticks(range(len(names)), names)
     ax.invert_yaxis()
     ax.set_xlabel("time (s)")
-    ax.set_title(f"expected schedule ({schedule.policy}): makespan {schedule.makespan:.0f} s; "
+    ax.set_title(f"{title} ({schedule.policy}): makespan {schedule.makespan:.0f} s; "
                  "grey transit, hatched service")
     ax.grid(axis="x", alpha=0.3)
     fig.tight_layout()
@@ -78,17 +91,28 @@ def plot_gantt(schedule: Schedule, path: Path) -> Path:
 
 
 def forecast_schedule(plan: object, mission: object, out_dir: Path | str) -> Schedule:
-    """Slice the plan, simulate the print, write ``schedule.csv`` and ``schedule.png``."""
+    """Slice the plan, simulate the print, write ``schedule.csv`` and ``schedule.png`` (and the
+    optimised schedule's ``optimised.csv`` and ``optimised.png`` when the mission asks for it:
+    then ``schedule.optimised`` holds it and the simulation follows it)."""
     from ...slicing import slice_plan
+    from .optimised_plan import geometry_schedule, plan_of_record
 
     out = Path(out_dir)
     slices = slice_plan(plan, mission)
-    schedule = simulate(chunks_from_slices(plan, slices), fleet_from_mission(mission),
-                        settings_from_mission(mission))
+    chunks = chunks_from_slices(plan, slices)
+    record, result = plan_of_record(mission, chunks)
+    settings = settings_from_mission(mission)
+    schedule = simulate(chunks, fleet_from_mission(mission), settings, plan=record)
+    schedule.optimised = result
     try:
         out.mkdir(parents=True, exist_ok=True)
         write_schedule_csv(schedule, out / SCHEDULE_CSV)
         plot_gantt(schedule, out / SCHEDULE_PNG)
+        if result is not None:
+            model = geometry_schedule(result, chunks, fleet_from_mission(mission), settings)
+            write_schedule_csv(model, out / OPTIMISED_CSV)
+            plot_gantt(model, out / OPTIMISED_PNG, f"optimised schedule, bound "
+                       f"{result.lower_bound:.0f} s")
     except OSError as exc:
         raise FleetError(f"cannot write the schedule into {out}: {exc}") from exc
     return schedule

@@ -272,3 +272,28 @@ def optimise(chunks: Sequence[ChunkWork], fleet: Sequence[FleetUav], settings: S
     result.lower_bound = min(bound, result.makespan)
     result.rounds = round_ + 1
     return result, schedule, problem
+
+
+def plan_of_record(mission: object, chunks: Sequence[object]
+                   ) -> tuple[dict[int, tuple[str, float]] | None, OptimisedSchedule | None]:
+    """The plan of record the runner and the forecast follow: the optimised schedule's
+    chunk -> (UAV, planned start) when the mission asks for it (``run.schedule =
+    "optimised"`` with parallel allocation), else (None, None). ``chunks``: anything with
+    ``chunk_id``, ``order``, ``depends_on``, ``path`` and ``material_m3`` (the runner's
+    prepared chunks or the forecast's)."""
+    from .forecast import fleet_from_mission, settings_from_mission
+
+    run = mission.run
+    if run.allocation != "parallel" or run.schedule != "optimised" or not chunks:
+        return None, None
+    work = [ChunkWork(c.chunk_id, c.order, tuple(c.depends_on), c.path, c.material_m3)
+            for c in chunks]
+    result, _, _ = optimise(work, fleet_from_mission(mission), settings_from_mission(mission),
+                            time_limit=run.optimiser_time, rounds=1)
+    return result.plan_of_record(), result
+
+
+def geometry_schedule(result: OptimisedSchedule, chunks: Sequence[ChunkWork],
+                      fleet: Sequence[FleetUav], settings: ScheduleSettings) -> Schedule:
+    """An optimised schedule as a forecast :class:`Schedule` (table, Gantt, tracks)."""
+    return to_schedule(result, sortie_geometry(chunks, fleet, settings), settings)

@@ -1,0 +1,97 @@
+"""The optimised schedule as plan of record: the allocator follows it, falls back on the reactive
+rules when a UAV drops out, and the forecast flown with it keeps the plan and the separation."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+import trimesh
+
+from groundstation.fleet.scheduling.allocation import Allocator, Job, UavRecord, UavState
+from groundstation.fleet.scheduling.forecast import (
+    ChunkWork,
+    FleetUav,
+    ScheduleSettings,
+    check_dependencies,
+    simulate,
+)
+from groundstation.fleet.scheduling.optimised_plan import optimise
+from groundstation.fleet.scheduling.optimiser import check
+from groundstation.mission import load_mission
+from groundstation.slicing import slice_chunk
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _jobs() -> dict[int, Job]:
+    return {0: Job(0, 0, (), 0.01, 100.0, 5), 1: Job(1, 1, (), 0.01, 50.0, 5),
+            2: Job(2, 2, (0,), 0.01, 80.0, 5)}
+
+
+def _fleet() -> list[UavRecord]:
+    return [UavRecord(n, material_m3=0.05, material_capacity_m3=0.05) for n in ("u0", "u1")]
+
+
+def test_each_uav_takes_only_its_planned_chunks_in_order():
+    plan = {0: ("u1", 0.0), 1: ("u0", 0.0), 2: ("u1", 200.0)}
+    a = Allocator(_jobs(), policy="parallel", plan=plan)
+    fleet = _fleet()
+    given = {x.chunk_id: x.uav for x in a.assign(fleet)}
+    assert given == {0: "u1", 1: "u0"}
+    a.complete(1)
+    fleet[0].state = UavState.IDLE
+    assert a.assign(fleet) == []  # chunk 2 is u1's, and it is not ready yet
+    a.complete(0)
+    fleet[1].state = UavState.IDLE
+    assert [(x.chunk_id, x.uav) for x in a.assign(fleet)] == [(2, "u1")]
+
+
+def test_a_chunk_of_a_uav_out_of_the_print_goes_to_another():
+    plan = {0: ("u1", 0.0), 1: ("u0", 0.0), 2: ("u1", 200.0)}
+    a = Allocator(_jobs(), policy="parallel", plan=plan)
+    fleet = _fleet()
+    a.assign(fleet)
+    a.complete(0)
+    a.complete(1)
+    fleet[0].state = UavState.IDLE
+    fleet[1].state = UavState.INACTIVE  # lost its link, say
+    assert [(x.chunk_id, x.uav) for x in a.assign(fleet)] == [(2, "u0")]
+
+
+@pytest.fixture(scope="module")
+def mission():
+    m = load_mission(ROOT / "missions" / "quick_demo.toml")
+    return dataclasses.replace(m, slicer=dataclasses.replace(m.slicer, layer_height=0.05,
+                                                             layer_hover=0.0))
+
+
+def box_chunk(mission, cid: int, centre: tuple[float, float], z0: float, z1: float,
+              deps: tuple[int, ...] = ()) -> ChunkWork:
+    mesh = trimesh.creation.box(extents=(0.3, 0.3, z1 - z0))
+    mesh.apply_translation((centre[0], centre[1], (z0 + z1) / 2))
+    s = slice_chunk(mesh, mission, cid)
+    return ChunkWork(cid, cid, deps, s.path, s.material_volume)
+
+
+def test_forecast_flies_the_optimised_plan(mission):
+    # three chunks apart on the floor (0 and 1 too close to print together), two on top
+    chunks = [box_chunk(mission, 0, (-2.0, 0.0), 0.0, 0.15),
+              box_chunk(mission, 1, (-1.2, 0.0), 0.0, 0.15),
+              box_chunk(mission, 2, (2.0, 0.0), 0.0, 0.15),
+              box_chunk(mission, 3, (-2.0, 0.0), 0.15, 0.3, (0,)),
+              box_chunk(mission, 4, (2.0, 0.0), 0.15, 0.3, (2,))]
+    fleet = [FleetUav(f"u{i}", (x, -3.0, 0.0), 0.05, 1500.0)
+             for i, x in enumerate((-4.0, 4.0, 0.0))]
+    st = ScheduleSettings(step=0.5, service_time=30.0, max_time=4000.0)
+    result, model, problem = optimise(chunks, fleet, st, time_limit=5)
+    assert frozenset((0, 1)) in problem.conflicts and frozenset((0, 2)) not in problem.conflicts
+    assert check(result, problem) == []
+    assert result.lower_bound <= result.makespan
+    flown = simulate(chunks, fleet, st, plan=result.plan_of_record())
+    assert check_dependencies(flown, chunks) == []
+    assert {s.chunk_id: s.uav for s in flown.sorties} == result.assignment()
+    assert flown.min_separation() >= st.separation
+    reactive = simulate(chunks, fleet, st)
+    assert flown.makespan <= reactive.makespan * 1.25  # the plan costs little, if anything
