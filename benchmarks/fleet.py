@@ -116,11 +116,19 @@ def run_mission(name: str, counts: list[int], time_limit: float, partial: dict,
         out[str(n)] = case
         if partial_path is not None:
             partial_path.write_text(json.dumps(partial, indent=1))
+    summarise(out, counts, base.separation)
+    if partial_path is not None:
+        partial_path.write_text(json.dumps(partial, indent=1))
+    return out
+
+
+def summarise(out: dict, counts: list[int], separation: float) -> dict:
+    """The headline keys of one mission from its cases (see the module docstring)."""
     for n in (4, 8):
         c = out.get(str(n))
         if c is None:
             continue
-        best = best_flown(c, base.separation)
+        best = best_flown(c, separation)
         out[f"parallel{n}_over_sequential{n}"] = round(best[0] / c["sequential_s"], 3)
         out[f"parallel{n}_schedule"] = best[1]
     if "4" in out:
@@ -131,10 +139,12 @@ def run_mission(name: str, counts: list[int], time_limit: float, partial: dict,
             if c["lower_bound_s"] > 0 else None
     flown = []
     for n in counts:
-        c = out[str(n)]
+        c = out.get(str(n))
+        if c is None:
+            continue
         flown += [c[k] for k in ("sequential_clearance_m", "reactive_clearance_m")
                   if c[k] is not None]
-        if best_flown(c, base.separation)[1] == "optimised" and c["optimised_clearance_m"]:
+        if best_flown(c, separation)[1] == "optimised" and c["optimised_clearance_m"]:
             flown.append(c["optimised_clearance_m"])
     out["min_clearance_m"] = min(flown) if flown else None
     return out
@@ -158,10 +168,18 @@ def main() -> None:
     parser.add_argument("--partial", type=Path, help="write finished cases here as they come")
     parser.add_argument("--step", type=float, default=1.0,
                         help="simulation step (s); the forecast's 0.5 s is twice as slow")
+    parser.add_argument("--from-partial", type=Path, nargs="+",
+                        help="print the JSON line from the --partial files of earlier runs")
     args = parser.parse_args()
     counts = [int(x) for x in args.uavs.split(",")]
     partial: dict = {}
     figures = {"benchmark": "fleet"}
+    if args.from_partial:
+        for path in args.from_partial:
+            for name, out in json.loads(path.read_text()).items():
+                figures[name] = summarise(out, counts, out["separation_m"])
+        print(json.dumps(figures))
+        return
     for name in args.missions.split(","):
         figures[name] = run_mission(name, counts, args.time_limit, partial, args.partial,
                                     args.step)
