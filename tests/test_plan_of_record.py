@@ -95,3 +95,20 @@ def test_forecast_flies_the_optimised_plan(mission):
     assert flown.min_separation() >= st.separation
     reactive = simulate(chunks, fleet, st)
     assert flown.makespan <= reactive.makespan * 1.25  # the plan costs little, if anything
+
+
+def test_plan_writes_the_optimised_schedule_and_follows_it(tmp_path: Path):
+    from groundstation.fleet.scheduling.forecast_output import forecast_schedule, optimised_text
+    from groundstation.planning import plan_mission, write_plan_outputs
+
+    m = load_mission(ROOT / "missions" / "quick_demo.toml")
+    m = dataclasses.replace(m, run=dataclasses.replace(m.run, allocation="parallel",
+                                                       schedule="optimised", optimiser_time=2))
+    plan = write_plan_outputs(plan_mission(m), tmp_path)
+    s = forecast_schedule(plan, m, tmp_path)
+    assert s.optimised is not None and s.optimised.lower_bound <= s.optimised.makespan
+    assert "proven lower bound" in optimised_text(s.optimised)
+    assert {x.chunk_id: x.uav for x in s.sorties} == s.optimised.assignment()
+    rows = (tmp_path / "optimised.csv").read_text().splitlines()
+    assert len(rows) == 1 + len(plan.chunks)
+    assert (tmp_path / "optimised.png").stat().st_size > 5000
