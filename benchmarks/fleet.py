@@ -36,6 +36,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from groundstation.errors import FleetError  # noqa: E402
 from groundstation.fleet.scheduling.forecast import (  # noqa: E402
     FleetUav,
     check_dependencies,
@@ -82,9 +83,14 @@ def run_mission(name: str, counts: list[int], time_limit: float, partial: dict,
     for n in counts:
         fleet = fleet_of(mission, n)
         case: dict = {}
+        cap = None
         for policy in ("sequential", "parallel"):
             start = time.perf_counter()
-            s = simulate(chunks, fleet, dataclasses.replace(base, policy=policy))
+            settings = dataclasses.replace(base, policy=policy)
+            if cap is not None:  # a parallel print slower than three sequential ones is stuck
+                settings = dataclasses.replace(settings, max_time=cap)
+            s = simulate(chunks, fleet, settings)
+            cap = 3 * s.makespan
             key = "reactive" if policy == "parallel" else policy
             case[f"{key}_s"] = round(s.makespan, 1)
             case[f"{key}_clearance_m"] = clearance(s)
@@ -102,7 +108,15 @@ def run_mission(name: str, counts: list[int], time_limit: float, partial: dict,
                      "conflict_pairs": len(problem.conflicts)})
         # the optimised schedule flown as the plan of record (live rule on, as in flight)
         start = time.perf_counter()
-        flown = simulate(chunks, fleet, parallel, plan=result.plan_of_record())
+        try:
+            flown = simulate(chunks, fleet, dataclasses.replace(parallel, max_time=cap),
+                             plan=result.plan_of_record())
+        except FleetError as exc:  # a deadlock of the plan of record is a result too
+            case.update({"optimised_s": None, "optimised_error": exc.message,
+                         "optimised_clearance_m": None})
+            print(f"{name} x{n} optimised: {exc.message}", file=sys.stderr, flush=True)
+            out[str(n)] = case
+            continue
         case.update({"optimised_s": round(flown.makespan, 1),
                      "optimised_clearance_m": clearance(flown),
                      "optimised_same_uav": sum(result.assignment()[s.chunk_id] == s.uav
@@ -134,7 +148,7 @@ def summarise(out: dict, counts: list[int], separation: float) -> dict:
     if "4" in out:
         c = out["4"]
         out["optimised4_over_lower_bound4"] = round(c["optimised_s"] / c["lower_bound_s"], 3) \
-            if c["lower_bound_s"] > 0 else None
+            if c["lower_bound_s"] > 0 and c["optimised_s"] is not None else None
         out["model4_over_lower_bound4"] = round(c["model_s"] / c["lower_bound_s"], 3) \
             if c["lower_bound_s"] > 0 else None
     flown = []
@@ -155,7 +169,7 @@ def best_flown(case: dict, separation: float) -> tuple[float, str]:
     rule) if it is shorter and keeps the separation, else the reactive one."""
     opt_ok = (case["optimised_clearance_m"] is None
               or case["optimised_clearance_m"] >= separation)
-    if opt_ok and case["optimised_s"] < case["reactive_s"]:
+    if opt_ok and case["optimised_s"] is not None and case["optimised_s"] < case["reactive_s"]:
         return case["optimised_s"], "optimised"
     return case["reactive_s"], "reactive"
 
