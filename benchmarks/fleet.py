@@ -89,9 +89,15 @@ def run_mission(name: str, counts: list[int], time_limit: float, partial: dict,
             settings = dataclasses.replace(base, policy=policy)
             if cap is not None:  # a parallel print slower than three sequential ones is stuck
                 settings = dataclasses.replace(settings, max_time=cap)
-            s = simulate(chunks, fleet, settings)
-            cap = 3 * s.makespan
             key = "reactive" if policy == "parallel" else policy
+            try:
+                s = simulate(chunks, fleet, settings)
+            except FleetError as exc:
+                print(f"{name} x{n} {key}: {exc.message}", file=sys.stderr, flush=True)
+                case.update({f"{key}_s": None, f"{key}_error": exc.message,
+                             f"{key}_clearance_m": None})
+                continue
+            cap = 3 * s.makespan
             case[f"{key}_s"] = round(s.makespan, 1)
             case[f"{key}_clearance_m"] = clearance(s)
             case[f"{key}_wall_s"] = round(time.perf_counter() - start, 1)
