@@ -1,0 +1,167 @@
+"""A first schedule for the model, built chunk by chunk (a list scheduler).
+
+CP-SAT starts from it, so the optimised schedule is never worse, and it is the answer when
+the solver's time runs out before its first solution. Among the chunks whose supports are
+placed, the one that can start soonest goes first (the longest remaining chain among near
+ties), to the UAV that can start it soonest: straight on from its last chunk when load,
+battery and :data:`.schedule_model.HOVER_MAX` allow, or after landing, a service and a new
+take-off; never sooner than a conflicting chunk placed before lets it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+from .schedule_model import HOVER_MAX, RESOLUTION, PlannedSortie, Problem, Vehicle, units
+
+
+@dataclass
+class Placement:
+    uav: str
+    start: int  # model units
+    previous: int | None  # the chunk flown just before, straight on; None: from the pad
+    lands: bool = False
+
+
+def greedy(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None = None
+           ) -> dict[int, Placement]:
+    """A feasible schedule of the model in model units, built chunk by chunk (the solver's
+    first solution): among the chunks whose supports are placed, the longest remaining chain
+    first; it goes to the UAV that can start printing it soonest, either straight on from its
+    last chunk (if load and battery allow) or after landing, a service and a new take-off, and
+    no sooner than any conflicting chunk placed before lets it."""
+    tasks = {t.chunk_id: t for t in problem.tasks}
+    if able is None:
+        able = {c: [v for v in problem.vehicles if problem.can_fly(v, t)]
+                for c, t in tasks.items()}
+    dur = {c: units(t.print_s) for c, t in tasks.items()}
+    out = {k: units(x) for k, x in problem.out_s.items()}
+    back = {k: units(x) for k, x in problem.back_s.items()}
+    service, ap = units(problem.service_time), units(problem.approach)
+    chain: dict[int, int] = {}
+    users: dict[int, list[int]] = {c: [] for c in tasks}
+    for c, t in tasks.items():
+        for d in t.depends_on:
+            if d in users:
+                users[d].append(c)
+
+    def tail(c: int) -> int:
+        if c not in chain:
+            chain[c] = dur[c] + max((tail(u) for u in users[c]), default=0)
+        return chain[c]
+
+    near = {c: set() for c in tasks}
+    for pair in problem.conflicts:
+        a, b = sorted(pair)
+        if a in near and b in near:
+            near[a].add(b)
+            near[b].add(a)
+    wide = {c: set() for c in tasks}
+    for pair in problem.flight_conflicts:
+        a, b = sorted(pair)
+        if a in wide and b in wide:
+            wide[a].add(b)
+            wide[b].add(a)
+    lead = {c: max(out[(v.name, c)] for v in able[c]) for c in tasks}
+    for (_, _, b), x in problem.transfer_s.items():
+        if b in lead and wide[b]:
+            lead[b] = max(lead[b], units(x) + units(HOVER_MAX))
+    trail = {c: max(back[(v.name, c)] for v in able[c]) for c in tasks}
+    placed: dict[int, Placement] = {}
+    # per UAV: last chunk (None: on the pad), pad free at, material and flight since take-off
+    state = {v.name: [None, 0, 0.0, 0] for v in problem.vehicles}
+
+    def clear(c: int, s: int) -> int:
+        moved = True
+        while moved:
+            moved = False
+            for k in near[c]:
+                if k in placed:
+                    sk = placed[k].start
+                    if s - ap < sk + dur[k] + ap and sk - ap < s + dur[c] + ap:
+                        s, moved = sk + dur[k] + 2 * ap, True
+            for k in wide[c]:
+                if k in placed:
+                    sk = placed[k].start
+                    if s - lead[c] < sk + dur[k] + trail[k] and \
+                            sk - lead[k] < s + dur[c] + trail[c]:
+                        s, moved = sk + dur[k] + trail[k] + lead[c], True
+        return s
+
+    ties = max(1, units(10.0))
+
+    def earliest(c: int) -> tuple[int, str | None, int | None]:
+        after = max((placed[d].start + dur[d] for d in tasks[c].depends_on if d in placed),
+                    default=0)
+        best = (0, None, None)
+        for v in able[c]:
+            last, pad_free, material, air = state[v.name]
+            options = []
+            if last is None:
+                options.append((max(after, pad_free + out[(v.name, c)]), None))
+            else:
+                e = placed[last].start + dur[last]
+                options.append((max(after, e + back[(v.name, last)] + service
+                                    + out[(v.name, c)]), None))
+                hop = problem.transfer_s.get((v.name, last, c))
+                if hop is not None and material + tasks[c].material_m3 <= v.material_m3:
+                    options.append((max(after, e + units(hop)), last))
+            for s0, prev in options:
+                s = clear(c, s0)
+                if prev is not None:
+                    e = placed[prev].start + dur[prev]
+                    if air + (s - e) + dur[c] + back[(v.name, c)] > units(v.usable_s) or \
+                            s > s0 + units(HOVER_MAX):
+                        continue
+                if best[1] is None or s < best[0]:
+                    best = (s, v.name, prev)
+        return best
+
+    while len(placed) < len(tasks):
+        ready = [c for c in tasks if c not in placed
+                 and all(d in placed or d not in tasks for d in tasks[c].depends_on)]
+        best = None
+        for c in ready:
+            option = earliest(c)
+            # the chunk that can start soonest; among near ties, the longest chain
+            key = (option[0] // ties, -tail(c), c)
+            if option[1] is not None and (best is None or key < best[0]):
+                best = (key, c, option)
+        _, c, best = best
+        s, name, prev = best
+        last = state[name][0]
+        if prev is None and last is not None:
+            placed[last].lands = True
+        placed[c] = Placement(name, s, prev)
+        st = state[name]
+        if prev is None:
+            st[2], st[3] = tasks[c].material_m3, out[(name, c)] + dur[c]
+        else:
+            st[2] += tasks[c].material_m3
+            st[3] += s - (placed[prev].start + dur[prev]) + dur[c]
+        st[0] = c
+        if prev is None and last is None:
+            st[1] = 0
+    for st in state.values():
+        if st[0] is not None:
+            placed[st[0]].lands = True
+    return placed
+
+
+def greedy_sorties(plan: Mapping[int, Placement], problem: Problem, dur, out, back
+                    ) -> list[PlannedSortie]:
+    sorties = []
+    for c, g in plan.items():
+        s, e = g.start, g.start + dur[c]
+        if g.previous is None:
+            takeoff = s - out[(g.uav, c)]
+        else:
+            takeoff = plan[g.previous].start + dur[g.previous]
+        home = e + back[(g.uav, c)] if g.lands else e
+        sorties.append(PlannedSortie(c, g.uav, takeoff * RESOLUTION, s * RESOLUTION,
+                                     e * RESOLUTION, home * RESOLUTION, g.lands,
+                                     g.previous is None))
+    return sorted(sorties, key=lambda p: (p.start, p.uav))
+
+
