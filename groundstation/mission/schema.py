@@ -113,6 +113,8 @@ class SearchSettings(Section):
     g_disp: float = setting(200.0, ge=0, doc="G_disp: weight of the volume dispersion")
     g_part: float = setting(10.0, ge=0, doc="G_part: reward per seed chunk")
     g_faces: float = setting(20.0, ge=0, doc="G_faces: reward per positive face of a seed")
+    g_fleet: float = setting(0.0, ge=0, doc="fleet-aware term: weight of the tree's bound on the "
+                             "parallel makespan (share of the sequential time); 0: the paper's")
     max_cuts: int = setting(0, ge=0, le=64, doc="give up after this many cuts; 0 = auto: "
                                                 "at least 12, more for a mesh that needs many "
                                                 "chunks (its volume over the largest load)")
@@ -277,6 +279,11 @@ class RunSettings(Section):
 
     allocation: Literal["sequential", "parallel"] = setting("sequential",
                                                             doc="paper's rule or parallel")
+    schedule: Literal["reactive", "optimised"] = setting("reactive", doc="parallel: "
+                                                         "\"optimised\" follows the CP-SAT "
+                                                         "schedule as plan of record")
+    optimiser_time: float = setting(20.0, gt=0, le=600, doc="solver time for the optimised "
+                                    "schedule (s)")
     separation: float = setting(1.0, gt=0, doc="minimum distance between UAVs, bodies and "
                                                 "extruders included (m)")
     body_radius: float = setting(0.3, gt=0, le=5, doc="UAV body radius, propellers included "

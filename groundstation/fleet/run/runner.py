@@ -41,6 +41,7 @@ from ...run_state import ChunkView, RunState
 from ..flight.deposit_check import DepositCheck
 from ..flight.deposition import MarkerStore
 from ..scheduling.allocation import Allocator, Job
+from ..scheduling.optimised_plan import plan_of_record
 from ..scheduling.policy import FleetPolicy, print_top
 from . import (
     allocation_loop,
@@ -196,6 +197,9 @@ class MissionRunner:
             # that can carry a chunk the one that can start it soonest takes it
             self.allocator.conflicts = self._conflicts
             self.allocator.eta = self._eta
+        # run.schedule = "optimised" (parallel): the CP-SAT schedule is the plan of record;
+        # the allocator falls back on the reactive rules for a chunk whose UAV drops out
+        self.allocator.plan, self.optimised = plan_of_record(mission, chunks)
         self._verdicts: dict[tuple, tuple[float, bool]] = {}
         self.min_separation = float("inf")  # smallest clearance flown between two UAVs
         self.deconflict_holds = 0

@@ -1,0 +1,336 @@
+"""An optimised fleet schedule: chunk-to-UAV assignment and start times from a constraint model.
+
+The reactive policy (:mod:`.allocation`) decides one chunk at a time and cannot look ahead: it
+may start a short chunk that blocks, by separation, the long chain that bounds the makespan. This
+module states the whole problem at once and lets CP-SAT (OR-Tools) search it, so the schedule
+comes with a *proven lower bound*: no schedule of this model can finish sooner, and the gap
+between the two says how much better any other rule could do.
+
+The model (all times in s, rounded up to :data:`RESOLUTION` so that a schedule of the model is
+flyable as is):
+
+* every chunk is printed in one sortie by one UAV that can carry it: its material at most the
+  UAV's load, and transit out, print and transit home within the UAV's usable flight time
+  (endurance above the battery reserve) — battery and material are counted per sortie;
+* a sortie occupies its UAV from take-off to landing, then the pad for ``service_time``
+  (battery swap and refill) before that UAV flies again;
+* a chunk starts printing only once each chunk it rests on is printed, plus ``support_gap``
+  (the climb-out of the UAV that printed the support, which leaves the column above it);
+* two chunks whose working volumes come within the separation (``conflicts``) never print at
+  the same time; each print interval is widened by ``approach`` (descent and climb-out near the
+  structure) for this check;
+* chunk pairs in ``flight_conflicts`` never have their sorties in the air at the same time
+  (added lazily by the caller where the transits of a solution came too close);
+* the objective is the makespan: the last UAV back on its pad.
+
+A redundant constraint strengthens the bound: however the chunks are assigned, at most as
+many sorties as there are UAVs are under way at once, each lasting at least its print, its
+shortest transits and a service.
+
+CP-SAT starts from a complete solution built by a greedy list scheduler (:func:`greedy`:
+longest dependency chain first, each chunk to the UAV that can start it soonest, straight on
+from its last chunk when load and battery allow), so the optimised schedule is never worse
+than the greedy one, even when the time limit cuts the search short. Pure: no clock
+(except the solver's own time limit), no I/O.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+
+from ...errors import FleetError
+from .greedy_schedule import Placement, greedy, greedy_sorties
+from .schedule_model import (
+    HOVER_MAX,
+    RESOLUTION,
+    OptimisedSchedule,
+    PlannedSortie,
+    Problem,
+    Task,
+    Vehicle,
+    check,
+    cm3,
+    critical_chain,
+    units,
+)
+
+__all__ = ["OptimisedSchedule", "PlannedSortie", "Problem", "Task", "Vehicle", "check",
+           "critical_chain", "greedy", "lower_bound", "solve"]
+
+SUCCESSORS = 8  # arcs kept per chunk and UAV (nearest next chunks), besides the greedy one
+BOUND_TIME = 5.0  # s of solver time for the lower bound
+DEFAULT_TIME_LIMIT = 20.0  # s of solver time
+DEFAULT_WORKERS = 2  # solver threads (the ground station's machine is shared)
+
+
+def solve(problem: Problem, time_limit: float = DEFAULT_TIME_LIMIT, workers: int = DEFAULT_WORKERS,
+          seed: int = 0, successors: int = SUCCESSORS, bound_time: float = BOUND_TIME
+          ) -> OptimisedSchedule:
+    """The best schedule CP-SAT finds within ``time_limit`` s and its proven lower bound.
+
+    Each UAV's chunks form one circuit through its pad (AddCircuit): an arc from chunk a to
+    chunk b says b is its next chunk, either straight on (``transfer_s``) or after landing,
+    a service and a new take-off; material and flight time are summed along the arcs and
+    reset at every landing. To keep the model small, a chunk's next chunk on one UAV is one of
+    its ``successors`` nearest (by transit time) or the greedy schedule's choice; the lower
+    bound therefore comes from a separate relaxation without that restriction
+    (:func:`lower_bound`), solved first for ``bound_time`` s (0: skipped), and from this
+    model's own bound when no arc was left out. Raises :class:`FleetError` when some chunk
+    fits no UAV or no schedule was found
+    in time.
+    """
+    from ortools.sat.python import cp_model
+
+    tasks = list(problem.tasks)
+    by_id = {t.chunk_id: t for t in tasks}
+    vehicles = list(problem.vehicles)
+    able = {t.chunk_id: [v for v in vehicles if problem.can_fly(v, t)] for t in tasks}
+    stuck = sorted(c for c, vs in able.items() if not vs)
+    if stuck:
+        raise FleetError(f"no UAV can print chunk(s) {', '.join(map(str, stuck))} in one sortie "
+                         "(material or battery): the optimiser has no partial sorties")
+    proven = lower_bound(problem, bound_time, workers) if bound_time > 0 else 0.0
+    service = units(problem.service_time)
+    dur = {t.chunk_id: units(t.print_s) for t in tasks}
+    out = {k: units(x) for k, x in problem.out_s.items()}
+    back = {k: units(x) for k, x in problem.back_s.items()}
+    horizon = sum(dur[c] + max(out[(v.name, c)] + back[(v.name, c)] for v in able[c]) + service
+                  for c in dur)
+    m = cp_model.CpModel()
+    makespan = m.NewIntVar(0, horizon, "makespan")
+    start = {c: m.NewIntVar(0, horizon, f"start{c}") for c in dur}
+    approach = units(problem.approach)
+    near = {c: m.NewIntervalVar(start[c] - approach, dur[c] + 2 * approach,
+                                start[c] + dur[c] + approach, f"near{c}") for c in dur}
+    plan = greedy(problem, able)
+    hover_max = units(HOVER_MAX)
+    pruned = 0  # arcs left out of the model (its own bound is proven only without any)
+    uses: dict[tuple[str, int], object] = {}
+    lands: dict[tuple[str, int], object] = {}
+    first: dict[tuple[str, int], object] = {}
+    arcs_of: dict[tuple[str, int, int], object] = {}
+    for v in vehicles:
+        mine = [c for c in dur if v in able[c]]
+        if not mine:
+            continue
+        cap, usable = cm3(v.material_m3, up=False), units(v.usable_s)
+        index = {c: i + 1 for i, c in enumerate(mine)}
+        load = {c: m.NewIntVar(0, cap, f"load{c}_{v.name}") for c in mine}
+        air = {c: m.NewIntVar(0, usable, f"air{c}_{v.name}") for c in mine}
+        arcs = []
+        unused = m.NewBoolVar(f"unused_{v.name}")
+        arcs.append((0, 0, unused))
+        for c in mine:
+            x = uses[(v.name, c)] = m.NewBoolVar(f"x{c}_{v.name}")
+            lands[(v.name, c)] = m.NewBoolVar(f"land{c}_{v.name}")
+            m.AddImplication(lands[(v.name, c)], x)
+            arcs.append((index[c], index[c], x.Not()))
+            mat = cm3(by_id[c].material_m3)
+            # from the pad: the sortie's first chunk
+            f = first[(v.name, c)] = m.NewBoolVar(f"first{c}_{v.name}")
+            arcs.append((0, index[c], f))
+            m.Add(start[c] >= out[(v.name, c)]).OnlyEnforceIf(f)
+            m.Add(load[c] == mat).OnlyEnforceIf(f)
+            m.Add(air[c] == out[(v.name, c)] + dur[c]).OnlyEnforceIf(f)
+            # to the pad at the end: lands, and the makespan covers the way home
+            last = m.NewBoolVar(f"last{c}_{v.name}")
+            arcs.append((index[c], 0, last))
+            m.AddImplication(last, lands[(v.name, c)])
+            m.Add(makespan >= start[c] + dur[c] + back[(v.name, c)]).OnlyEnforceIf(
+                lands[(v.name, c)])
+            m.Add(air[c] + back[(v.name, c)] <= usable).OnlyEnforceIf(lands[(v.name, c)])
+        allowed = _successors(problem, v.name, mine, by_id, successors, plan)
+        pruned += sum(len(mine) - 1 - len(_ancestors(by_id, a) & set(mine)) - len(allowed[a])
+                      for a in mine)
+        for a in mine:
+            for b in allowed[a]:
+                arc = arcs_of[(v.name, a, b)] = m.NewBoolVar(f"arc{a}_{b}_{v.name}")
+                arcs.append((index[a], index[b], arc))
+                la = lands[(v.name, a)]
+                via_pad = back[(v.name, a)] + service + out[(v.name, b)]
+                m.Add(start[b] >= start[a] + dur[a] + via_pad).OnlyEnforceIf([arc, la])
+                m.Add(load[b] == cm3(by_id[b].material_m3)).OnlyEnforceIf([arc, la])
+                m.Add(air[b] == out[(v.name, b)] + dur[b]).OnlyEnforceIf([arc, la])
+                hop = problem.transfer_s.get((v.name, a, b))
+                if hop is not None and (
+                        cm3(by_id[a].material_m3) + cm3(by_id[b].material_m3) > cap
+                        or out[(v.name, a)] + dur[a] + units(hop) + dur[b]
+                        + back[(v.name, b)] > usable):
+                    hop = None  # the two never fit one sortie
+                if hop is None:
+                    m.AddImplication(arc, la)
+                    continue
+                m.Add(start[b] >= start[a] + dur[a] + units(hop)).OnlyEnforceIf(
+                    [arc, la.Not()])
+                # no long wait in the air above the next chunk (it would hover in others' way)
+                m.Add(start[b] <= start[a] + dur[a] + units(hop) + hover_max).OnlyEnforceIf(
+                    [arc, la.Not()])
+                m.Add(load[b] == load[a] + cm3(by_id[b].material_m3)).OnlyEnforceIf(
+                    [arc, la.Not()])
+                # waiting in the air above the next chunk burns battery too
+                m.Add(air[b] == air[a] + start[b] - start[a] - dur[a] + dur[b]).OnlyEnforceIf(
+                    [arc, la.Not()])
+        m.AddCircuit(arcs)
+    for c in dur:
+        m.AddExactlyOne(uses[(v.name, c)] for v in able[c])
+    gap = units(problem.support_gap)
+    for t in tasks:
+        for dep in t.depends_on:
+            if dep in dur:
+                m.Add(start[t.chunk_id] >= start[dep] + dur[dep] + gap)
+    for pair in problem.conflicts:
+        a, b = sorted(pair)
+        if a in dur and b in dur:
+            m.AddNoOverlap([near[a], near[b]])
+    for pair in problem.flight_conflicts:
+        a, b = sorted(pair)
+        if a in dur and b in dur:
+            m.AddNoOverlap([_flight(m, problem, able, start, dur, a),
+                            _flight(m, problem, able, start, dur, b)])
+    m.Minimize(makespan)
+    for c, g in plan.items():
+        m.AddHint(start[c], g.start)
+        for v in able[c]:
+            m.AddHint(uses[(v.name, c)], int(v.name == g.uav))
+            m.AddHint(lands[(v.name, c)], int(v.name == g.uav and g.lands))
+            m.AddHint(first[(v.name, c)], int(v.name == g.uav and g.previous is None))
+        for (name, a, b), arc in arcs_of.items():
+            if b == c:
+                m.AddHint(arc, int(name == g.uav and g.previous == a))
+    greedy_end = max(g.start + dur[c] + back[(g.uav, c)] for c, g in plan.items() if g.lands)
+    m.AddHint(makespan, greedy_end)
+    solver = cp_model.CpSolver()
+    solver.parameters.max_time_in_seconds = float(time_limit)
+    solver.parameters.num_workers = max(1, int(workers))
+    solver.parameters.random_seed = int(seed)
+    begin = time.perf_counter()
+    status = solver.Solve(m)
+    elapsed = time.perf_counter() - begin
+    bound = max(proven, solver.BestObjectiveBound() * RESOLUTION) if pruned == 0 else proven
+    if status not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
+        if status == cp_model.INFEASIBLE:
+            raise FleetError("the schedule model has no solution (infeasible)")
+        # out of time before the first solution: the greedy one, with the bound proven so far
+        sorties = greedy_sorties(plan, problem, dur, out, back)
+        value = max(s.home for s in sorties if s.lands)
+        return OptimisedSchedule(sorties, value, min(bound, value), "greedy", elapsed,
+                                 problem.service_time, [v.name for v in vehicles])
+    sorties = []
+    for c in dur:
+        v = next(v for v in able[c] if solver.Value(uses[(v.name, c)]))
+        s = solver.Value(start[c])
+        e = s + dur[c]
+        prev = [a for a in dur if solver.Value(arcs_of.get((v.name, a, c), 0))]
+        nxt = [b for b in dur if solver.Value(arcs_of.get((v.name, c, b), 0))]
+        landed = bool(solver.Value(lands[(v.name, c)]))
+        from_pad = bool(solver.Value(first[(v.name, c)])) or bool(
+            prev and solver.Value(lands[(v.name, prev[0])]))
+        takeoff = s - out[(v.name, c)] if from_pad else \
+            solver.Value(start[prev[0]]) + dur[prev[0]]
+        home = e + back[(v.name, c)] if landed or not nxt else e  # else straight on
+        sorties.append(PlannedSortie(c, v.name, takeoff * RESOLUTION, s * RESOLUTION,
+                                     e * RESOLUTION, home * RESOLUTION, landed, from_pad))
+    sorties.sort(key=lambda p: (p.start, p.uav))
+    value = solver.ObjectiveValue() * RESOLUTION
+    return OptimisedSchedule(sorties, value, min(bound, value),
+                             "optimal" if status == cp_model.OPTIMAL else "feasible", elapsed,
+                             problem.service_time, [v.name for v in vehicles])
+
+
+def _successors(problem: Problem, name: str, mine: Sequence[int], by_id: Mapping[int, Task],
+                k: int, plan: Mapping[int, Placement]) -> dict[int, list[int]]:
+    """For every chunk of this UAV, the chunks that may follow it: the ``k`` nearest by
+    straight-on transit (by way of the pad if there is none), never one it rests on, and the
+    one the greedy schedule flies next."""
+    out = {}
+    after = {g.previous: c for c, g in plan.items() if g.uav == name and g.previous is not None}
+    mine_last = {}
+    for c, g in sorted(plan.items(), key=lambda i: i[1].start):
+        if g.uav == name:
+            if name in mine_last:
+                after.setdefault(mine_last[name], c)
+            mine_last[name] = c
+    for a in mine:
+        ancestors = _ancestors(by_id, a)
+        options = [b for b in mine if b != a and b not in ancestors]
+
+        def cost(b: int, a: int = a) -> float:
+            hop = problem.transfer_s.get((name, a, b))
+            return hop if hop is not None else (problem.back_s[(name, a)] + problem.service_time
+                                                + problem.out_s[(name, b)])
+
+        keep = sorted(options, key=lambda b: (cost(b), b))[:k]
+        if a in after and after[a] in options and after[a] not in keep:
+            keep.append(after[a])
+        out[a] = keep
+    return out
+
+
+def lower_bound(problem: Problem, time_limit: float = BOUND_TIME,
+                workers: int = DEFAULT_WORKERS) -> float:
+    """A proven lower bound on the makespan (s): a relaxation of the model without UAV
+    identities. Every chunk still needs its print, its shortest way in (from a pad or another
+    chunk) and its shortest way home after the last; dependencies and conflicts hold; at most
+    as many chunks are under way at once as there are UAVs."""
+    from ortools.sat.python import cp_model
+
+    tasks = {t.chunk_id: t for t in problem.tasks}
+    able = {c: [v for v in problem.vehicles if problem.can_fly(v, t)] for c, t in tasks.items()}
+    dur = {c: units(t.print_s) for c, t in tasks.items()}
+    lead = {c: min(units(problem.out_s[(v.name, c)]) for v in able[c]) for c in tasks}
+    for (_, _, b), x in problem.transfer_s.items():
+        if b in lead:
+            lead[b] = min(lead[b], units(x))
+    tail = {c: min(units(problem.back_s[(v.name, c)]) for v in able[c]) for c in tasks}
+    horizon = sum(dur[c] + lead[c] + tail[c] for c in tasks) + 1
+    m = cp_model.CpModel()
+    makespan = m.NewIntVar(0, horizon, "makespan")
+    start = {c: m.NewIntVar(min(units(problem.out_s[(v.name, c)]) for v in able[c]), horizon,
+                            f"s{c}") for c in tasks}
+    ap = units(problem.approach)
+    near = {c: m.NewIntervalVar(start[c] - ap, dur[c] + 2 * ap, start[c] + dur[c] + ap,
+                                f"n{c}") for c in tasks}
+    for pair in problem.conflicts:
+        a, b = sorted(pair)
+        if a in tasks and b in tasks:
+            m.AddNoOverlap([near[a], near[b]])
+    for c, t in tasks.items():
+        m.Add(makespan >= start[c] + dur[c] + tail[c])
+        for d in t.depends_on:
+            if d in tasks:
+                m.Add(start[c] >= start[d] + dur[d] + units(problem.support_gap))
+    busy = [m.NewIntervalVar(start[c] - lead[c], lead[c] + dur[c], start[c] + dur[c], f"b{c}")
+            for c in tasks]
+    m.AddCumulative(busy, [1] * len(busy), len(problem.vehicles))
+    m.Add(sum(lead[c] + dur[c] for c in tasks) <= len(problem.vehicles) * makespan)
+    m.Minimize(makespan)
+    solver = cp_model.CpSolver()
+    solver.parameters.max_time_in_seconds = float(time_limit)
+    solver.parameters.num_workers = max(1, int(workers))
+    solver.Solve(m)
+    return max(0.0, solver.BestObjectiveBound() * RESOLUTION)
+
+
+def _ancestors(by_id: Mapping[int, Task], c: int) -> set[int]:
+    """Every chunk that ``c`` rests on, directly or not."""
+    seen: set[int] = set()
+    todo = list(by_id[c].depends_on)
+    while todo:
+        d = todo.pop()
+        if d in by_id and d not in seen:
+            seen.add(d)
+            todo.extend(by_id[d].depends_on)
+    return seen
+
+
+def _flight(m, problem: Problem, able, start, dur, c: int):
+    """A fixed-length window round chunk c's print covering the longest way in and out."""
+    lead = max(units(problem.out_s[(v.name, c)]) for v in able[c])
+    hops = [units(x) for (_, _, b), x in problem.transfer_s.items() if b == c]
+    lead = max([lead] + [h + units(HOVER_MAX) for h in hops])
+    tail = max(units(problem.back_s[(v.name, c)]) for v in able[c])
+    return m.NewIntervalVar(start[c] - lead, lead + dur[c] + tail, start[c] + dur[c] + tail,
+                            f"flight{c}_{len(m.Proto().constraints)}")
+
+
