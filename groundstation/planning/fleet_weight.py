@@ -17,12 +17,42 @@ adds ``g_fleet * f(T)`` to h(T); with ``g_fleet = 0`` (the default) nothing chan
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from .dependencies import CutFace, dependency_graph
+
+
+class SlicerLike(Protocol):
+    """What the print time estimate reads of the slicer settings."""
+
+    @property
+    def bead_width(self) -> float: ...
+    @property
+    def layer_height(self) -> float: ...
+    @property
+    def print_speed(self) -> float: ...
+    @property
+    def layer_hover(self) -> float: ...
+
+
+class TreeChunk(Protocol):
+    """What the fleet term reads of a search tree's chunk (a ``chunk.Chunk``)."""
+
+    @property
+    def vertices(self) -> np.ndarray: ...
+    @property
+    def volume(self) -> float: ...
+    @property
+    def plane_ids(self) -> tuple[int, ...]: ...
+    def side_of(self, plane_id: int) -> int: ...
+    def face_triangles(self, plane_id: int) -> np.ndarray: ...
+
+
+NormalOf = Callable[[int], np.ndarray]
 
 
 @dataclass(frozen=True)
@@ -100,7 +130,7 @@ def parallel_share(volumes: Sequence[float], depends: dict[int, tuple[int, ...]]
     return worst / total if total > 0 else 1.0
 
 
-def print_time_estimate(volume: float, height: float, slicer: object) -> float:
+def print_time_estimate(volume: float, height: float, slicer: SlicerLike) -> float:
     """Estimated print time of a chunk (s) before it is sliced: its volume laid as beads of the
     slicer's width and layer height at the print speed, plus the hover at each layer change.
     Travel and approach are left out, so it errs short (a bound stays a bound)."""
@@ -109,7 +139,8 @@ def print_time_estimate(volume: float, height: float, slicer: object) -> float:
     return float(volume / bead + layers * slicer.layer_hover)
 
 
-def tree_dependencies(chunks: Sequence[object], normal_of) -> dict[int, tuple[int, ...]]:
+def tree_dependencies(chunks: Sequence[TreeChunk], normal_of: NormalOf
+                      ) -> dict[int, tuple[int, ...]]:
     """The dependency graph of a search tree's chunks (indices into ``chunks``), from their
     faces on the candidate planes, the same rule as the plan's graph."""
     faces = [CutFace(i, j, c.side_of(j), c.face_triangles(j))
@@ -118,7 +149,7 @@ def tree_dependencies(chunks: Sequence[object], normal_of) -> dict[int, tuple[in
     return dependency_graph(faces, normals, len(chunks))
 
 
-def tree_share(chunks: Sequence[object], normal_of, weight: FleetWeight) -> float:
+def tree_share(chunks: Sequence[TreeChunk], normal_of: NormalOf, weight: FleetWeight) -> float:
     """f(T) of a search tree (chunks with ``volume``, ``vertices`` and their cut faces)."""
     depends = tree_dependencies(chunks, normal_of)
     lo = np.array([c.vertices.min(axis=0) for c in chunks])

@@ -24,6 +24,17 @@ class Placement:
     lands: bool = False
 
 
+@dataclass
+class _UavState:
+    """A UAV while the greedy schedule grows: last chunk (None: on the pad), pad free at,
+    material and flight since take-off (model units, material in m^3)."""
+
+    last: int | None = None
+    pad_free: int = 0
+    material: float = 0.0
+    air: int = 0
+
+
 def greedy(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None = None
            ) -> dict[int, Placement]:
     """A feasible schedule of the model in model units, built chunk by chunk (the solver's
@@ -51,13 +62,13 @@ def greedy(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None = None
             chain[c] = dur[c] + max((tail(u) for u in users[c]), default=0)
         return chain[c]
 
-    near = {c: set() for c in tasks}
+    near: dict[int, set[int]] = {c: set() for c in tasks}
     for pair in problem.conflicts:
         a, b = sorted(pair)
         if a in near and b in near:
             near[a].add(b)
             near[b].add(a)
-    wide = {c: set() for c in tasks}
+    wide: dict[int, set[int]] = {c: set() for c in tasks}
     for pair in problem.flight_conflicts:
         a, b = sorted(pair)
         if a in wide and b in wide:
@@ -69,8 +80,7 @@ def greedy(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None = None
             lead[b] = max(lead[b], units(x) + units(HOVER_MAX))
     trail = {c: max(back[(v.name, c)] for v in able[c]) for c in tasks}
     placed: dict[int, Placement] = {}
-    # per UAV: last chunk (None: on the pad), pad free at, material and flight since take-off
-    state = {v.name: [None, 0, 0.0, 0] for v in problem.vehicles}
+    state = {v.name: _UavState() for v in problem.vehicles}
 
     def clear(c: int, s: int) -> int:
         moved = True
@@ -94,10 +104,11 @@ def greedy(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None = None
     def earliest(c: int) -> tuple[int, str | None, int | None]:
         after = max((placed[d].start + dur[d] for d in tasks[c].depends_on if d in placed),
                     default=0)
-        best = (0, None, None)
+        best: tuple[int, str | None, int | None] = (0, None, None)
         for v in able[c]:
-            last, pad_free, material, air = state[v.name]
-            options = []
+            st = state[v.name]
+            last, pad_free, material, air = st.last, st.pad_free, st.material, st.air
+            options: list[tuple[int, int | None]] = []
             if last is None:
                 options.append((max(after, pad_free + out[(v.name, c)]), None))
             else:
@@ -121,36 +132,39 @@ def greedy(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None = None
     while len(placed) < len(tasks):
         ready = [c for c in tasks if c not in placed
                  and all(d in placed or d not in tasks for d in tasks[c].depends_on)]
-        best = None
+        best: tuple[tuple[int, int, int], int, tuple[int, str | None, int | None]] | None = None
         for c in ready:
             option = earliest(c)
             # the chunk that can start soonest; among near ties, the longest chain
             key = (option[0] // ties, -tail(c), c)
             if option[1] is not None and (best is None or key < best[0]):
                 best = (key, c, option)
-        _, c, best = best
-        s, name, prev = best
-        last = state[name][0]
+        assert best is not None, "no ready chunk can be placed"
+        _, c, chosen = best
+        s, name, prev = chosen
+        assert name is not None
+        last = state[name].last
         if prev is None and last is not None:
             placed[last].lands = True
         placed[c] = Placement(name, s, prev)
         st = state[name]
         if prev is None:
-            st[2], st[3] = tasks[c].material_m3, out[(name, c)] + dur[c]
+            st.material, st.air = tasks[c].material_m3, out[(name, c)] + dur[c]
         else:
-            st[2] += tasks[c].material_m3
-            st[3] += s - (placed[prev].start + dur[prev]) + dur[c]
-        st[0] = c
+            st.material += tasks[c].material_m3
+            st.air += s - (placed[prev].start + dur[prev]) + dur[c]
+        st.last = c
         if prev is None and last is None:
-            st[1] = 0
+            st.pad_free = 0
     for st in state.values():
-        if st[0] is not None:
-            placed[st[0]].lands = True
+        if st.last is not None:
+            placed[st.last].lands = True
     return placed
 
 
-def greedy_sorties(plan: Mapping[int, Placement], problem: Problem, dur, out, back
-                    ) -> list[PlannedSortie]:
+def greedy_sorties(plan: Mapping[int, Placement], problem: Problem, dur: Mapping[int, int],
+                   out: Mapping[tuple[str, int], int], back: Mapping[tuple[str, int], int]
+                   ) -> list[PlannedSortie]:
     sorties = []
     for c, g in plan.items():
         s, e = g.start, g.start + dur[c]

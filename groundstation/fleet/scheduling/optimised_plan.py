@@ -21,11 +21,13 @@ measurement are the forecast's own.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import Protocol, cast
 
 import numpy as np
 
+from ...slicing.timed_path import TimedPath
 from ..flight.legs import PolylinePath
 from .deconfliction import WorkingVolume, resample_polyline, uav_distance, volume_clearance
 from .forecast import ChunkWork, FleetUav, Schedule, ScheduleSettings, SortieRecord
@@ -41,6 +43,20 @@ from .policy import FleetPolicy, TransitModel
 from .sortie_space import ChunkPaths, SortieSpace
 
 
+class _Leg(Protocol):
+    """One leg of a sortie as the tracks sample it (a transit, the print path, a hover)."""
+
+    @property
+    def duration(self) -> float: ...
+
+    def sample(self, t: np.ndarray) -> tuple[np.ndarray, ...]: ...
+
+
+def _timed(chunk: ChunkWork) -> TimedPath:
+    """The chunk's path, the slicer's TimedPath (``ChunkWork.path`` is typed loosely)."""
+    return cast(TimedPath, chunk.path)
+
+
 @dataclass
 class SortieGeometry:
     """The fleet's sortie space over one plan, and what the model was built from."""
@@ -53,7 +69,7 @@ class SortieGeometry:
     transit_accel: float
 
     def legs(self, uav: FleetUav, chunk_id: int, came_from: int | None = None
-             ) -> list[PolylinePath | object]:
+             ) -> tuple[PolylinePath, PolylinePath, TimedPath, PolylinePath]:
         """Out to the staging point (from the pad, or from the end of chunk ``came_from``),
         down, the print path, home: the sortie as flown."""
         path = self.paths.get(chunk_id, self._first_layer(chunk_id))
@@ -64,13 +80,16 @@ class SortieGeometry:
         out = self.space.corridor(uav.name, here, stage)
         down = PolylinePath(np.array([stage, start]), self.transit_speed, self.transit_accel)
         home = self.space.corridor(uav.name, end, np.asarray(uav.base, dtype=float))
-        return [out, down, path, home]
+        return (out, down, path, home)
 
     def end_of(self, chunk_id: int) -> np.ndarray:
-        return np.asarray(self.paths.get(chunk_id, self._first_layer(chunk_id)).p)[-1]
+        end: np.ndarray = np.asarray(self.paths.get(chunk_id, self._first_layer(chunk_id)).p)[-1]
+        return end
 
     def start_of(self, chunk_id: int) -> np.ndarray:
-        return np.asarray(self.paths.get(chunk_id, self._first_layer(chunk_id)).p)[0]
+        start: np.ndarray = np.asarray(
+            self.paths.get(chunk_id, self._first_layer(chunk_id)).p)[0]
+        return start
 
     def transfers(self, uav: FleetUav) -> dict[tuple[int, int], float]:
         """(a, b) -> time from the end of chunk a's print to the start of b's, straight on:
@@ -92,7 +111,7 @@ class SortieGeometry:
                 if a != b}
 
     def _first_layer(self, chunk_id: int) -> int:
-        return self.chunks[chunk_id].path.layers()[0]
+        return _timed(self.chunks[chunk_id]).layers()[0]
 
 
 @dataclass(frozen=True)
@@ -108,7 +127,7 @@ class _Hover:
 
 def sortie_geometry(chunks: Sequence[ChunkWork], fleet: Sequence[FleetUav],
                     settings: ScheduleSettings) -> SortieGeometry:
-    paths = ChunkPaths({c.chunk_id: c.path for c in chunks})
+    paths = ChunkPaths({c.chunk_id: _timed(c) for c in chunks})
     policy = FleetPolicy(settings.policy, settings.separation, settings.shape,
                          TransitModel(settings.transit_speed, settings.transit_accel),
                          settings.live_margin, settings.lookahead)
@@ -171,9 +190,9 @@ def build_problem(chunks: Sequence[ChunkWork], fleet: Sequence[FleetUav],
             back_s[(u.name, c.chunk_id)] = home.duration
     space = geometry.space
     lowest = space.policy.transit_altitude(0, space.top)
-    starts = [float(np.asarray(c.path.p)[0][2]) for c in chunks]
+    starts = [float(np.asarray(_timed(c).p)[0][2]) for c in chunks]
     approach = space.transit.time(lowest - min(starts))
-    tasks = tuple(Task(c.chunk_id, float(c.path.duration), c.material_m3, tuple(c.depends_on))
+    tasks = tuple(Task(c.chunk_id, float(_timed(c).duration), c.material_m3, tuple(c.depends_on))
                   for c in chunks)
     vehicles = tuple(Vehicle(u.name, u.material_m3, u.endurance_s * (1 - settings.battery_reserve))
                      for u in fleet)
@@ -197,7 +216,7 @@ def to_schedule(result: OptimisedSchedule, geometry: SortieGeometry,
         came = None if s.from_pad else previous.get(s.uav)
         legs = geometry.legs(uav, s.chunk_id, came)
         previous[s.uav] = s.chunk_id
-        flown = legs if s.lands else legs[:3]
+        flown: list[_Leg] = list(legs if s.lands else legs[:3])
         t = s.start - legs[0].duration - legs[1].duration
         if came is not None:  # left the previous chunk at its end and may hover above this one
             t = s.takeoff
@@ -257,7 +276,7 @@ def optimise(chunks: Sequence[ChunkWork], fleet: Sequence[FleetUav], settings: S
     than safety needs, so their bounds would not be proven for the real problem.
     """
     problem, geometry = build_problem(chunks, fleet, settings)
-    bound = None
+    bound: float | None = None
     need = settings.separation + settings.live_margin
     for round_ in range(max(1, rounds)):
         result = solve(problem, time_limit=time_limit if round_ == 0 else time_limit / 4,
@@ -269,12 +288,44 @@ def optimise(chunks: Sequence[ChunkWork], fleet: Sequence[FleetUav], settings: S
             break
         problem = dataclasses.replace(problem,
                                       flight_conflicts=problem.flight_conflicts | meeting)
+    assert bound is not None  # set in the first round
     result.lower_bound = min(bound, result.makespan)
     result.rounds = round_ + 1
     return result, schedule, problem
 
 
-def plan_of_record(mission: object, chunks: Sequence[object]
+class _RunLike(Protocol):
+    """What the plan of record reads of the mission's run section."""
+
+    @property
+    def allocation(self) -> str: ...
+    @property
+    def schedule(self) -> str: ...
+    @property
+    def optimiser_time(self) -> float: ...
+
+
+class _MissionLike(Protocol):
+    @property
+    def run(self) -> _RunLike: ...
+
+
+class _PlanChunk(Protocol):
+    """A chunk the plan of record schedules (the runner's prepared one or the forecast's)."""
+
+    @property
+    def chunk_id(self) -> int: ...
+    @property
+    def order(self) -> int: ...
+    @property
+    def depends_on(self) -> Iterable[int]: ...
+    @property
+    def path(self) -> object: ...
+    @property
+    def material_m3(self) -> float: ...
+
+
+def plan_of_record(mission: _MissionLike, chunks: Sequence[_PlanChunk]
                    ) -> tuple[dict[int, tuple[str, float]] | None, OptimisedSchedule | None]:
     """The plan of record the runner and the forecast follow: the optimised schedule's
     chunk -> (UAV, planned start) when the mission asks for it (``run.schedule =

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
 
 from ...errors import FleetError
 from .greedy_schedule import Placement, greedy, greedy_sorties
@@ -54,6 +55,9 @@ from .schedule_model import (
     critical_chain,
     units,
 )
+
+if TYPE_CHECKING:  # ortools is imported where it is used (it is slow to import)
+    from ortools.sat.python import cp_model
 
 __all__ = ["OptimisedSchedule", "PlannedSortie", "Problem", "Task", "Vehicle", "check",
            "critical_chain", "greedy", "lower_bound", "solve"]
@@ -98,60 +102,60 @@ def solve(problem: Problem, time_limit: float = DEFAULT_TIME_LIMIT, workers: int
     horizon = sum(dur[c] + max(out[(v.name, c)] + back[(v.name, c)] for v in able[c]) + service
                   for c in dur)
     m = cp_model.CpModel()
-    makespan = m.NewIntVar(0, horizon, "makespan")
-    start = {c: m.NewIntVar(0, horizon, f"start{c}") for c in dur}
+    makespan = m.new_int_var(0, horizon, "makespan")
+    start = {c: m.new_int_var(0, horizon, f"start{c}") for c in dur}
     approach = units(problem.approach)
-    near = {c: m.NewIntervalVar(start[c] - approach, dur[c] + 2 * approach,
+    near = {c: m.new_interval_var(start[c] - approach, dur[c] + 2 * approach,
                                 start[c] + dur[c] + approach, f"near{c}") for c in dur}
     plan = greedy(problem, able)
     hover_max = units(HOVER_MAX)
     pruned = 0  # arcs left out of the model (its own bound is proven only without any)
-    uses: dict[tuple[str, int], object] = {}
-    lands: dict[tuple[str, int], object] = {}
-    first: dict[tuple[str, int], object] = {}
-    arcs_of: dict[tuple[str, int, int], object] = {}
+    uses: dict[tuple[str, int], cp_model.IntVar] = {}
+    lands: dict[tuple[str, int], cp_model.IntVar] = {}
+    first: dict[tuple[str, int], cp_model.IntVar] = {}
+    arcs_of: dict[tuple[str, int, int], cp_model.IntVar] = {}
     for v in vehicles:
         mine = [c for c in dur if v in able[c]]
         if not mine:
             continue
         cap, usable = cm3(v.material_m3, up=False), units(v.usable_s)
         index = {c: i + 1 for i, c in enumerate(mine)}
-        load = {c: m.NewIntVar(0, cap, f"load{c}_{v.name}") for c in mine}
-        air = {c: m.NewIntVar(0, usable, f"air{c}_{v.name}") for c in mine}
-        arcs = []
-        unused = m.NewBoolVar(f"unused_{v.name}")
+        load = {c: m.new_int_var(0, cap, f"load{c}_{v.name}") for c in mine}
+        air = {c: m.new_int_var(0, usable, f"air{c}_{v.name}") for c in mine}
+        arcs: list[cp_model.ArcT] = []
+        unused = m.new_bool_var(f"unused_{v.name}")
         arcs.append((0, 0, unused))
         for c in mine:
-            x = uses[(v.name, c)] = m.NewBoolVar(f"x{c}_{v.name}")
-            lands[(v.name, c)] = m.NewBoolVar(f"land{c}_{v.name}")
-            m.AddImplication(lands[(v.name, c)], x)
+            x = uses[(v.name, c)] = m.new_bool_var(f"x{c}_{v.name}")
+            lands[(v.name, c)] = m.new_bool_var(f"land{c}_{v.name}")
+            m.add_implication(lands[(v.name, c)], x)
             arcs.append((index[c], index[c], x.Not()))
             mat = cm3(by_id[c].material_m3)
             # from the pad: the sortie's first chunk
-            f = first[(v.name, c)] = m.NewBoolVar(f"first{c}_{v.name}")
+            f = first[(v.name, c)] = m.new_bool_var(f"first{c}_{v.name}")
             arcs.append((0, index[c], f))
-            m.Add(start[c] >= out[(v.name, c)]).OnlyEnforceIf(f)
-            m.Add(load[c] == mat).OnlyEnforceIf(f)
-            m.Add(air[c] == out[(v.name, c)] + dur[c]).OnlyEnforceIf(f)
+            m.add(start[c] >= out[(v.name, c)]).only_enforce_if(f)
+            m.add(load[c] == mat).only_enforce_if(f)
+            m.add(air[c] == out[(v.name, c)] + dur[c]).only_enforce_if(f)
             # to the pad at the end: lands, and the makespan covers the way home
-            last = m.NewBoolVar(f"last{c}_{v.name}")
+            last = m.new_bool_var(f"last{c}_{v.name}")
             arcs.append((index[c], 0, last))
-            m.AddImplication(last, lands[(v.name, c)])
-            m.Add(makespan >= start[c] + dur[c] + back[(v.name, c)]).OnlyEnforceIf(
+            m.add_implication(last, lands[(v.name, c)])
+            m.add(makespan >= start[c] + dur[c] + back[(v.name, c)]).only_enforce_if(
                 lands[(v.name, c)])
-            m.Add(air[c] + back[(v.name, c)] <= usable).OnlyEnforceIf(lands[(v.name, c)])
+            m.add(air[c] + back[(v.name, c)] <= usable).only_enforce_if(lands[(v.name, c)])
         allowed = _successors(problem, v.name, mine, by_id, successors, plan)
         pruned += sum(len(mine) - 1 - len(_ancestors(by_id, a) & set(mine)) - len(allowed[a])
                       for a in mine)
         for a in mine:
             for b in allowed[a]:
-                arc = arcs_of[(v.name, a, b)] = m.NewBoolVar(f"arc{a}_{b}_{v.name}")
+                arc = arcs_of[(v.name, a, b)] = m.new_bool_var(f"arc{a}_{b}_{v.name}")
                 arcs.append((index[a], index[b], arc))
                 la = lands[(v.name, a)]
                 via_pad = back[(v.name, a)] + service + out[(v.name, b)]
-                m.Add(start[b] >= start[a] + dur[a] + via_pad).OnlyEnforceIf([arc, la])
-                m.Add(load[b] == cm3(by_id[b].material_m3)).OnlyEnforceIf([arc, la])
-                m.Add(air[b] == out[(v.name, b)] + dur[b]).OnlyEnforceIf([arc, la])
+                m.add(start[b] >= start[a] + dur[a] + via_pad).only_enforce_if([arc, la])
+                m.add(load[b] == cm3(by_id[b].material_m3)).only_enforce_if([arc, la])
+                m.add(air[b] == out[(v.name, b)] + dur[b]).only_enforce_if([arc, la])
                 hop = problem.transfer_s.get((v.name, a, b))
                 if hop is not None and (
                         cm3(by_id[a].material_m3) + cm3(by_id[b].material_m3) > cap
@@ -159,55 +163,55 @@ def solve(problem: Problem, time_limit: float = DEFAULT_TIME_LIMIT, workers: int
                         + back[(v.name, b)] > usable):
                     hop = None  # the two never fit one sortie
                 if hop is None:
-                    m.AddImplication(arc, la)
+                    m.add_implication(arc, la)
                     continue
-                m.Add(start[b] >= start[a] + dur[a] + units(hop)).OnlyEnforceIf(
+                m.add(start[b] >= start[a] + dur[a] + units(hop)).only_enforce_if(
                     [arc, la.Not()])
                 # no long wait in the air above the next chunk (it would hover in others' way)
-                m.Add(start[b] <= start[a] + dur[a] + units(hop) + hover_max).OnlyEnforceIf(
+                m.add(start[b] <= start[a] + dur[a] + units(hop) + hover_max).only_enforce_if(
                     [arc, la.Not()])
-                m.Add(load[b] == load[a] + cm3(by_id[b].material_m3)).OnlyEnforceIf(
+                m.add(load[b] == load[a] + cm3(by_id[b].material_m3)).only_enforce_if(
                     [arc, la.Not()])
                 # waiting in the air above the next chunk burns battery too
-                m.Add(air[b] == air[a] + start[b] - start[a] - dur[a] + dur[b]).OnlyEnforceIf(
+                m.add(air[b] == air[a] + start[b] - start[a] - dur[a] + dur[b]).only_enforce_if(
                     [arc, la.Not()])
-        m.AddCircuit(arcs)
+        m.add_circuit(arcs)
     for c in dur:
-        m.AddExactlyOne(uses[(v.name, c)] for v in able[c])
+        m.add_exactly_one(uses[(v.name, c)] for v in able[c])
     gap = units(problem.support_gap)
     for t in tasks:
         for dep in t.depends_on:
             if dep in dur:
-                m.Add(start[t.chunk_id] >= start[dep] + dur[dep] + gap)
+                m.add(start[t.chunk_id] >= start[dep] + dur[dep] + gap)
     for pair in problem.conflicts:
         a, b = sorted(pair)
         if a in dur and b in dur:
-            m.AddNoOverlap([near[a], near[b]])
+            m.add_no_overlap([near[a], near[b]])
     for pair in problem.flight_conflicts:
         a, b = sorted(pair)
         if a in dur and b in dur:
-            m.AddNoOverlap([_flight(m, problem, able, start, dur, a),
+            m.add_no_overlap([_flight(m, problem, able, start, dur, a),
                             _flight(m, problem, able, start, dur, b)])
-    m.Minimize(makespan)
+    m.minimize(makespan)
     for c, g in plan.items():
-        m.AddHint(start[c], g.start)
+        m.add_hint(start[c], g.start)
         for v in able[c]:
-            m.AddHint(uses[(v.name, c)], int(v.name == g.uav))
-            m.AddHint(lands[(v.name, c)], int(v.name == g.uav and g.lands))
-            m.AddHint(first[(v.name, c)], int(v.name == g.uav and g.previous is None))
+            m.add_hint(uses[(v.name, c)], int(v.name == g.uav))
+            m.add_hint(lands[(v.name, c)], int(v.name == g.uav and g.lands))
+            m.add_hint(first[(v.name, c)], int(v.name == g.uav and g.previous is None))
         for (name, a, b), arc in arcs_of.items():
             if b == c:
-                m.AddHint(arc, int(name == g.uav and g.previous == a))
+                m.add_hint(arc, int(name == g.uav and g.previous == a))
     greedy_end = max(g.start + dur[c] + back[(g.uav, c)] for c, g in plan.items() if g.lands)
-    m.AddHint(makespan, greedy_end)
+    m.add_hint(makespan, greedy_end)
     solver = cp_model.CpSolver()
     solver.parameters.max_time_in_seconds = float(time_limit)
     solver.parameters.num_workers = max(1, int(workers))
     solver.parameters.random_seed = int(seed)
     begin = time.perf_counter()
-    status = solver.Solve(m)
+    status = solver.solve(m)
     elapsed = time.perf_counter() - begin
-    bound = max(proven, solver.BestObjectiveBound() * RESOLUTION) if pruned == 0 else proven
+    bound = max(proven, solver.best_objective_bound * RESOLUTION) if pruned == 0 else proven
     if status not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
         if status == cp_model.INFEASIBLE:
             raise FleetError("the schedule model has no solution (infeasible)")
@@ -218,21 +222,21 @@ def solve(problem: Problem, time_limit: float = DEFAULT_TIME_LIMIT, workers: int
                                  problem.service_time, [v.name for v in vehicles])
     sorties = []
     for c in dur:
-        v = next(v for v in able[c] if solver.Value(uses[(v.name, c)]))
-        s = solver.Value(start[c])
+        v = next(v for v in able[c] if solver.value(uses[(v.name, c)]))
+        s = solver.value(start[c])
         e = s + dur[c]
-        prev = [a for a in dur if solver.Value(arcs_of.get((v.name, a, c), 0))]
-        nxt = [b for b in dur if solver.Value(arcs_of.get((v.name, c, b), 0))]
-        landed = bool(solver.Value(lands[(v.name, c)]))
-        from_pad = bool(solver.Value(first[(v.name, c)])) or bool(
-            prev and solver.Value(lands[(v.name, prev[0])]))
+        prev = [a for a in dur if solver.value(arcs_of.get((v.name, a, c), 0))]
+        nxt = [b for b in dur if solver.value(arcs_of.get((v.name, c, b), 0))]
+        landed = bool(solver.value(lands[(v.name, c)]))
+        from_pad = bool(solver.value(first[(v.name, c)])) or bool(
+            prev and solver.value(lands[(v.name, prev[0])]))
         takeoff = s - out[(v.name, c)] if from_pad else \
-            solver.Value(start[prev[0]]) + dur[prev[0]]
+            solver.value(start[prev[0]]) + dur[prev[0]]
         home = e + back[(v.name, c)] if landed or not nxt else e  # else straight on
         sorties.append(PlannedSortie(c, v.name, takeoff * RESOLUTION, s * RESOLUTION,
                                      e * RESOLUTION, home * RESOLUTION, landed, from_pad))
     sorties.sort(key=lambda p: (p.start, p.uav))
-    value = solver.ObjectiveValue() * RESOLUTION
+    value = solver.objective_value * RESOLUTION
     return OptimisedSchedule(sorties, value, min(bound, value),
                              "optimal" if status == cp_model.OPTIMAL else "feasible", elapsed,
                              problem.service_time, [v.name for v in vehicles])
@@ -243,9 +247,9 @@ def _successors(problem: Problem, name: str, mine: Sequence[int], by_id: Mapping
     """For every chunk of this UAV, the chunks that may follow it: the ``k`` nearest by
     straight-on transit (by way of the pad if there is none), never one it rests on, and the
     one the greedy schedule flies next."""
-    out = {}
+    out: dict[int, list[int]] = {}
     after = {g.previous: c for c, g in plan.items() if g.uav == name and g.previous is not None}
-    mine_last = {}
+    mine_last: dict[str, int] = {}
     for c, g in sorted(plan.items(), key=lambda i: i[1].start):
         if g.uav == name:
             if name in mine_last:
@@ -285,31 +289,31 @@ def lower_bound(problem: Problem, time_limit: float = BOUND_TIME,
     tail = {c: min(units(problem.back_s[(v.name, c)]) for v in able[c]) for c in tasks}
     horizon = sum(dur[c] + lead[c] + tail[c] for c in tasks) + 1
     m = cp_model.CpModel()
-    makespan = m.NewIntVar(0, horizon, "makespan")
-    start = {c: m.NewIntVar(min(units(problem.out_s[(v.name, c)]) for v in able[c]), horizon,
+    makespan = m.new_int_var(0, horizon, "makespan")
+    start = {c: m.new_int_var(min(units(problem.out_s[(v.name, c)]) for v in able[c]), horizon,
                             f"s{c}") for c in tasks}
     ap = units(problem.approach)
-    near = {c: m.NewIntervalVar(start[c] - ap, dur[c] + 2 * ap, start[c] + dur[c] + ap,
+    near = {c: m.new_interval_var(start[c] - ap, dur[c] + 2 * ap, start[c] + dur[c] + ap,
                                 f"n{c}") for c in tasks}
     for pair in problem.conflicts:
         a, b = sorted(pair)
         if a in tasks and b in tasks:
-            m.AddNoOverlap([near[a], near[b]])
+            m.add_no_overlap([near[a], near[b]])
     for c, t in tasks.items():
-        m.Add(makespan >= start[c] + dur[c] + tail[c])
+        m.add(makespan >= start[c] + dur[c] + tail[c])
         for d in t.depends_on:
             if d in tasks:
-                m.Add(start[c] >= start[d] + dur[d] + units(problem.support_gap))
-    busy = [m.NewIntervalVar(start[c] - lead[c], lead[c] + dur[c], start[c] + dur[c], f"b{c}")
+                m.add(start[c] >= start[d] + dur[d] + units(problem.support_gap))
+    busy = [m.new_interval_var(start[c] - lead[c], lead[c] + dur[c], start[c] + dur[c], f"b{c}")
             for c in tasks]
-    m.AddCumulative(busy, [1] * len(busy), len(problem.vehicles))
-    m.Add(sum(lead[c] + dur[c] for c in tasks) <= len(problem.vehicles) * makespan)
-    m.Minimize(makespan)
+    m.add_cumulative(busy, [1] * len(busy), len(problem.vehicles))
+    m.add(sum(lead[c] + dur[c] for c in tasks) <= len(problem.vehicles) * makespan)
+    m.minimize(makespan)
     solver = cp_model.CpSolver()
     solver.parameters.max_time_in_seconds = float(time_limit)
     solver.parameters.num_workers = max(1, int(workers))
-    solver.Solve(m)
-    return max(0.0, solver.BestObjectiveBound() * RESOLUTION)
+    solver.solve(m)
+    return max(0.0, solver.best_objective_bound * RESOLUTION)
 
 
 def _ancestors(by_id: Mapping[int, Task], c: int) -> set[int]:
@@ -324,13 +328,15 @@ def _ancestors(by_id: Mapping[int, Task], c: int) -> set[int]:
     return seen
 
 
-def _flight(m, problem: Problem, able, start, dur, c: int):
+def _flight(m: cp_model.CpModel, problem: Problem, able: Mapping[int, Sequence[Vehicle]],
+            start: Mapping[int, cp_model.IntVar], dur: Mapping[int, int], c: int
+            ) -> cp_model.IntervalVar:
     """A fixed-length window round chunk c's print covering the longest way in and out."""
     lead = max(units(problem.out_s[(v.name, c)]) for v in able[c])
     hops = [units(x) for (_, _, b), x in problem.transfer_s.items() if b == c]
     lead = max([lead] + [h + units(HOVER_MAX) for h in hops])
     tail = max(units(problem.back_s[(v.name, c)]) for v in able[c])
-    return m.NewIntervalVar(start[c] - lead, lead + dur[c] + tail, start[c] + dur[c] + tail,
-                            f"flight{c}_{len(m.Proto().constraints)}")
+    return m.new_interval_var(start[c] - lead, lead + dur[c] + tail, start[c] + dur[c] + tail,
+                            f"flight{c}_{len(m.proto.constraints)}")
 
 

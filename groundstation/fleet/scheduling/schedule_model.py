@@ -112,13 +112,13 @@ class OptimisedSchedule:
 
     def services(self) -> list[tuple[str, float, float]]:
         """(uav, start, end) of the services between two sorties of one UAV."""
-        out = []
+        out: list[tuple[str, float, float]] = []
         for name in self.uavs:
             mine = sorted((s for s in self.sorties if s.uav == name), key=lambda s: s.start)
             out.extend((name, a.home, a.home + self.service_time) for a in mine[:-1] if a.lands)
         return out
 
-    def figures(self) -> dict:
+    def figures(self) -> dict[str, float | int | str]:
         return {"makespan_s": round(self.makespan, 1), "lower_bound_s": round(self.lower_bound, 1),
                 "gap": round(self.gap, 4), "status": self.status,
                 "solve_s": round(self.solve_s, 2), "sorties": len(self.sorties),
@@ -178,7 +178,7 @@ def check(schedule: OptimisedSchedule, problem: Problem) -> list[str]:
                 problems.append(f"chunk {s.chunk_id} starts before its support {d} is printed")
     for name, v in vehicles.items():
         mine = sorted((s for s in schedule.sorties if s.uav == name), key=lambda s: s.start)
-        material, since = 0.0, None
+        material, since = 0.0, None  # since: takeoff of the sortie's first chunk
         for i, s in enumerate(mine):
             if i and mine[i - 1].lands and s.takeoff < mine[i - 1].home + problem.service_time \
                     - eps:
@@ -192,8 +192,10 @@ def check(schedule: OptimisedSchedule, problem: Problem) -> list[str]:
             material += tasks[s.chunk_id].material_m3
             if material > v.material_m3 + 1e-9:
                 problems.append(f"{name} runs out of material on chunk {s.chunk_id}")
-            if s.lands and s.end + problem.back_s[(name, s.chunk_id)] - since > v.usable_s + eps:
-                problems.append(f"{name} flies past its battery reserve on chunk {s.chunk_id}")
+            if s.lands:
+                assert since is not None, f"{name}'s first sortie does not leave the pad"
+                if s.end + problem.back_s[(name, s.chunk_id)] - since > v.usable_s + eps:
+                    problems.append(f"{name} flies past its battery reserve on chunk {s.chunk_id}")
     for pair in problem.conflicts:
         a, b = (by_chunk.get(c) for c in sorted(pair))
         if a is None or b is None:
