@@ -7,11 +7,10 @@ import dataclasses
 from pathlib import Path
 
 import pytest
-import trimesh
+from test_schedule import box_chunk
 
 from groundstation.fleet.scheduling.allocation import Allocator, Job, UavRecord, UavState
 from groundstation.fleet.scheduling.forecast import (
-    ChunkWork,
     FleetUav,
     ScheduleSettings,
     check_dependencies,
@@ -20,7 +19,6 @@ from groundstation.fleet.scheduling.forecast import (
 from groundstation.fleet.scheduling.optimised_plan import optimise
 from groundstation.fleet.scheduling.optimiser import check
 from groundstation.mission import load_mission
-from groundstation.slicing import slice_chunk
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -65,14 +63,6 @@ def mission():
     m = load_mission(ROOT / "missions" / "quick_demo.toml")
     return dataclasses.replace(m, slicer=dataclasses.replace(m.slicer, layer_height=0.05,
                                                              layer_hover=0.0))
-
-
-def box_chunk(mission, cid: int, centre: tuple[float, float], z0: float, z1: float,
-              deps: tuple[int, ...] = ()) -> ChunkWork:
-    mesh = trimesh.creation.box(extents=(0.3, 0.3, z1 - z0))
-    mesh.apply_translation((centre[0], centre[1], (z0 + z1) / 2))
-    s = slice_chunk(mesh, mission, cid)
-    return ChunkWork(cid, cid, deps, s.path, s.material_volume)
 
 
 def test_forecast_flies_the_optimised_plan(mission):

@@ -62,18 +62,8 @@ def greedy(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None = None
             chain[c] = dur[c] + max((tail(u) for u in users[c]), default=0)
         return chain[c]
 
-    near: dict[int, set[int]] = {c: set() for c in tasks}
-    for pair in problem.conflicts:
-        a, b = sorted(pair)
-        if a in near and b in near:
-            near[a].add(b)
-            near[b].add(a)
-    wide: dict[int, set[int]] = {c: set() for c in tasks}
-    for pair in problem.flight_conflicts:
-        a, b = sorted(pair)
-        if a in wide and b in wide:
-            wide[a].add(b)
-            wide[b].add(a)
+    near = _neighbours(problem.conflicts, tasks)
+    wide = _neighbours(problem.flight_conflicts, tasks)
     lead = {c: max(out[(v.name, c)] for v in able[c]) for c in tasks}
     for (_, _, b), x in problem.transfer_s.items():
         if b in lead and wide[b]:
@@ -179,3 +169,15 @@ def greedy_sorties(plan: Mapping[int, Placement], problem: Problem, dur: Mapping
     return sorted(sorties, key=lambda p: (p.start, p.uav))
 
 
+
+
+def _neighbours(pairs: frozenset[frozenset[int]], tasks: Mapping[int, object]
+                ) -> dict[int, set[int]]:
+    """Each task's partners in ``pairs`` (pairs naming a chunk outside ``tasks`` are dropped)."""
+    near: dict[int, set[int]] = {c: set() for c in tasks}
+    for pair in pairs:
+        a, b = sorted(pair)
+        if a in near and b in near:
+            near[a].add(b)
+            near[b].add(a)
+    return near
