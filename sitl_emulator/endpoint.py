@@ -146,8 +146,7 @@ class VehicleEndpoint:
                 self.datagrams_sent += 1
             except OSError:  # nobody listening yet, or the buffer is full: drop, as radios do
                 return
-        if self.gate is not None and len(buf) >= 18 and buf[0] == 0xFD \
-                and int.from_bytes(buf[7:10], "little") == ODOMETRY_ID:
+        if self.gate is not None and len(buf) >= 18 and message_id(buf) == ODOMETRY_ID:
             # the sample's capture time is ODOMETRY's first field (time_usec)
             capture_us = int.from_bytes(buf[10:18], "little")
             self.gate.on_sample_sent(capture_us * 1e-6, self.vehicle.time)

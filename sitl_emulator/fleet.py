@@ -277,13 +277,11 @@ class EmulatedFleet:
         if now - self._heartbeat_wall >= 1.0:
             self._heartbeat_wall = now
             with self.lock:
-                frozen = [ep.link.clock_frozen for ep in self.endpoints]
                 self._freeze_links(True)  # sent by the wall clock: not delayed in sim time
                 for ep in self.endpoints:
                     ep.vehicle.autopilot.heartbeat_due = True
                     ep.tick_heartbeat_now()
-                for ep, was in zip(self.endpoints, frozen, strict=True):
-                    ep.link.clock_frozen = was
+                self._freeze_links(not self._started)  # frozen only before the start
 
     def _freeze_links(self, frozen: bool) -> None:
         """Before the start the clock stands still: the links then delay nothing."""

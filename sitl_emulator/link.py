@@ -104,8 +104,8 @@ class LinkModel:
         return False
 
     def sync_in_flight(self) -> bool:
-        """True while a command, parameter or lockstep message, or a reply to one, is delayed
-        on the link (strict lockstep does not hold the clock for it: see _SYNC_IDS)."""
+        """True while a command or parameter message, or a reply to one, is delayed on the
+        link (strict lockstep does not hold the clock for it: see _SYNC_IDS)."""
         return self._sync_queued[0] > 0 or self._sync_queued[1] > 0
 
     def due(self, direction: int, now: float) -> list[bytes]:
