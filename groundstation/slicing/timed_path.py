@@ -111,7 +111,7 @@ class TimedPath:
 
     def layers(self) -> list[int]:
         """Layers this path prints, increasing."""
-        return sorted({int(k) for k in self.layer[self.extrude]})
+        return [int(k) for k in np.unique(self.layer[self.extrude])]
 
     @property
     def print_time(self) -> float:

@@ -294,18 +294,23 @@ def tracks_clearance(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.n
     tb, pb = b
     if len(ta) == 0 or len(tb) == 0:
         return limit
+    reach = limit + 2 * shape.reach
+    # tracks whose horizontal extents stay farther apart than that never come close
+    gap = np.maximum(0.0, np.maximum(pa[:, :2].min(axis=0) - pb[:, :2].max(axis=0),
+                                     pb[:, :2].min(axis=0) - pa[:, :2].max(axis=0)))
+    if float(np.hypot(*gap)) >= reach:
+        return limit
     dt = float(ta[1] - ta[0]) if len(ta) > 1 else max(slack, 1.0)
     shifts = np.arange(-slack, slack + 1e-9, dt) if slack > 0 else np.zeros(1)
-    reach = limit + 2 * shape.reach
-    best = limit
-    for shift in shifts:
-        t = ta + shift
-        inside = (t >= tb[0]) & (t <= tb[-1])
-        if not inside.any():
-            continue
-        qb = np.column_stack([np.interp(t[inside], tb, pb[:, k]) for k in range(3)])
-        qa = pa[inside]
-        near = np.hypot(qa[:, 0] - qb[:, 0], qa[:, 1] - qb[:, 1]) < reach
-        if near.any():
-            best = min(best, float(uav_distance(qa[near], qb[near], shape).min()))
-    return best
+    # every shift at once: row k is ``a`` shifted by shifts[k]
+    t = ta[None, :] + shifts[:, None]
+    inside = (t >= tb[0]) & (t <= tb[-1])
+    if not inside.any():
+        return limit
+    tq = t[inside]
+    qa = np.broadcast_to(pa, (len(shifts), *pa.shape))[inside]
+    qb = np.column_stack([np.interp(tq, tb, pb[:, k]) for k in range(3)])
+    near = np.hypot(qa[:, 0] - qb[:, 0], qa[:, 1] - qb[:, 1]) < reach
+    if not near.any():
+        return limit
+    return min(limit, float(uav_distance(qa[near], qb[near], shape).min()))

@@ -48,9 +48,11 @@ from .allocation import Allocator, Assignment, Job, Sortie, UavRecord, UavState
 from .deconfliction import LiveUav, UavShape, min_separation
 from .policy import (
     FORECAST_STEP,
+    LANDING_OVERHEAD,
     LIVE_MARGIN,
     LOOKAHEAD,
     PLAN_SLACK,
+    TAKEOFF_OVERHEAD,
     TRANSIT_ACCEL,
     TRANSIT_SPEED,
     FleetPolicy,
@@ -108,6 +110,15 @@ class ScheduleSettings:
     plan_slack: float = PLAN_SLACK  # the forecast check allows this much drift either way (s)
     forecast_step: float = FORECAST_STEP  # time between forecast samples (s)
     dispatch_period: float = 2.0  # the allocator is asked at least this often (s)
+    takeoff_overhead: float = TAKEOFF_OVERHEAD  # s a sortie from the pad takes beyond transit
+    landing_overhead: float = LANDING_OVERHEAD  # s on the pad before a landed UAV is ready
+
+    def fleet_policy(self) -> FleetPolicy:
+        """The fleet policy these settings describe (the forecast's and the optimiser's)."""
+        return FleetPolicy(self.policy, self.separation, self.shape,
+                           TransitModel(self.transit_speed, self.transit_accel),
+                           self.live_margin, self.lookahead, self.takeoff_overhead,
+                           self.landing_overhead)
 
 
 @dataclass(frozen=True)
@@ -254,9 +265,7 @@ class ScheduleSimulation:
         self.slowdowns = list(slowdowns)
         self.chunks = {c.chunk_id: c for c in chunks}
         self.paths = ChunkPaths({c.chunk_id: c.path for c in chunks})
-        self.policy = FleetPolicy(settings.policy, settings.separation, settings.shape,
-                                  TransitModel(settings.transit_speed, settings.transit_accel),
-                                  settings.live_margin, settings.lookahead)
+        self.policy = settings.fleet_policy()
         self.space = SortieSpace(self.paths, [u.name for u in fleet], self.policy)
         jobs = {c.chunk_id: Job(c.chunk_id, c.order, tuple(c.depends_on), c.material_m3,
                                 float(c.path.duration), len(c.path.layers()),
@@ -389,8 +398,8 @@ class ScheduleSimulation:
             t += leg.end - leg.s
         if legs and legs[-1].kind == "print":
             last = legs[-1]
-            home = self.space.corridor(u.name, last.path.sample(np.array([last.end]))[0][0],
-                                       u.base)
+            home = self.space.to_pad(u.name, last.path.sample(np.array([last.end]))[0][0],
+                                     u.base)
             tau = np.append(np.arange(0.0, home.duration, dt), home.duration)
             ts.append(t + tau)
             ps.append(home.sample(tau)[0])
@@ -517,7 +526,9 @@ class ScheduleSimulation:
         path = self.paths.get(chunk_id, start_layer)
         start = np.asarray(path.p)[0]
         stage = self.space.staging_point(u.name, chunk_id, start_layer)
-        out = self.space.corridor(u.name, u.position(), stage)
+        # from the pad (nothing left to fly) the take-off's extra time counts too
+        out = (self.space.corridor(u.name, u.position(), stage) if u.legs
+               else self.space.from_pad(u.name, u.base, stage))
         down = PolylinePath(np.array([stage, start]), self.settings.transit_speed,
                             self.settings.transit_accel)
         hover = PolylinePath(np.array([stage, stage]), 1.0, 1.0)
@@ -569,7 +580,7 @@ class ScheduleSimulation:
         # on its way home it is free for the next chunk: it may be sent there straight away
         u.record.state = UavState.IDLE
         u.record.current_chunk = None
-        home = self.space.corridor(u.name, here, u.base)
+        home = self.space.to_pad(u.name, here, u.base)
         u.legs.append(_Leg("home", home, home.duration, priority=-1.0))
 
     def _service_idle(self) -> None:

@@ -39,7 +39,6 @@ from .optimiser import (
     Vehicle,
     solve,
 )
-from .policy import FleetPolicy, TransitModel
 from .sortie_space import ChunkPaths, SortieSpace
 
 
@@ -77,9 +76,10 @@ class SortieGeometry:
         end = np.asarray(path.p)[-1]
         stage = self.space.staging_point(uav.name, chunk_id, self._first_layer(chunk_id))
         here = np.asarray(uav.base, dtype=float) if came_from is None else self.end_of(came_from)
-        out = self.space.corridor(uav.name, here, stage)
+        out = (self.space.from_pad(uav.name, here, stage) if came_from is None
+               else self.space.corridor(uav.name, here, stage))
         down = PolylinePath(np.array([stage, start]), self.transit_speed, self.transit_accel)
-        home = self.space.corridor(uav.name, end, np.asarray(uav.base, dtype=float))
+        home = self.space.to_pad(uav.name, end, np.asarray(uav.base, dtype=float))
         return (out, down, path, home)
 
     def end_of(self, chunk_id: int) -> np.ndarray:
@@ -128,9 +128,7 @@ class _Hover:
 def sortie_geometry(chunks: Sequence[ChunkWork], fleet: Sequence[FleetUav],
                     settings: ScheduleSettings) -> SortieGeometry:
     paths = ChunkPaths({c.chunk_id: _timed(c) for c in chunks})
-    policy = FleetPolicy(settings.policy, settings.separation, settings.shape,
-                         TransitModel(settings.transit_speed, settings.transit_accel),
-                         settings.live_margin, settings.lookahead)
+    policy = settings.fleet_policy()
     space = SortieSpace(paths, [u.name for u in fleet], policy)
     return SortieGeometry(space, paths, tuple(fleet), {c.chunk_id: c for c in chunks},
                           settings.transit_speed, settings.transit_accel)

@@ -42,6 +42,14 @@ LOOKAHEAD = 2.0  # s of each UAV's reference the live rule checks ahead
 SERVICED = 0.95  # battery and material fractions above which a service would add nothing
 IDLE_HOVER_MAX = 15.0  # s an idle UAV hovers above its pad for the next chunk before it lands
 PLAN_SLACK = 5.0  # s either way the pre-dispatch check allows a sortie to drift
+# What a sortie spends beyond its transit profiles, as the runner flies it and the emulator
+# answers (measured on the three-rings flight of tests/test_run_fleet_schedule.py, where every
+# land-service-take-off cycle came out 6.8 s longer than planned without them):
+# leaving the pad: arming, the take-off leg (0.5 m/s climb, 1 s hold) and the transit's end
+# hold, against the plain transit profile (3.0 s); back on the pad: touch-down to disarmed
+# (the land detector, 2.6 s) and the service handing the UAV back (1.2 s).
+TAKEOFF_OVERHEAD = 3.0
+LANDING_OVERHEAD = 3.8
 FORECAST_STEP = 0.5  # s between the samples of a forecast track
 
 
@@ -89,6 +97,8 @@ class FleetPolicy:
     transit: TransitModel = field(default_factory=TransitModel)
     live_margin: float = LIVE_MARGIN
     lookahead: float = LOOKAHEAD
+    takeoff_overhead: float = TAKEOFF_OVERHEAD  # s added to a sortie leaving the pad
+    landing_overhead: float = LANDING_OVERHEAD  # s added to a sortie ending on the pad
 
     @classmethod
     def from_mission(cls, mission: Any) -> FleetPolicy:

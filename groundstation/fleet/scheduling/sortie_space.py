@@ -28,10 +28,12 @@ class ChunkPaths:
     def __init__(self, paths: dict[int, TimedPath]) -> None:
         self._paths = paths
         self._cache: dict[tuple[int, int], TimedPath] = {}
+        # first printed layer of each path: asked on every lookup, so worked out once
+        self._first = {i: p.layers()[0] for i, p in paths.items()}
 
     def get(self, chunk_id: int, start_layer: int) -> TimedPath:
         path = self._paths[chunk_id]
-        if start_layer <= path.layers()[0]:
+        if start_layer <= self._first[chunk_id]:
             return path
         key = (chunk_id, start_layer)
         if key not in self._cache:
@@ -62,10 +64,22 @@ class SortieSpace:
     def at_altitude(self, uav: str, point: np.ndarray) -> bool:
         return float(point[2]) >= self.altitude(uav) - 1e-3
 
-    def corridor(self, uav: str, a: np.ndarray, b: np.ndarray) -> PolylinePath:
-        """Climb from ``a`` to the UAV's altitude, cross, descend to ``b``."""
+    def corridor(self, uav: str, a: np.ndarray, b: np.ndarray, hold_end: float = 0.0
+                 ) -> PolylinePath:
+        """Climb from ``a`` to the UAV's altitude, cross, descend to ``b`` (and stay there
+        ``hold_end`` s)."""
         pts = self.policy.corridor_points(a, b, self.altitude(uav))
-        return PolylinePath(pts, self.transit.speed, self.transit.accel)
+        return PolylinePath(pts, self.transit.speed, self.transit.accel, hold_end=hold_end)
+
+    def from_pad(self, uav: str, base: np.ndarray, stage: np.ndarray) -> PolylinePath:
+        """Pad to the staging point, the take-off's extra time (the policy's
+        ``takeoff_overhead``) spent at the staging point."""
+        return self.corridor(uav, base, stage, self.policy.takeoff_overhead)
+
+    def to_pad(self, uav: str, a: np.ndarray, base: np.ndarray) -> PolylinePath:
+        """Home to the pad, then the landing's extra time (the policy's ``landing_overhead``:
+        land detector, service hand-back) on it."""
+        return self.corridor(uav, a, base, self.policy.landing_overhead)
 
     def staging_point(self, uav: str, chunk_id: int, start_layer: int) -> np.ndarray:
         """Straight above the approach point of the chunk, at the UAV's altitude."""

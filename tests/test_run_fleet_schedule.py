@@ -1,0 +1,99 @@
+"""Three UAVs print at the same time, following the optimised schedule (slow: emulator flights).
+
+The three-rings mission (``three_rings.py``) flown over MAVLink by the real runner with
+``run.schedule = "optimised"``: the CP-SAT schedule is the plan of record. The first flight
+shows three UAVs printing together, the clearance held, every support printed before what
+rests on it, and the plan of record respected (the same chunk-to-UAV assignments, every print
+starting within the plan's slack of its planned time). The second drops one UAV's link in the
+middle of its first chunk: the runner hands the rest of that chunk and that UAV's planned
+chunks to the others, and every layer of every chunk is printed exactly once.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+
+import pytest
+from three_rings import SEPARATION, most_printing_at_once, sorties, three_rings_mission
+
+from groundstation.fleet.scheduling.policy import PLAN_SLACK
+from groundstation.mission import load_mission
+from groundstation.session import RunSession
+
+pytestmark = pytest.mark.slow
+
+
+def _supports_first(session: RunSession, summary: dict) -> None:
+    by_id = {c["chunk"]: c for c in summary["chunks"]}
+    for chunk in session.prepared.plan.chunks:
+        first_start = min(so["start"] for so in by_id[chunk.id]["sorties"])
+        for support in chunk.depends_on:
+            assert first_start >= by_id[support]["end"] - 1e-6, (chunk.id, support)
+
+
+def _layers_once(session: RunSession, summary: dict) -> None:
+    """Every layer of every chunk printed by exactly one sortie: none twice, none skipped."""
+    slices = {sl.chunk_id: sl for sl in session.prepared.slices.slices}
+    for c in summary["chunks"]:
+        times = {k: sum(so["start_layer"] <= k < so["end_layer"] for so in c["sorties"])
+                 for k in slices[c["chunk"]].path.layers()}
+        assert set(times.values()) == {1}, (c["chunk"], times, c["sorties"])
+
+
+def test_three_uavs_print_together_on_the_optimised_schedule(tmp_path: Path) -> None:
+    session = RunSession(load_mission(three_rings_mission(tmp_path)),
+                         out_root=tmp_path / "runs")
+    s = asyncio.run(session.run())
+    assert s["completed"] and s["errors"] == [], s["errors"]
+    assert most_printing_at_once(s) == 3, sorties(s)
+    assert s["min_separation_m"] is not None and s["min_separation_m"] >= SEPARATION
+    _supports_first(session, s)
+    _layers_once(session, s)
+    planned = session.runner.optimised
+    assert planned is not None and planned.status == "optimal"
+    flown = sorties(s)
+    assert len(flown) == len(planned.sorties)  # one sortie per chunk, as planned
+    assert {so["chunk"]: so["uav"] for so in flown} == planned.assignment()
+    # start times: the plan's clock starts when the fleet may take off, the flight's when the
+    # run does; with the offset of the first print taken out, every print starts within the
+    # plan's slack of its planned time
+    start = {p.chunk_id: p.start for p in planned.sorties}
+    offset = flown[0]["start"] - start[flown[0]["chunk"]]
+    late = {so["chunk"]: round(so["start"] - offset - start[so["chunk"]], 2) for so in flown}
+    assert all(abs(d) <= PLAN_SLACK for d in late.values()), late
+
+
+def test_a_uav_lost_mid_chunk_is_replanned_without_reprinting(tmp_path: Path) -> None:
+    # uav2's link drops 10 s into its first print and stays down for 60 s: after
+    # handover_after (8 s) its chunk, and its planned top, go to the others
+    from groundstation.fleet.scheduling.forecast import chunks_from_slices
+    from groundstation.fleet.scheduling.optimised_plan import plan_of_record
+    from groundstation.session import prepare
+
+    # the drop is placed from the plan of record: 10 s into uav2's first print
+    mission = load_mission(three_rings_mission(tmp_path))
+    prepared = prepare(mission, tmp_path / "runs")
+    _, planned = plan_of_record(mission, chunks_from_slices(prepared.plan, prepared.slices))
+    assert planned is not None
+    drop = min(p.start for p in planned.sorties if p.uav == "uav2") + 10.0
+    path = three_rings_mission(
+        tmp_path, f'[[faults.vehicle]]\nuav = "uav2"\nlink_drop_at = {drop:.1f}\n'
+                  "link_drop_duration = 60.0\n", run_extra="handover_after = 8.0\n")
+    session = RunSession(load_mission(path), out_root=tmp_path / "runs")
+    s = asyncio.run(session.run())
+    assert s["completed"], s["errors"]
+    links = [e for e in s["links"] if e["uav"] == "uav2"]
+    assert links and links[0]["event"] == "lost"
+    uav2 = [so for so in sorties(s) if so["uav"] == "uav2"]
+    assert uav2 and uav2[0].get("failed"), uav2  # cut off mid-chunk
+    interrupted = uav2[0]["chunk"]
+    rest = [so for so in sorties(s) if so["chunk"] == interrupted and so["uav"] != "uav2"]
+    assert rest and rest[0]["start_layer"] == uav2[0]["end_layer"]  # resumed where it stopped
+    # uav2's planned top was printed by another UAV while uav2 was out
+    top = next(p.chunk_id for p in planned.sorties if p.uav == "uav2" and p.chunk_id
+               != interrupted)
+    assert all(so["uav"] != "uav2" for so in sorties(s) if so["chunk"] == top)
+    _supports_first(session, s)
+    _layers_once(session, s)
+    assert s["min_separation_m"] is None or s["min_separation_m"] >= SEPARATION
