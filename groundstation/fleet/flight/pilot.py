@@ -13,7 +13,10 @@ Strict lockstep (emulated runs, docs/sitl.md): every sample due for control is a
 emulator with its own time stamp, right after the setpoint computed from it, once everything it
 set off on this side has run (tasks woken, commands acknowledged). Samples arriving meanwhile
 wait their turn. The emulator's clock waits for that answer, so what the ground station does in
-response to a sample happens at the same vehicle time however loaded the machine is.
+response to a sample happens at the same vehicle time however loaded the machine is. A due sample
+the odometry gate rejected is answered too, with a tick and no setpoint, when its stamp lies
+within ``stale_after`` of the last accepted sample (see ``_on_rejected``): the clock does not
+wait its timeout for a mocap glitch, and control never sees the implausible pose.
 """
 
 from __future__ import annotations
@@ -59,6 +62,7 @@ class PilotStats:
     odometry_received: int = 0
     odometry_gaps: int = 0  # samples missing, judged from the odometry timestamps
     odometry_reordered: int = 0  # samples that arrived after a newer one (network jitter)
+    rejected_answered: int = 0  # strict lockstep: implausible samples answered with a tick
     setpoints_logged: int = 0
     markers: int = 0
     watchdog_trips: int = 0
@@ -125,6 +129,7 @@ class Pilot:
         self._extruder_task: asyncio.Task | None = None
         self._watchdog: asyncio.Task | None = None
         self.link.on_odometry = self._on_odometry
+        self.link.on_rejected_sample = self._on_rejected
         # strict lockstep: samples wait in the link while the answer to one is pending
         self.lockstep = bool(getattr(link, "lockstep", False))
         self._answer: tuple[int | None, int] | None = None  # (kind, stamp in us) pending
@@ -294,6 +299,33 @@ class Pilot:
             self._control_clock.advance(stamp_us)
             if self.lockstep:  # due: the emulator waits for this answer
                 self._answer = (LOCKSTEP_SETPOINT if sent else LOCKSTEP_TICK, stamp_us)
+
+    def _on_rejected(self, od: Odometry) -> None:
+        """Strict lockstep: a sample the odometry gate rejected, in its turn among the others.
+
+        Why answer it at all: the emulator may await exactly this sample (a genuine one that a
+        mocap glitch made implausible), and unanswered its clock would stand still for
+        ``sitl.lockstep_timeout`` of wall time. It is answered with a tick and nothing else: no
+        setpoint is computed, the state, the observer, the deposit and the control schedule
+        stay those of the last accepted sample, so the vehicle flies on the last setpoint.
+
+        Which: only a due sample stamped after the last accepted one and at most
+        ``stale_after`` past it, the time the vehicle may fly on one setpoint anyway. A stamp
+        in the future or the past (a forger's, a clock glitch) is never answered, so it cannot
+        move the emulator's clock; and the answer promises the control instant already due, so
+        the emulator awaits the very next sample it sends. A glitch that lasts longer is left
+        unanswered as before: the clock waits, and the failsafes act as on a vehicle.
+        """
+        last = self._last_odometry_t
+        if not self.lockstep or last is None or not last < od.t <= last + self.stale_after:
+            return
+        stamp_us = to_us(od.t)
+        if not self._control_clock.due(stamp_us):
+            return  # the emulator awaits no sample before the next control instant
+        self.stats.rejected_answered += 1
+        self._answer, self._answer_hops = (LOCKSTEP_TICK, stamp_us), 0
+        self.link.holding = True
+        asyncio.get_running_loop().call_soon(self._send_answer)
 
     def _send_answer(self) -> None:
         """Strict lockstep: once this side has settled on a sample (see the module

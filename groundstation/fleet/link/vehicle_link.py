@@ -48,6 +48,7 @@ OdometryCallback = Callable[[Odometry, bool], None]  # (sample, newest accepted 
 LOCKSTEP_NAME = "LOCKSTEP"
 LOCKSTEP_TICK, LOCKSTEP_SETPOINT, LOCKSTEP_HELLO, LOCKSTEP_BYE = 0, 1, 2, 3
 RejectedCallback = Callable[[str, str, int], None]  # (reason, detail, rejections so far)
+REJECTED = "rejected"  # hand-on verdict of an implausible sample (strict lockstep only)
 
 
 def refuse_if_listened(name: str, address: str) -> None:
@@ -107,6 +108,9 @@ class VehicleLink:
         self.gate = OdometryGate(speed)
         self.on_odometry: OdometryCallback | None = None
         self.on_odometry_rejected: RejectedCallback | None = None
+        # strict lockstep: an implausible sample, in its turn, so the pilot can release the
+        # emulator's clock for it without ever controlling on it (Pilot._on_rejected)
+        self.on_rejected_sample: Callable[[Odometry], None] | None = None
         self.on_status_text: Callable[[str, str], None] | None = None
         self.setpoints_sent = 0
         self.last_rx_wall = 0.0  # wall clock of the last odometry sample MAVSDK handed us
@@ -224,6 +228,7 @@ class VehicleLink:
                 self.send_lockstep(LOCKSTEP_BYE, 0.0, 0.0)
         self._closed = True
         self.on_odometry = None
+        self.on_rejected_sample = None
         self.on_status_text = None
         for plugin, name, handle in self._subscriptions:
             with contextlib.suppress(Exception):
@@ -325,9 +330,14 @@ class VehicleLink:
         """
         judged = [(self._judge(raw), raw[5]) for raw in batch]
         newest = max((i for i, ((_, v), _rx) in enumerate(judged) if v == ACCEPTED), default=-1)
+        answers_rejected = self.lockstep and self.on_rejected_sample is not None
         for i, ((sample, verdict), rx) in enumerate(judged):
-            if sample is not None and verdict in (ACCEPTED, REORDERED):
-                self._hand_on(sample, i == newest, verdict == ACCEPTED, rx)
+            if sample is None:
+                continue
+            if verdict in (ACCEPTED, REORDERED):
+                self._hand_on(sample, i == newest, verdict, rx)
+            elif answers_rejected:  # in arrival order with the others: the clock may await it
+                self._hand_on(sample, False, REJECTED, rx)
 
     def _on_odometry(self, raw: tuple, latest: bool = True) -> None:
         """One sample on its own (a batch of one)."""
@@ -350,7 +360,8 @@ class VehicleLink:
             self.status.last_odometry_wall = rx
             self.status.odometry_count += 1
         elif verdict != REORDERED and self.on_odometry_rejected is not None:
-            # implausible: never the state, never the clock; reported, then forgotten
+            # implausible: never the state, never the clock; reported (in strict lockstep
+            # also handed to on_rejected_sample, which only answers it), then forgotten
             self.on_odometry_rejected(verdict, detail, self.gate.counters.rejected)
         return sample, verdict
 
@@ -364,23 +375,27 @@ class VehicleLink:
         """Implausible samples: a clock jump, an unreachable position or velocity."""
         return self.gate.counters.rejected
 
-    def _hand_on(self, sample: Odometry, newest: bool, accepted: bool, rx_wall: float) -> None:
+    def _hand_on(self, sample: Odometry, newest: bool, verdict: str, rx_wall: float) -> None:
         """Strict lockstep: while the pilot settles a sample (``holding``) the next ones wait,
         in order, so every sample is acted on from the same state whatever the machine load."""
         if self.holding or self._held:
-            self._held.append((sample, newest, accepted, rx_wall))
+            self._held.append((sample, newest, verdict, rx_wall))
             return
-        self._deliver(sample, newest, accepted, rx_wall)
+        self._deliver(sample, newest, verdict, rx_wall)
 
     def release_held(self) -> None:
         """Strict lockstep: hand on the samples that waited, until the pilot holds again."""
         while self._held and not self.holding and not self._closed:
-            sample, _newest, accepted, rx_wall = self._held.popleft()
+            sample, _newest, verdict, rx_wall = self._held.popleft()
             # in lockstep every accepted sample is answered, so each one is controlled on
-            self._deliver(sample, accepted, accepted, rx_wall)
+            self._deliver(sample, verdict == ACCEPTED, verdict, rx_wall)
 
-    def _deliver(self, sample: Odometry, newest: bool, accepted: bool, rx_wall: float) -> None:
-        if accepted:
+    def _deliver(self, sample: Odometry, newest: bool, verdict: str, rx_wall: float) -> None:
+        if verdict == REJECTED:  # never the state: only its turn in the lockstep answers
+            if self.on_rejected_sample is not None:
+                self.on_rejected_sample(sample)
+            return
+        if verdict == ACCEPTED:
             self.latest = sample  # the state is what the pilot has been handed, no further
         if self.on_odometry is not None:
             self.sample_rx_wall = rx_wall
