@@ -24,8 +24,12 @@ from groundstation.control.solution import SolverStats
 from groundstation.fleet.flight.control_clock import to_us
 from groundstation.fleet.flight.legs import Leg, PolylinePath
 from groundstation.fleet.flight.pilot import Pilot
-from groundstation.fleet.link.vehicle_link import (BODY_NED_FRAME, LOCKSTEP_SETPOINT,
-                                                   LOCKSTEP_TICK, VehicleLink)
+from groundstation.fleet.link.vehicle_link import (
+    BODY_NED_FRAME,
+    LOCKSTEP_SETPOINT,
+    LOCKSTEP_TICK,
+    VehicleLink,
+)
 from groundstation.mission import load_mission
 from groundstation.recording.run_log import RunLog
 from sitl_emulator.lockstep import LockstepGate
