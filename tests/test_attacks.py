@@ -4,7 +4,7 @@ While uav1 prints, a second program sends two unsigned ODOMETRY datagrams posing
 to the ground station's own port: one stamped 1e15 us (31 years ahead), one 2 km away. Before
 the odometry gate the first made the UAV fly away for 15 minutes and the second laid 671,057
 markers along a 2 km line. Now both are rejected and logged, the print goes on on the genuine
-stream, and the markers stay on their chunks (slow test, one to two minutes of wall time).
+stream, and the markers stay on their chunks (slow test, about a minute of wall time).
 """
 
 from __future__ import annotations
@@ -27,13 +27,14 @@ pytestmark = pytest.mark.slow
 
 
 def _mission(tmp_path: Path) -> Path:
-    """The quick demo with uav1 alone at 4x: light enough for a loaded machine to keep the
-    controller on time (a late controller lays markers off the chunk by itself)."""
+    """The quick demo with uav1 alone at 10x. Strict lockstep (the default) keeps the
+    controller on time in vehicle time whatever the load, so the speed only sets the pace: at
+    4x the flight alone took 114 s of wall time, and no lockstep wait was ever given up."""
     text = DEMO.read_text().replace("meshes/small_ring.stl",
                                     str(DEMO.parent / "meshes" / "small_ring.stl"))
     head, uav2 = text.split('[[fleet.uavs]]\nname = "uav2"')
     text = head + uav2[uav2.index("[search]"):]
-    text = text.replace("speed = 5.0", "speed = 4.0")
+    text = text.replace("speed = 5.0", "speed = 10.0")
     path = tmp_path / "mission.toml"
     path.write_text(text)
     return path
