@@ -102,3 +102,28 @@ def test_plan_writes_the_optimised_schedule_and_follows_it(tmp_path: Path):
     rows = (tmp_path / "optimised.csv").read_text().splitlines()
     assert len(rows) == 1 + len(plan.chunks)
     assert (tmp_path / "optimised.png").stat().st_size > 5000
+
+
+def test_replan_starts_the_rest_after_supports_and_busy_uavs(mission):
+    # a re-plan in flight: chunk 0 is still being printed (ends in 60 s), chunk 3 rests on it;
+    # u0 is out of the print, u1 is busy for 100 s more, u2 is ready now
+    from groundstation.fleet.scheduling.replan import AvailableUav, RemainingChunk, replan
+
+    chunks = [box_chunk(mission, 2, (2.0, 0.0), 0.0, 0.15),
+              box_chunk(mission, 3, (-2.0, 0.0), 0.15, 0.3, (0,)),
+              box_chunk(mission, 4, (2.0, 0.0), 0.15, 0.3, (2,))]
+    fleet = [FleetUav(f"u{i}", (x, -3.0, 0.0), 0.05, 1500.0)
+             for i, x in enumerate((-4.0, 4.0, 0.0))]
+    st = ScheduleSettings(step=0.5, service_time=30.0, max_time=4000.0)
+    result = replan([RemainingChunk(chunks[0]), RemainingChunk(chunks[1], release_s=60.0),
+                     RemainingChunk(chunks[2])],
+                    [AvailableUav(fleet[1], ready_s=100.0), AvailableUav(fleet[2])], st,
+                    time_limit=5)
+    by_chunk = {s.chunk_id: s for s in result.sorties}
+    assert set(by_chunk) == {2, 3, 4} and {s.uav for s in result.sorties} <= {"u1", "u2"}
+    assert by_chunk[3].start >= 60.0  # after the support being printed now
+    assert by_chunk[4].start >= by_chunk[2].end  # the dependency inside the rest holds
+    for s in result.sorties:
+        if s.uav == "u1" and s.from_pad:
+            assert s.takeoff >= 100.0 - 1e-6  # not before it is free
+    assert result.lower_bound <= result.makespan

@@ -5,8 +5,9 @@ The three-rings mission (``three_rings.py``) flown over MAVLink by the real runn
 shows three UAVs printing together, the clearance held, every support printed before what
 rests on it, and the plan of record respected (the same chunk-to-UAV assignments, every print
 starting within the plan's slack of its planned time). The second drops one UAV's link in the
-middle of its first chunk: the runner hands the rest of that chunk and that UAV's planned
-chunks to the others, and every layer of every chunk is printed exactly once.
+middle of its first chunk: the runner re-optimises the rest without it (the rest of that chunk
+and its planned chunks go to the others), follows the new plan, and every layer of every chunk
+is printed exactly once.
 """
 
 from __future__ import annotations
@@ -65,21 +66,21 @@ def test_three_uavs_print_together_on_the_optimised_schedule(tmp_path: Path) -> 
 
 
 def test_a_uav_lost_mid_chunk_is_replanned_without_reprinting(tmp_path: Path) -> None:
-    # uav2's link drops 10 s into its first print and stays down for 60 s: after
-    # handover_after (8 s) its chunk, and its planned top, go to the others
+    # uav2's link drops 25 s into its first print (of 40 s) and stays down past the print:
+    # after handover_after (8 s) the rest is re-planned on the two others
     from groundstation.fleet.scheduling.forecast import chunks_from_slices
     from groundstation.fleet.scheduling.optimised_plan import plan_of_record
     from groundstation.session import prepare
 
-    # the drop is placed from the plan of record: 10 s into uav2's first print
+    # the drop is placed from the plan of record
     mission = load_mission(three_rings_mission(tmp_path))
     prepared = prepare(mission, tmp_path / "runs")
     _, planned = plan_of_record(mission, chunks_from_slices(prepared.plan, prepared.slices))
     assert planned is not None
-    drop = min(p.start for p in planned.sorties if p.uav == "uav2") + 10.0
+    drop = min(p.start for p in planned.sorties if p.uav == "uav2") + 25.0
     path = three_rings_mission(
         tmp_path, f'[[faults.vehicle]]\nuav = "uav2"\nlink_drop_at = {drop:.1f}\n'
-                  "link_drop_duration = 60.0\n", run_extra="handover_after = 8.0\n")
+                  "link_drop_duration = 260.0\n", run_extra="handover_after = 8.0\n")
     session = RunSession(load_mission(path), out_root=tmp_path / "runs")
     s = asyncio.run(session.run())
     assert s["completed"], s["errors"]
@@ -90,10 +91,19 @@ def test_a_uav_lost_mid_chunk_is_replanned_without_reprinting(tmp_path: Path) ->
     interrupted = uav2[0]["chunk"]
     rest = [so for so in sorties(s) if so["chunk"] == interrupted and so["uav"] != "uav2"]
     assert rest and rest[0]["start_layer"] == uav2[0]["end_layer"]  # resumed where it stopped
+    assert rest[0]["start_layer"] > 0  # part of it was printed before the drop
     # uav2's planned top was printed by another UAV while uav2 was out
     top = next(p.chunk_id for p in planned.sorties if p.uav == "uav2" and p.chunk_id
                != interrupted)
     assert all(so["uav"] != "uav2" for so in sorties(s) if so["chunk"] == top)
+    # the rest was re-optimised without uav2, and the flight followed the new plan
+    assert s["replans"], "no re-plan"
+    assert "uav2 out of the print" in s["replans"][0]["reason"]
+    replanned = s["replans"][-1]  # after the hand-over: the rest of chunk 2 is in it
+    assert interrupted in map(int, replanned["assignment"])
+    assert "uav2" not in replanned["assignment"].values()
+    last_uav = {c["chunk"]: c["sorties"][-1]["uav"] for c in s["chunks"]}
+    assert {c: last_uav[int(c)] for c in replanned["assignment"]} == replanned["assignment"]
     _supports_first(session, s)
     _layers_once(session, s)
     assert s["min_separation_m"] is None or s["min_separation_m"] >= SEPARATION

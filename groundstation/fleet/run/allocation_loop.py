@@ -32,6 +32,7 @@ async def _print_all(self: MissionRunner) -> None:
         raise FleetError(f"no UAV of this fleet can carry chunk(s) {ids}")
     while not self.allocator.finished and not self._stop.is_set():
         self._refresh_records()
+        self._maybe_replan()
         for a in self.allocator.assign([u.record for u in self.uavs.values()
                                         if not u.paused and not u.recall]):
             u = self.uavs[a.uav]

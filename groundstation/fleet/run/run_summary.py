@@ -78,6 +78,7 @@ def summary(self: MissionRunner) -> dict:
         "markers": self.state.markers,
         "markers_off_chunk": self.deposit_check.summary(),
         "links": list(self.link_events),
+        "replans": list(self.replans),
         "min_separation_m": (None if not np.isfinite(self.min_separation)
                              else round(self.min_separation, 3)),
         "separation_m": self.mission.run.separation,

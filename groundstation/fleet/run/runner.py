@@ -52,6 +52,7 @@ from . import (
     monitor,
     parking,
     recovery,
+    replanning,
     run_summary,
     sortie,
     views,
@@ -96,6 +97,8 @@ class MissionRunner:
     _pause = allocation_loop._pause
     _stuck = allocation_loop._stuck
     _refresh_records = allocation_loop._refresh_records
+    # replanning
+    _maybe_replan = replanning._maybe_replan
     # sortie
     _sortie = sortie._sortie
     # manoeuvres
@@ -200,6 +203,10 @@ class MissionRunner:
         # run.schedule = "optimised" (parallel): the CP-SAT schedule is the plan of record;
         # the allocator falls back on the reactive rules for a chunk whose UAV drops out
         self.allocator.plan, self.optimised = plan_of_record(mission, chunks)
+        self.replans: list[dict] = []  # re-optimisations of the plan of record (replanning.py)
+        self._replan_task: asyncio.Future | None = None
+        self._replan_key = replanning.BROKEN_NONE
+        self._replan_meta: tuple[float, str] = (0.0, "")
         self._verdicts: dict[tuple, tuple[float, bool]] = {}
         self.min_separation = float("inf")  # smallest clearance flown between two UAVs
         self.deconflict_holds = 0

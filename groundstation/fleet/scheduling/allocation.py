@@ -36,7 +36,8 @@ Optional extensions (all off by default):
   optimised schedule's (:mod:`.optimiser`). Each UAV takes only its own chunks, in planned
   order, each once it is ready (and passes the conflict check); the queue runs in planned
   order. Reactive fallback: a chunk whose planned UAV is out of the print (inactive), or that
-  was handed back part-printed, goes to whoever can take it, by the rules above.
+  was handed back part-printed, goes to whoever can take it, by the rules above, until a
+  re-plan (``planned_layer`` names the layer it planned a part-printed chunk from).
 """
 
 from __future__ import annotations
@@ -119,6 +120,9 @@ class Allocator:
     # can carry a job the soonest there takes it (ties: the fullest), else the fullest
     eta: EtaEstimate | None = None
     plan: dict[int, tuple[str, float]] | None = None  # plan of record (see the docstring)
+    # the layer a plan entry was made from, for chunks a re-plan took up part-printed (else
+    # an entry plans the whole chunk, and a chunk handed back part-printed is anyone's)
+    planned_layer: dict[int, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.policy not in ("sequential", "parallel"):
@@ -216,7 +220,9 @@ class Allocator:
         """(planned UAV, planned start) of a job; (None, inf) when the plan has no say: not in
         it, or handed back part-printed (then it is anyone's)."""
         entry = (self.plan or {}).get(job.chunk_id)
-        if entry is None or job.next_layer > (job.layer_costs[0][0] if job.layer_costs else 0):
+        first = job.layer_costs[0][0] if job.layer_costs else 0
+        if entry is None or (job.next_layer > first
+                             and self.planned_layer.get(job.chunk_id) != job.next_layer):
             return None, float("inf")
         return entry
 

@@ -267,6 +267,10 @@ class ScheduleSimulation:
         self.paths = ChunkPaths({c.chunk_id: c.path for c in chunks})
         self.policy = settings.fleet_policy()
         self.space = SortieSpace(self.paths, [u.name for u in fleet], self.policy)
+        # fastest any UAV flies: transits or a print path (the live rule's broad phase)
+        self._max_speed = max([settings.transit_speed] + [
+            float(np.linalg.norm(np.asarray(c.path.v), axis=1).max()) for c in chunks
+            if len(np.asarray(c.path.v))])
         jobs = {c.chunk_id: Job(c.chunk_id, c.order, tuple(c.depends_on), c.material_m3,
                                 float(c.path.duration), len(c.path.layers()),
                                 next_layer=c.path.layers()[0],
@@ -469,11 +473,25 @@ class ScheduleSimulation:
         ahead, behind = stretch(leg.path, leg.s, leg.end, st.lookahead, st.step)
         return LiveUav(u.name, here, ahead, priority, behind)
 
+    def _any_near(self, flying: Sequence[_Uav]) -> bool:
+        """Whether two flying UAVs are close enough for the live rule to hold one of them:
+        farther apart horizontally than the check distance, both UAVs' reach and what both can
+        fly in the rule's lookahead (at the fastest speed of any leg), every UAV goes on, so
+        the rule need not be asked (it is the forecast's busiest step)."""
+        st = self.settings
+        need = (st.separation + st.live_margin + 2 * st.shape.reach
+                + 2 * self._max_speed * (st.lookahead + st.step))
+        xy = np.array([u.position()[:2] for u in flying])
+        d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
+        np.fill_diagonal(d, np.inf)
+        return bool(d.min() <= need)
+
     def _step(self) -> None:
         st = self.settings
         flying = [u for u in self.uavs if u.legs]
         acts: dict[str, str] = {}
-        if st.deconflict and self.policy.live_rule_applies(len(flying)):
+        if (st.deconflict and self.policy.live_rule_applies(len(flying))
+                and self._any_near(flying)):
             acts = self.policy.decide_live([self._live_view(u) for u in flying])
         self.t += st.step
         for u in self.uavs:

@@ -70,7 +70,7 @@ def greedy(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None = None
             lead[b] = max(lead[b], units(x) + units(HOVER_MAX))
     trail = {c: max(back[(v.name, c)] for v in able[c]) for c in tasks}
     placed: dict[int, Placement] = {}
-    state = {v.name: _UavState() for v in problem.vehicles}
+    state = {v.name: _UavState(pad_free=units(v.ready_s)) for v in problem.vehicles}
 
     def clear(c: int, s: int) -> int:
         moved = True
@@ -92,8 +92,8 @@ def greedy(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None = None
     ties = max(1, units(10.0))
 
     def earliest(c: int) -> tuple[int, str | None, int | None]:
-        after = max((placed[d].start + dur[d] for d in tasks[c].depends_on if d in placed),
-                    default=0)
+        after = max([placed[d].start + dur[d] for d in tasks[c].depends_on if d in placed]
+                    + [units(tasks[c].release_s)])
         best: tuple[int, str | None, int | None] = (0, None, None)
         for v in able[c]:
             st = state[v.name]

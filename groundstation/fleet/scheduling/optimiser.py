@@ -100,7 +100,8 @@ def solve(problem: Problem, time_limit: float = DEFAULT_TIME_LIMIT, workers: int
     out = {k: units(x) for k, x in problem.out_s.items()}
     back = {k: units(x) for k, x in problem.back_s.items()}
     horizon = sum(dur[c] + max(out[(v.name, c)] + back[(v.name, c)] for v in able[c]) + service
-                  for c in dur)
+                  for c in dur) + units(max([v.ready_s for v in vehicles]
+                                            + [t.release_s for t in tasks]))
     m = cp_model.CpModel()
     makespan = m.new_int_var(0, horizon, "makespan")
     start = {c: m.new_int_var(0, horizon, f"start{c}") for c in dur}
@@ -134,7 +135,7 @@ def solve(problem: Problem, time_limit: float = DEFAULT_TIME_LIMIT, workers: int
             # from the pad: the sortie's first chunk
             f = first[(v.name, c)] = m.new_bool_var(f"first{c}_{v.name}")
             arcs.append((0, index[c], f))
-            m.add(start[c] >= out[(v.name, c)]).only_enforce_if(f)
+            m.add(start[c] >= out[(v.name, c)] + units(v.ready_s)).only_enforce_if(f)
             m.add(load[c] == mat).only_enforce_if(f)
             m.add(air[c] == out[(v.name, c)] + dur[c]).only_enforce_if(f)
             # to the pad at the end: lands, and the makespan covers the way home
@@ -180,6 +181,8 @@ def solve(problem: Problem, time_limit: float = DEFAULT_TIME_LIMIT, workers: int
         m.add_exactly_one(uses[(v.name, c)] for v in able[c])
     gap = units(problem.support_gap)
     for t in tasks:
+        if t.release_s > 0:
+            m.add(start[t.chunk_id] >= units(t.release_s))
         for dep in t.depends_on:
             if dep in dur:
                 m.add(start[t.chunk_id] >= start[dep] + dur[dep] + gap)
@@ -290,8 +293,11 @@ def lower_bound(problem: Problem, time_limit: float = BOUND_TIME,
     horizon = sum(dur[c] + lead[c] + tail[c] for c in tasks) + 1
     m = cp_model.CpModel()
     makespan = m.new_int_var(0, horizon, "makespan")
-    start = {c: m.new_int_var(min(units(problem.out_s[(v.name, c)]) for v in able[c]), horizon,
-                            f"s{c}") for c in tasks}
+    earliest = {c: max(units(tasks[c].release_s),
+                       min(units(problem.out_s[(v.name, c)]) + units(v.ready_s) for v in able[c]))
+                for c in tasks}
+    horizon += max(earliest.values(), default=0)
+    start = {c: m.new_int_var(earliest[c], horizon, f"s{c}") for c in tasks}
     ap = units(problem.approach)
     near = {c: m.new_interval_var(start[c] - ap, dur[c] + 2 * ap, start[c] + dur[c] + ap,
                                 f"n{c}") for c in tasks}

@@ -23,6 +23,7 @@ class Task:
     print_s: float  # duration of its print path, approach and layer changes included
     material_m3: float
     depends_on: tuple[int, ...] = ()
+    release_s: float = 0.0  # earliest print start (a re-plan: supports still being printed)
 
 
 @dataclass(frozen=True)
@@ -32,6 +33,7 @@ class Vehicle:
     name: str
     material_m3: float
     usable_s: float
+    ready_s: float = 0.0  # earliest take-off from its pad (a re-plan: still flying, serviced)
 
 
 @dataclass(frozen=True)
@@ -142,12 +144,13 @@ def critical_chain(problem: Problem) -> float:
     ends (s): a bound no fleet can beat however many UAVs it has."""
     tasks = {t.chunk_id: t for t in problem.tasks}
     names = [v.name for v in problem.vehicles]
+    free = {v.name: v.ready_s for v in problem.vehicles}
     finish: dict[int, float] = {}
 
     def earliest_end(cid: int) -> float:
         if cid not in finish:
             t = tasks[cid]
-            first = min(problem.out_s[(n, cid)] for n in names)
+            first = max(t.release_s, min(problem.out_s[(n, cid)] + free[n] for n in names))
             ready = max((earliest_end(d) + problem.support_gap for d in t.depends_on
                          if d in tasks), default=first)
             finish[cid] = max(ready, first) + t.print_s
@@ -173,6 +176,10 @@ def check(schedule: OptimisedSchedule, problem: Problem) -> list[str]:
             problems.append(f"chunk {s.chunk_id} printed faster than its path")
         if s.takeoff < -eps:
             problems.append(f"chunk {s.chunk_id}: {s.uav} takes off before the start")
+        if s.start < t.release_s - eps:
+            problems.append(f"chunk {s.chunk_id} starts before its release")
+        if s.from_pad and s.takeoff < vehicles[s.uav].ready_s - eps:
+            problems.append(f"chunk {s.chunk_id}: {s.uav} takes off before it is ready")
         for d in t.depends_on:
             if d in by_chunk and s.start < by_chunk[d].end + problem.support_gap - eps:
                 problems.append(f"chunk {s.chunk_id} starts before its support {d} is printed")
