@@ -222,6 +222,7 @@ class _Leg:
     priority: float = 0.0  # the chunk's critical chain (-1 on the way home)
     s: float = 0.0  # progress along the path (s)
     held: float = 0.0  # s held in a row by the live rule
+    furthest: float = 0.0  # furthest progress so far: backing off and coming back is no motion
 
     def position(self) -> np.ndarray:
         return self.path.sample(np.array([min(self.s, self.end)]))[0][0]
@@ -402,8 +403,8 @@ class ScheduleSimulation:
             t += leg.end - leg.s
         if legs and legs[-1].kind == "print":
             last = legs[-1]
-            home = self.space.to_pad(u.name, last.path.sample(np.array([last.end]))[0][0],
-                                     u.base)
+            home = self.space.corridor(u.name, last.path.sample(np.array([last.end]))[0][0],
+                                       u.base)
             tau = np.append(np.arange(0.0, home.duration, dt), home.duration)
             ts.append(t + tau)
             ps.append(home.sample(tau)[0])
@@ -507,13 +508,15 @@ class ScheduleSimulation:
             elif act == "go":
                 leg.held = 0.0
                 leg.s = min(leg.end, leg.s + st.step * self._rate(u.name))
-                self._still_since = self.t
+                if leg.s > leg.furthest or leg.end == 0.0:
+                    # new ground: two UAVs taking turns to back off never count as motion
+                    leg.furthest = leg.s
+                    self._still_since = self.t
             else:
                 self.waits[u.name] += st.step
                 leg.held += st.step
                 if act == "back":  # the leg's clock runs backwards (extruder off), as in flight
                     leg.s = max(0.0, leg.s - st.step)
-                    self._still_since = self.t
             u.record.battery_fraction -= u.record.battery_drain_per_s * st.step
             u.t_log.append(self.t)
             u.p_log.append(u.position())
@@ -544,9 +547,11 @@ class ScheduleSimulation:
         path = self.paths.get(chunk_id, start_layer)
         start = np.asarray(path.p)[0]
         stage = self.space.staging_point(u.name, chunk_id, start_layer)
-        # from the pad (nothing left to fly) the take-off's extra time counts too
-        out = (self.space.corridor(u.name, u.position(), stage) if u.legs
-               else self.space.from_pad(u.name, u.base, stage))
+        # the take-off and landing overheads are the optimiser's (optimised_plan), not
+        # simulated here: holding a UAV 3 s at its staging point shifts the forecast onto a
+        # live-rule livelock (a UAV staged in the column another climbs out of; see
+        # docs/fleet.md)
+        out = self.space.corridor(u.name, u.position(), stage)
         down = PolylinePath(np.array([stage, start]), self.settings.transit_speed,
                             self.settings.transit_accel)
         hover = PolylinePath(np.array([stage, stage]), 1.0, 1.0)
@@ -598,7 +603,7 @@ class ScheduleSimulation:
         # on its way home it is free for the next chunk: it may be sent there straight away
         u.record.state = UavState.IDLE
         u.record.current_chunk = None
-        home = self.space.to_pad(u.name, here, u.base)
+        home = self.space.corridor(u.name, here, u.base)
         u.legs.append(_Leg("home", home, home.duration, priority=-1.0))
 
     def _service_idle(self) -> None:
