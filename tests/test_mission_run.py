@@ -37,10 +37,19 @@ sys.path.insert(0, str(ROOT / "scripts"))
 from burners import burners  # noqa: E402
 
 
+def _fast_demo(folder: Path) -> Path:
+    """The quick demo at 10x instead of 5x: in strict lockstep the speed only sets the pace
+    (the print is the same), and CI's time is short."""
+    path = folder / "quick_demo.toml"
+    path.write_text(DEMO.read_text().replace("speed = 5.0", "speed = 10.0").replace(
+        "meshes/small_ring.stl", str(DEMO.parent / "meshes" / "small_ring.stl")))
+    return path
+
+
 @pytest.fixture(scope="module")
 def demo_run(tmp_path_factory: pytest.TempPathFactory) -> RunSession:
     out = tmp_path_factory.mktemp("runs")
-    session = RunSession(load_mission(DEMO), out_root=out)
+    session = RunSession(load_mission(_fast_demo(out)), out_root=out)
     asyncio.run(session.run())
     return session
 
@@ -79,7 +88,8 @@ def test_a_clean_run_exits_0_and_says_so(demo_run: RunSession) -> None:
 def loaded_run(tmp_path_factory: pytest.TempPathFactory) -> RunSession:
     """The quick demo again, with two CPU burners on the same cores."""
     with burners(2, seconds=1200.0):
-        session = RunSession(load_mission(DEMO), out_root=tmp_path_factory.mktemp("loaded"))
+        out = tmp_path_factory.mktemp("loaded")
+        session = RunSession(load_mission(_fast_demo(out)), out_root=out)
         asyncio.run(session.run())
     return session
 
@@ -196,8 +206,7 @@ def test_ctrl_c_lands_everything_and_closes_the_log(tmp_path: Path) -> None:
 
 
 def test_low_battery_sends_the_uav_home_and_the_other_finishes_its_chunk(tmp_path: Path) -> None:
-    mesh = DEMO.parent / "meshes" / "small_ring.stl"
-    text = DEMO.read_text().replace("meshes/small_ring.stl", str(mesh))
+    text = _fast_demo(tmp_path).read_text()
     # uav1's pack fails during its first chunk (printed from about 21 s to 69 s): drawn 50 times
     # faster from 30 s, it reaches the reserve near 50 s. A pack that is merely small is not
     # this test: the allocator knows battery_wh and never gives such a UAV a chunk it cannot end.

@@ -26,6 +26,7 @@ pytestmark = pytest.mark.slow
 def test_parallel_print_respects_supports_and_separation(tmp_path: Path) -> None:
     text = DEMO.read_text().replace("meshes/small_ring.stl",
                                     str(DEMO.parent / "meshes" / "small_ring.stl"))
+    text = text.replace("speed = 5.0", "speed = 10.0")  # lockstep: the pace, not the print
     path = tmp_path / "parallel.toml"
     path.write_text(text + '\n[run]\nallocation = "parallel"\nseparation = 0.8\n')
     session = RunSession(load_mission(path), out_root=tmp_path / "runs")
