@@ -36,3 +36,18 @@ def test_degenerate_paths() -> None:
     assert np.allclose(p, [1, 2, 3]) and np.allclose(v, 0)
     short = PolylinePath(np.array([[0, 0, 0], [0, 0, 0.01]]), speed=1.0, acceleration=1.0)
     assert short.duration == pytest.approx(2 * np.sqrt(0.01))
+
+
+def test_polyline_sampled_at_one_time_matches_the_vectorised_sample():
+    # the scalar path the forecast takes every step gives what the array path gives
+    rng = np.random.default_rng(3)
+    pts = np.array([[0, 0, 0], [0, 0, 1.5], [2, 1, 1.5], [2, 1, 1.5], [2.05, 1, 0.2]])
+    path = PolylinePath(pts, 0.6, 0.8, hold_end=0.5)
+    times = np.concatenate([[-1.0, 0.0, path.duration, path.duration + 3.0],
+                            rng.uniform(0.0, path.duration, 200)])
+    p_all, v_all = path.sample(np.append(times, 0.0))  # two or more: the array path
+    for k, t in enumerate(times):
+        p, v = path.sample(np.array([t]))
+        assert p.shape == (1, 3) and v.shape == (1, 3)
+        np.testing.assert_allclose(p[0], p_all[k], atol=1e-12)
+        np.testing.assert_allclose(v[0], v_all[k], atol=1e-12)

@@ -7,6 +7,8 @@ implements it; so do the simple paths built here for take-off and transit).
 
 from __future__ import annotations
 
+import bisect
+import math
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -74,6 +76,7 @@ class PolylinePath:
         self._dirs = seg / np.maximum(self._lengths, 1e-12)[:, None]
         self._durations = np.array([self._segment_time(L) for L in self._lengths])
         self._starts = np.concatenate([[0.0], np.cumsum(self._durations)])
+        self._starts_list = self._starts.tolist()
         self._duration = float(self._starts[-1] + hold_end)
 
     @property
@@ -105,6 +108,8 @@ class PolylinePath:
 
     def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         t = np.atleast_1d(np.asarray(t, dtype=float))
+        if len(t) == 1:
+            return self._sample_one(float(t[0]))
         p = np.repeat(self.points[-1][None, :], len(t), axis=0)
         v = np.zeros((len(t), 3))
         if len(self._lengths) == 0:
@@ -121,6 +126,29 @@ class PolylinePath:
         p[t <= 0] = self.points[0]
         v[t <= 0] = 0.0
         return p, v
+
+    def _sample_one(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`sample` at one time, in scalar arithmetic (the forecast asks it every step
+        for every UAV; numpy's per-call cost dominates a single point)."""
+        if len(self._lengths) == 0 or t >= self._starts[-1]:
+            return self.points[-1][None, :].copy(), np.zeros((1, 3))
+        if t <= 0:
+            return self.points[0][None, :].copy(), np.zeros((1, 3))
+        i = min(max(bisect.bisect_right(self._starts_list, t) - 1, 0), len(self._lengths) - 1)
+        length, duration = float(self._lengths[i]), float(self._durations[i])
+        tau = min(max(t - self._starts_list[i], 0.0), duration)
+        a = self.acceleration
+        v_peak = min(self.speed, math.sqrt(length * a))
+        t_acc = v_peak / a
+        if tau < t_acc:
+            s, speed = 0.5 * a * tau * tau, a * tau
+        elif tau > duration - t_acc:
+            s, speed = length - 0.5 * a * (duration - tau) ** 2, a * (duration - tau)
+        else:
+            s, speed = 0.5 * a * t_acc * t_acc + v_peak * (tau - t_acc), v_peak
+        s, speed = min(max(s, 0.0), length), max(speed, 0.0)
+        d = self._dirs[i]
+        return (self.points[i] + s * d)[None, :], (speed * d)[None, :]
 
     def extruding_at(self, t: float) -> bool:
         return False

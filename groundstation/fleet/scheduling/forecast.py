@@ -223,9 +223,14 @@ class _Leg:
     s: float = 0.0  # progress along the path (s)
     held: float = 0.0  # s held in a row by the live rule
     furthest: float = 0.0  # furthest progress so far: backing off and coming back is no motion
+    _at: tuple[float, np.ndarray] | None = field(default=None, repr=False)
 
     def position(self) -> np.ndarray:
-        return self.path.sample(np.array([min(self.s, self.end)]))[0][0]
+        """Where the leg has the UAV now (asked several times a step: kept until it moves)."""
+        s = min(self.s, self.end)
+        if self._at is None or self._at[0] != s:
+            self._at = (s, self.path.sample(np.array([s]))[0][0])
+        return self._at[1]
 
 
 @dataclass
@@ -285,6 +290,7 @@ class ScheduleSimulation:
         parallel = settings.policy == "parallel"
         self.checked = settings.deconflict and settings.volume_check and parallel
         self._forecasts: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self._tracks: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # _candidate_track's
         self._changed = True
         self._last_dispatch = -math.inf
         self.allocator = Allocator(jobs, policy=settings.policy,
@@ -314,8 +320,7 @@ class ScheduleSimulation:
         ``plan_slack`` s early or late (a check in space and time: two sorties over the same
         wall may overlap in time if they are never there together)."""
         chunk_id, start_layer, name = candidate
-        mine = self._forecast(self._by_name[name], self._planned_legs(chunk_id, start_layer,
-                                                                      name), uniform=True)
+        mine = self._candidate_track(chunk_id, start_layer, name)
         st = self.settings
         given = {o: (c, k) for c, k, o in busy}  # includes those given out in this same round
         for other in self.uavs:
@@ -334,6 +339,30 @@ class ScheduleSimulation:
             if self.policy.tracks_conflict(mine, theirs, st.plan_slack):
                 return True
         return False
+
+    def _candidate_track(self, chunk_id: int, start_layer: int, name: str
+                         ) -> tuple[np.ndarray, np.ndarray]:
+        """The forecast track of ``name`` flying the chunk if given it now (even time grid).
+
+        A UAV waiting on its pad is asked about the same chunks at every dispatch, and its
+        track only moves in time: tracks are kept relative to now, keyed by everything they
+        depend on (where the UAV is, how far its load and battery carry it, how long it would
+        wait above the chunk for its supports)."""
+        u = self._by_name[name]
+        job = self.allocator.jobs[chunk_id]
+        end_layer = None if self.allocator.can_carry(u.record, job) else \
+            self.allocator.carry_until(u.record, job)
+        wait = self._support_end(chunk_id) - self.t if self.allocator.waiting_for(job) else 0.0
+        key = (chunk_id, start_layer, name, end_layer, tuple(u.position()),
+               round(wait, 6) if math.isfinite(wait) else math.inf)
+        hit = self._tracks.get(key)
+        if hit is None:
+            if len(self._tracks) > 4096:  # UAVs asked while flying home leave one-off keys
+                self._tracks.clear()
+            t, p = self._forecast(u, self._planned_legs(chunk_id, start_layer, name),
+                                  uniform=True)
+            hit = self._tracks[key] = (t - self.t, p)
+        return hit[0] + self.t, hit[1]
 
     def _planned_legs(self, chunk_id: int, start_layer: int, name: str) -> list[_Leg]:
         """The legs ``name`` would fly for the chunk if it were given it now."""
