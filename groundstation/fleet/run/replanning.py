@@ -1,12 +1,19 @@
 """Re-optimising the plan of record in flight, when the flight has broken it.
 
-With ``run.schedule = "optimised"`` the allocator follows the plan of record. When a UAV with
-chunks still planned for it drops out of the print, or a chunk is handed back part-printed, the
-allocator falls back on the reactive rules at once (nothing waits), and this module asks
-:func:`..scheduling.replan.replan` for a new plan of the rest from the fleet as it is now. The
-solve runs in a worker thread, so the pilots fly on meanwhile; the new plan is adopted as soon
-as it is solved (for the chunks not given out in the meantime), logged, and listed in
-``summary.json`` under ``replans``. A re-plan that fails leaves the reactive fallback in charge.
+With ``run.schedule = "optimised"`` the allocator follows the plan of record. Two things start
+a re-plan of the rest (:func:`..scheduling.replan.replan`, from the fleet as it is now):
+
+* the plan is broken: a UAV with chunks still planned for it drops out of the print, or a chunk
+  is handed back part-printed. The allocator falls back on the reactive rules at once (nothing
+  waits) and the new plan is adopted when it is solved;
+* the flight has drifted: a sortie of the current plan started more than :data:`DRIFT` s after
+  its planned time (slow sorties, services and take-offs add up). The new plan is adopted only
+  when it pays: when it ends sooner than the current plan would, pushed back by that drift
+  (after one that does not, the next waits for another :data:`DRIFT` s of lateness).
+
+The solve runs in a worker thread, so the pilots fly on meanwhile; the adopted plan covers the
+chunks not given out in the meantime. Every re-plan is logged and listed in ``summary.json``
+under ``replans`` (adopted or not). A re-plan that fails leaves the allocator as it was.
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ if TYPE_CHECKING:
 
 BROKEN_NONE: tuple[frozenset[str], frozenset[int]] = (frozenset(), frozenset())
 HOME_ESTIMATE = 20.0  # s: a UAV's way home and landing, for the re-plan's busy times
+DRIFT = 60.0  # s a sortie may start behind the plan of record before the rest is re-planned
 
 
 def _broken(self: MissionRunner) -> tuple[frozenset[str], frozenset[int]]:
@@ -45,8 +53,8 @@ def _part_printed(self: MissionRunner, job: Job) -> bool:
 
 
 def _maybe_replan(self: MissionRunner) -> None:
-    """Start a re-plan when the plan of record is newly broken (called by the allocation
-    loop); adopt a finished one."""
+    """Start a re-plan when the plan of record is newly broken or the flight has drifted
+    from it (called by the allocation loop); adopt a finished one (see the module docstring)."""
     if self.optimised is None or self.allocator.finished:
         return
     task = self._replan_task
@@ -56,14 +64,20 @@ def _maybe_replan(self: MissionRunner) -> None:
         self._replan_task = None
         _adopt(self, task)
     broken = _broken(self)
-    if broken == BROKEN_NONE or broken == self._replan_key:
+    late: float | None = _drift(self)
+    if broken != BROKEN_NONE and broken != self._replan_key:
+        self._replan_key = broken
+        reason = ", ".join([f"{n} out of the print" for n in sorted(broken[0])]
+                           + [f"chunk {c} handed back" for c in sorted(broken[1])])
+        late = None  # the plan is broken: the new one is adopted whatever it promises
+    elif late is not None and late > self._drift_floor + DRIFT:
+        reason = f"{late:.0f} s behind the plan"
+    else:
         return
-    self._replan_key = broken
     chunks, fleet, now = _situation(self)
     if not chunks or not fleet:
         return
-    reason = ", ".join([f"{n} out of the print" for n in sorted(broken[0])]
-                       + [f"chunk {c} handed back" for c in sorted(broken[1])])
+    self._plan_made = now  # a drift is measured against the newest plan only
     settings = settings_from_mission(self.mission)
     limit = min(REPLAN_TIME, self.mission.run.optimiser_time)
     self._event("info", f"re-optimising the plan of record ({reason}): "
@@ -75,27 +89,49 @@ def _maybe_replan(self: MissionRunner) -> None:
         return replan(chunks, fleet, settings, limit, workers=1), time.monotonic() - started
 
     self._replan_task = asyncio.ensure_future(asyncio.to_thread(solve))
-    self._replan_meta = (now, reason)
+    self._replan_meta = (now, reason, late)
+
+
+def _drift(self: MissionRunner) -> float:
+    """How far (s) the latest sortie start of the current plan lies behind its planned time
+    (sorties started since the plan was made; 0 when none has)."""
+    plan = self.allocator.plan or {}
+    late = 0.0
+    for c, (_, planned) in plan.items():
+        rec = self.chunk_records.get(c)
+        if rec and rec["sorties"] and rec["sorties"][-1]["start"] >= self._plan_made:
+            late = max(late, rec["sorties"][-1]["start"] - planned)
+    return late
 
 
 def _adopt(self: MissionRunner, task: asyncio.Future) -> None:
-    now, reason = self._replan_meta
+    now, reason, late = self._replan_meta
     try:
         result, wall = task.result()
     except FleetError as exc:
-        self._event("warning", f"re-plan failed ({exc.message}); the reactive rules go on")
+        self._event("warning", f"re-plan failed ({exc.message}); the plan stays as it was")
         return
+    entry = {"t": round(now, 2), "reason": reason, "makespan_s": round(result.makespan, 1),
+             "lower_bound_s": round(result.lower_bound, 1), "status": result.status,
+             "solve_wall_s": round(wall, 2)}
+    if late is not None:  # drift: only when it ends sooner than the old plan, pushed back
+        old_end = self._plan_end + late
+        entry["old_end_s"] = round(old_end, 1)
+        if now + result.makespan >= old_end:
+            self._drift_floor = late  # ask again only after another DRIFT s of lateness
+            self.replans.append({**entry, "adopted": False})
+            self._event("info", f"re-plan kept out: it ends at {now + result.makespan:.0f} s, "
+                                f"the current plan at about {old_end:.0f} s")
+            return
     pending = {j.chunk_id for j in self.allocator.pending()}
     plan = {c: (uav, now + start) for c, (uav, start) in result.plan_of_record().items()
             if c in pending}
     self.allocator.plan = plan
+    self._plan_end, self._drift_floor = now + result.makespan, 0.0
     jobs = self.allocator.jobs
     self.allocator.planned_layer = {c: jobs[c].next_layer for c in plan
                                     if _part_printed(self, jobs[c])}
-    self.replans.append({"t": round(now, 2), "reason": reason, "chunks": len(plan),
-                         "makespan_s": round(result.makespan, 1),
-                         "lower_bound_s": round(result.lower_bound, 1),
-                         "status": result.status, "solve_wall_s": round(wall, 2),
+    self.replans.append({**entry, "adopted": True, "chunks": len(plan),
                          "assignment": {str(c): u for c, (u, _) in sorted(plan.items())}})
     self._event("info", f"plan of record re-optimised ({result.status}): {len(plan)} chunk(s),"
                         f" the rest ends {result.makespan:.0f} s after t = {now:.0f} s")

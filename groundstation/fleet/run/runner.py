@@ -206,7 +206,11 @@ class MissionRunner:
         self.replans: list[dict] = []  # re-optimisations of the plan of record (replanning.py)
         self._replan_task: asyncio.Future | None = None
         self._replan_key = replanning.BROKEN_NONE
-        self._replan_meta: tuple[float, str] = (0.0, "")
+        self._replan_meta: tuple[float, str, float | None] = (0.0, "", None)
+        self._plan_made = 0.0  # run time the current plan of record was made
+        self._drift_floor = 0.0  # lateness a drift re-plan was last kept out at (replanning.py)
+        # when the current plan ends (run time): the drift re-plan must beat it
+        self._plan_end = self.optimised.makespan if self.optimised is not None else 0.0
         self._verdicts: dict[tuple, tuple[float, bool]] = {}
         self.min_separation = float("inf")  # smallest clearance flown between two UAVs
         self.deconflict_holds = 0
