@@ -94,6 +94,11 @@ def main() -> int:
         print(json.dumps(result))
         return 1
     s = json.loads(summary_path.read_text())
+    if s["makespan_s"] is None:  # nothing printed: the run's own errors say why
+        result.update(run_dir=os.path.relpath(run_dir, ROOT), outcome=s["outcome"],
+                      errors=s["errors"], ok=False)
+        print(json.dumps(result))
+        return 1
     mission = load_mission(mission_path)
     plan = read_plan(run_dir / "plan")
     chunks = chunks_from_slices(plan, slice_plan(plan, mission))

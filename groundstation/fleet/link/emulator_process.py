@@ -9,12 +9,14 @@ writes its configuration file (see docs/sitl.md) from the mission.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
 import math
 import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import BinaryIO
@@ -37,6 +39,52 @@ def free_port_block(preferred: int, count: int) -> int:
         return free_udp_port_block(count, preferred=preferred)
     except SitlNetworkError as exc:
         raise FleetError(f"no block of {count} free UDP ports found for the emulator") from exc
+
+
+PORT_LOCKS = Path(tempfile.gettempdir()) / "aerial-print-ports"
+
+
+class PortReservation:
+    """A block of UDP ports this ground station holds for its emulator's vehicles, from before
+    the emulator starts until it stops.
+
+    A free-port check alone races: two runs started together both find 14540 free (their
+    MAVSDK servers bind only seconds later), both emulators stream into it and the vehicles of
+    one run appear in the other. Each port of the block has a lock file (``flock``, released by
+    the kernel if the process dies); a block whose lock another run holds is skipped.
+    """
+
+    def __init__(self, preferred: int, count: int, attempts: int = 50) -> None:
+        PORT_LOCKS.mkdir(parents=True, exist_ok=True)
+        self._files: list[BinaryIO] = []
+        candidate = preferred
+        for _ in range(attempts):
+            base = free_port_block(candidate, count)
+            if self._lock(base, count):
+                self.base = base
+                return
+            candidate = base + count  # held by another run: look further on
+        raise FleetError(f"no block of {count} UDP ports free of other runs found")
+
+    def _lock(self, base: int, count: int) -> bool:
+        files: list[BinaryIO] = []
+        for port in range(base, base + count):
+            f = open(PORT_LOCKS / f"{port}.lock", "ab")  # noqa: SIM115 - held, closed in release
+            files.append(f)
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                for g in files:
+                    g.close()
+                return False
+        self._files = files
+        return True
+
+    def release(self) -> None:
+        """Let other runs have the block (closing the files drops the locks). Idempotent."""
+        for f in self._files:
+            f.close()
+        self._files = []
 
 
 def emulator_config(mission: Mission, base_port: int | None = None,
@@ -125,6 +173,7 @@ class EmulatorProcess:
         self.proc: subprocess.Popen | None = None
         self.base_port = mission.sitl.base_port
         self.signing = False
+        self._ports: PortReservation | None = None
 
     def addresses(self) -> list[str]:
         """MAVSDK connection URLs, one per UAV (the ground station listens, udpin)."""
@@ -133,7 +182,10 @@ class EmulatorProcess:
 
     def start(self) -> None:
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        self.base_port = free_port_block(self.mission.sitl.base_port, len(self.mission.fleet.uavs))
+        if self._ports is None:
+            self._ports = PortReservation(self.mission.sitl.base_port,
+                                          len(self.mission.fleet.uavs))
+        self.base_port = self._ports.base
         self.config_path.write_text(json.dumps(emulator_config(self.mission, self.base_port),
                                                indent=2))
         cmd = [sys.executable, "-m", "sitl_emulator.cli", "--config", str(self.config_path),
@@ -181,6 +233,9 @@ class EmulatorProcess:
         if log is not None:
             log.close()
             self._log = None
+        if self._ports is not None:
+            self._ports.release()
+            self._ports = None
 
     def __enter__(self) -> EmulatorProcess:
         self.start()
