@@ -89,6 +89,20 @@ def markers_outside(run_dir: Path) -> tuple[int, int, float]:
     return len(xyz), outside, worst
 
 
+def print_figures(s: dict, run_dir: Path) -> tuple[dict, int]:
+    """The print's figures from a run's summary and log: tip p95 and max per axis (cm), the
+    markers and those more than 5 cm outside their chunk, speed and vehicle time (shared with
+    benchmarks/pavilion.py); and the number of markers outside."""
+    tip = s["tracking"]["extruder_tip"]
+    markers, outside, worst = markers_outside(run_dir)
+    return {"tip_p95_cm": {a: round(100 * tip[a]["p95"], 2) for a in tip},
+            "tip_max_cm": {a: round(100 * tip[a]["max"], 2) for a in tip},
+            "markers": markers, "markers_outside_5cm": outside,
+            "marker_worst_outside_cm": round(100 * worst, 2),
+            "realtime_factor": round(s.get("realtime_factor") or 0.0, 2),
+            "vehicle_time_s": round(s["vehicle_time_s"], 1)}, outside
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("mission", nargs="?", default=str(ROOT / "missions" / "paper_rectangle.toml"))
@@ -118,8 +132,7 @@ def main() -> int:
         return 1
     s = json.loads(summary_path.read_text())
     tip = s["tracking"]["extruder_tip"]
-    markers, outside, worst = markers_outside(run_dir)
-    tip_p95 = {a: round(100 * tip[a]["p95"], 2) for a in tip}
+    figures, outside = print_figures(s, run_dir)
     speed = s.get("realtime_factor") or 0.0
     errors = list(s["errors"]) + (["timed out"] if timed_out else [])
     met = (s["chunks_done"] == s["chunks_total"] and not errors and code == 0
@@ -129,13 +142,7 @@ def main() -> int:
         "run_dir": os.path.relpath(run_dir, ROOT),
         "completed": s["completed"],
         "chunks": f"{s['chunks_done']}/{s['chunks_total']}",
-        "tip_p95_cm": tip_p95,
-        "tip_max_cm": {a: round(100 * tip[a]["max"], 2) for a in tip},
-        "markers": markers,
-        "markers_outside_5cm": outside,
-        "marker_worst_outside_cm": round(100 * worst, 2),
-        "realtime_factor": round(speed, 2),
-        "vehicle_time_s": round(s["vehicle_time_s"], 1),
+        **figures,
         "errors": errors,
         "targets_met": met,
     })

@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path[0] = str(ROOT)  # never let this folder shadow a standard module
 sys.path.insert(1, str(ROOT / "benchmarks"))
 
-from paper import fly, markers_outside  # noqa: E402
+from paper import fly, print_figures  # noqa: E402
 
 from groundstation.fleet.scheduling.forecast import (  # noqa: E402
     chunks_from_slices,
@@ -106,8 +106,7 @@ def main() -> int:
     forecast = simulate(chunks, fleet_from_mission(mission), settings_from_mission(mission),
                         plan=record)
     span = max(x.end for x in forecast.sorties) - min(x.start for x in forecast.sorties)
-    tip = s["tracking"]["extruder_tip"]
-    markers, outside, worst = markers_outside(run_dir)
+    figures, _ = print_figures(s, run_dir)
     flown_uav = {c["chunk"]: c["uav"][-1] for c in s["chunks"] if c["uav"]}
     planned = optimised.assignment() if optimised is not None else {}
     errors = list(s["errors"]) + (["timed out"] if timed_out else [])
@@ -127,12 +126,7 @@ def main() -> int:
         "most_printing_at_once": concurrency(s),
         "min_clearance_m": clearance,
         "separation_m": mission.run.separation,
-        "tip_p95_cm": {a: round(100 * tip[a]["p95"], 2) for a in tip},
-        "markers": markers,
-        "markers_outside_5cm": outside,
-        "marker_worst_outside_cm": round(100 * worst, 2),
-        "realtime_factor": round(s.get("realtime_factor") or 0.0, 2),
-        "vehicle_time_s": round(s["vehicle_time_s"], 1),
+        **figures,
         "errors": errors,
         "ok": ok,
     })
