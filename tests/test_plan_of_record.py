@@ -127,3 +127,28 @@ def test_replan_starts_the_rest_after_supports_and_busy_uavs(mission):
         if s.uav == "u1" and s.from_pad:
             assert s.takeoff >= 100.0 - 1e-6  # not before it is free
     assert result.lower_bound <= result.makespan
+
+
+def test_a_plan_of_record_the_forecast_cannot_fly_falls_back_on_the_reactive_forecast(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    # the live rule's livelock (docs/fleet.md) is stood in for: following the plan fails
+    from groundstation.errors import FleetError
+    from groundstation.fleet.scheduling import forecast_output
+    from groundstation.planning import plan_mission, write_plan_outputs
+
+    real = forecast_output.simulate
+
+    def deadlocks_with_a_plan(chunks, fleet, settings, plan=None):
+        if plan is not None:
+            raise FleetError("deconfliction deadlock: no UAV moved for 600 s at t = 1 s")
+        return real(chunks, fleet, settings)
+
+    monkeypatch.setattr(forecast_output, "simulate", deadlocks_with_a_plan)
+    m = load_mission(ROOT / "missions" / "quick_demo.toml")
+    m = dataclasses.replace(m, run=dataclasses.replace(m.run, allocation="parallel",
+                                                       schedule="optimised", optimiser_time=2))
+    plan = write_plan_outputs(plan_mission(m), tmp_path)
+    s = forecast_output.forecast_schedule(plan, m, tmp_path)
+    assert s.optimised is not None and s.note is not None and "deadlock" in s.note
+    assert {x.chunk_id for x in s.sorties} == {c.id for c in plan.chunks}
+    assert (tmp_path / "schedule.csv").is_file() and (tmp_path / "optimised.csv").is_file()

@@ -63,6 +63,8 @@ def run(args: argparse.Namespace) -> int:
         schedule = forecast_schedule(plan, mission, out_dir)
         if schedule.optimised is not None:
             print(optimised_text(schedule.optimised))
+        if schedule.note is not None:
+            print(f"  note: {schedule.note}")
         print(schedule_text(schedule))
         print(f"  wrote {out_dir / 'schedule.csv'}, schedule.png"
               + (", optimised.csv, optimised.png" if schedule.optimised is not None else ""))

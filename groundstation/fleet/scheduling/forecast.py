@@ -160,6 +160,7 @@ class Schedule:
     shape: UavShape
     stage_waits: dict[str, float] = field(default_factory=dict)  # s above a chunk, per UAV
     optimised: object | None = None  # the optimised schedule it followed (optimiser.py), if any
+    note: str | None = None  # what the forecast could not do as asked (forecast_output.py)
 
     def table(self) -> list[dict]:
         """Rows chunk, UAV, start, end, layers (one per sortie, in start order)."""

@@ -102,7 +102,16 @@ def forecast_schedule(plan: object, mission: object, out_dir: Path | str) -> Sch
     chunks = chunks_from_slices(plan, slices)
     record, result = plan_of_record(mission, chunks)
     settings = settings_from_mission(mission)
-    schedule = simulate(chunks, fleet_from_mission(mission), settings, plan=record)
+    try:
+        schedule = simulate(chunks, fleet_from_mission(mission), settings, plan=record)
+    except FleetError as exc:
+        if record is None:
+            raise
+        # the plan of record can walk the forecast's live rule into a deadlock (docs/fleet.md);
+        # the operator still gets the model's schedule and the reactive forecast, and is told
+        schedule = simulate(chunks, fleet_from_mission(mission), settings)
+        schedule.note = (f"the forecast following the optimised schedule failed ({exc.message});"
+                         " schedule.csv is the reactive forecast")
     schedule.optimised = result
     try:
         out.mkdir(parents=True, exist_ok=True)
