@@ -152,3 +152,22 @@ def test_a_plan_of_record_the_forecast_cannot_fly_falls_back_on_the_reactive_for
     assert s.optimised is not None and s.note is not None and "deadlock" in s.note
     assert {x.chunk_id for x in s.sorties} == {c.id for c in plan.chunks}
     assert (tmp_path / "schedule.csv").is_file() and (tmp_path / "optimised.csv").is_file()
+
+
+def test_when_no_forecast_flies_the_model_schedule_is_still_written(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    from groundstation.errors import FleetError
+    from groundstation.fleet.scheduling import forecast_output
+    from groundstation.planning import plan_mission, write_plan_outputs
+
+    def always_deadlocks(chunks, fleet, settings, plan=None):
+        raise FleetError("deconfliction deadlock: no UAV moved for 600 s at t = 1 s")
+
+    monkeypatch.setattr(forecast_output, "simulate", always_deadlocks)
+    m = load_mission(ROOT / "missions" / "quick_demo.toml")
+    m = dataclasses.replace(m, run=dataclasses.replace(m.run, allocation="parallel",
+                                                       schedule="optimised", optimiser_time=2))
+    plan = write_plan_outputs(plan_mission(m), tmp_path)
+    with pytest.raises(FleetError, match="no expected schedule.*the reactive one too"):
+        forecast_output.forecast_schedule(plan, m, tmp_path)
+    assert (tmp_path / "optimised.csv").is_file() and (tmp_path / "optimised.png").is_file()

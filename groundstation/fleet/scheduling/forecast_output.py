@@ -103,25 +103,32 @@ def forecast_schedule(plan: object, mission: object, out_dir: Path | str) -> Sch
     record, result = plan_of_record(mission, chunks)
     settings = settings_from_mission(mission)
     try:
-        schedule = simulate(chunks, fleet_from_mission(mission), settings, plan=record)
-    except FleetError as exc:
-        if record is None:
-            raise
-        # the plan of record can walk the forecast's live rule into a deadlock (docs/fleet.md);
-        # the operator still gets the model's schedule and the reactive forecast, and is told
-        schedule = simulate(chunks, fleet_from_mission(mission), settings)
-        schedule.note = (f"the forecast following the optimised schedule failed ({exc.message});"
-                         " schedule.csv is the reactive forecast")
-    schedule.optimised = result
-    try:
         out.mkdir(parents=True, exist_ok=True)
-        write_schedule_csv(schedule, out / SCHEDULE_CSV)
-        plot_gantt(schedule, out / SCHEDULE_PNG)
-        if result is not None:
+        if result is not None:  # first: the model's schedule stands even if the forecast fails
             model = geometry_schedule(result, chunks, fleet_from_mission(mission), settings)
             write_schedule_csv(model, out / OPTIMISED_CSV)
             plot_gantt(model, out / OPTIMISED_PNG, f"optimised schedule, bound "
                        f"{result.lower_bound:.0f} s")
+        try:
+            schedule = simulate(chunks, fleet_from_mission(mission), settings, plan=record)
+        except FleetError as exc:
+            if record is None:
+                raise
+            # the plan of record can walk the forecast's live rule into a deadlock
+            # (docs/fleet.md); the operator still gets the model's schedule and, if it flies,
+            # the reactive forecast, and is told
+            try:
+                schedule = simulate(chunks, fleet_from_mission(mission), settings)
+            except FleetError as again:
+                raise FleetError(f"no expected schedule: the forecast following the optimised "
+                                 f"schedule failed ({exc.message}), the reactive one too "
+                                 f"({again.message}); {OPTIMISED_CSV} and {OPTIMISED_PNG} "
+                                 "hold the model's schedule") from again
+            schedule.note = (f"the forecast following the optimised schedule failed "
+                             f"({exc.message}); schedule.csv is the reactive forecast")
+        schedule.optimised = result
+        write_schedule_csv(schedule, out / SCHEDULE_CSV)
+        plot_gantt(schedule, out / SCHEDULE_PNG)
     except OSError as exc:
         raise FleetError(f"cannot write the schedule into {out}: {exc}") from exc
     return schedule
