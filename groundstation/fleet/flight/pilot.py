@@ -282,9 +282,7 @@ class Pilot:
             return
         stamp_us = to_us(od.t)
         if self.lockstep:  # the next sample waits until this side has settled on this one
-            self._answer, self._answer_hops = (None, stamp_us), 0
-            self.link.holding = True
-            asyncio.get_running_loop().call_soon(self._send_answer)
+            self._hold_for_answer(None, stamp_us)
         self._deposit(od, tip, (-ax, -ay, -az))
         if self.streaming:  # every sample, not only the control steps (if it can use them)
             self.observer.observe(od.t, od.model_state())
@@ -323,7 +321,12 @@ class Pilot:
         if not self._control_clock.due(stamp_us):
             return  # the emulator awaits no sample before the next control instant
         self.stats.rejected_answered += 1
-        self._answer, self._answer_hops = (LOCKSTEP_TICK, stamp_us), 0
+        self._hold_for_answer(LOCKSTEP_TICK, stamp_us)
+
+    def _hold_for_answer(self, kind: int | None, stamp_us: int) -> None:
+        """Strict lockstep: the link holds the next samples until :meth:`_send_answer` has
+        answered this one (``kind`` None: decided once its control step has run)."""
+        self._answer, self._answer_hops = (kind, stamp_us), 0
         self.link.holding = True
         asyncio.get_running_loop().call_soon(self._send_answer)
 

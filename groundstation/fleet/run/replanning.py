@@ -40,11 +40,11 @@ def _broken(self: MissionRunner) -> tuple[frozenset[str], frozenset[int]]:
     """What breaks the plan of record now: UAVs out of the print that still have planned
     chunks, and chunks handed back part-printed (waiting for anyone)."""
     plan = self.allocator.plan or {}
-    pending = {j.chunk_id for j in self.allocator.pending()}
+    pending = self.allocator.pending()
     out = frozenset(u.name for u in self.uavs.values()
                     if u.record.state is UavState.INACTIVE
-                    and any(plan.get(c, ("",))[0] == u.name for c in pending))
-    handed = frozenset(j.chunk_id for j in self.allocator.pending() if _part_printed(self, j))
+                    and any(plan.get(j.chunk_id, ("",))[0] == u.name for j in pending))
+    handed = frozenset(j.chunk_id for j in pending if _part_printed(self, j))
     return out, handed
 
 
@@ -128,9 +128,8 @@ def _adopt(self: MissionRunner, task: asyncio.Future) -> None:
             if c in pending}
     self.allocator.plan = plan
     self._plan_end, self._drift_floor = now + result.makespan, 0.0
-    jobs = self.allocator.jobs
-    self.allocator.planned_layer = {c: jobs[c].next_layer for c in plan
-                                    if _part_printed(self, jobs[c])}
+    # planned from the layer each chunk resumes at, part-printed or not
+    self.allocator.planned_layer = {c: self.allocator.jobs[c].next_layer for c in plan}
     self.replans.append({**entry, "adopted": True, "chunks": len(plan),
                          "assignment": {str(c): u for c, (u, _) in sorted(plan.items())}})
     self._event("info", f"plan of record re-optimised ({result.status}): {len(plan)} chunk(s),"
@@ -147,8 +146,8 @@ def _situation(self: MissionRunner) -> tuple[list[RemainingChunk], list[Availabl
     now = self._now()
     service = self.mission.run.service_time
     jobs = self.allocator.jobs
-    printing = {j.chunk_id: j for j in jobs.values() if j.assigned_to is not None and not j.done}
-    ends = {c: j.duration_s for c, j in printing.items()}
+    # a print under way ends, roughly, its job's estimated duration from now
+    ends = {c: j.duration_s for c, j in jobs.items() if j.assigned_to is not None and not j.done}
     chunks = []
     for job in self.allocator.pending():
         chunk = self.chunks[job.chunk_id]

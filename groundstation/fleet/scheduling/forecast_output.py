@@ -102,15 +102,16 @@ def forecast_schedule(plan: object, mission: object, out_dir: Path | str) -> Sch
     chunks = chunks_from_slices(plan, slices)
     record, result = plan_of_record(mission, chunks)
     settings = settings_from_mission(mission)
+    fleet = fleet_from_mission(mission)
     try:
         out.mkdir(parents=True, exist_ok=True)
         if result is not None:  # first: the model's schedule stands even if the forecast fails
-            model = geometry_schedule(result, chunks, fleet_from_mission(mission), settings)
+            model = geometry_schedule(result, chunks, fleet, settings)
             write_schedule_csv(model, out / OPTIMISED_CSV)
             plot_gantt(model, out / OPTIMISED_PNG, f"optimised schedule, bound "
                        f"{result.lower_bound:.0f} s")
         try:
-            schedule = simulate(chunks, fleet_from_mission(mission), settings, plan=record)
+            schedule = simulate(chunks, fleet, settings, plan=record)
         except FleetError as exc:
             if record is None:
                 raise
@@ -118,7 +119,7 @@ def forecast_schedule(plan: object, mission: object, out_dir: Path | str) -> Sch
             # (docs/fleet.md); the operator still gets the model's schedule and, if it flies,
             # the reactive forecast, and is told
             try:
-                schedule = simulate(chunks, fleet_from_mission(mission), settings)
+                schedule = simulate(chunks, fleet, settings)
             except FleetError as again:
                 raise FleetError(f"no expected schedule: the forecast following the optimised "
                                  f"schedule failed ({exc.message}), the reactive one too "
