@@ -11,6 +11,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from groundstation.fleet.flight.legs import Leg
 from groundstation.fleet.run.runner import MissionRunner, PreparedChunk, UavRuntime
 from groundstation.fleet.scheduling.allocation import UavRecord, UavState
 from groundstation.mission import load_mission
@@ -110,11 +111,11 @@ class FakePilot:
         pass
 
 
-def flying_leg(kind: str, path: FakePath, t0: float = 0.0) -> SimpleNamespace:
-    return SimpleNamespace(kind=kind, path=path, t0=t0, stop_at_layer_end=False)
+def flying_leg(kind: str, path: FakePath, t0: float = 0.0) -> Leg:
+    return Leg(kind, path, t0=t0)
 
 
-def airborne(runner: MissionRunner, name: str, leg: SimpleNamespace, chunk: int | None) -> None:
+def airborne(runner: MissionRunner, name: str, leg: Leg, chunk: int | None) -> None:
     u = runner.uavs[name]
     u.airborne = True
     u.pilot.leg = leg

@@ -70,6 +70,11 @@ def test_min_separation_on_tracks() -> None:
     assert min_separation({"a": (t, pa), "b": (t, pb)}, SHAPE) == pytest.approx(1.4)
     late = (t + 100, pb - [0, 2.0, 0])  # same place but never at the same time
     assert min_separation({"a": (t, pa), "b": late}, SHAPE) == math.inf
+    # b on its pad next to a's way between two sorties (a gap in its samples): not counted
+    parked = (np.concatenate([t[:2], t[-2:]]),
+              np.array([[0.5, 0.8, 1.0], [0.5, 0.8, 1.0], [0.5, 0.8, 1.0], [0.5, 0.8, 1.0]]))
+    assert min_separation({"a": (t, pa), "b": parked}, SHAPE) == pytest.approx(
+        float(uav_distance(pa[1], parked[1][0], SHAPE)[0]))
 
 
 def test_allocator_skips_conflicting_chunks() -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from groundstation.fleet.flight.legs import PolylinePath
 from groundstation.fleet.scheduling.allocation import Allocator, Job, UavRecord, UavState
 from groundstation.fleet.scheduling.deconfliction import (
     LiveUav,
@@ -15,10 +16,13 @@ from groundstation.fleet.scheduling.deconfliction import (
 from groundstation.fleet.scheduling.policy import (
     BACK_OFF_AFTER,
     FleetPolicy,
+    TransitModel,
     battery_drain_per_s,
     endurance_s,
     live_priority,
     shape_from_mission,
+    stretch,
+    vertical_motion,
 )
 from groundstation.mission import load_mission
 
@@ -130,3 +134,62 @@ def test_service_rule_skips_a_uav_as_good_as_fresh_and_services_a_spent_one() ->
     assert not POLICY.needs_service(alloc, fresh, [other])
     # the spent UAV cannot carry a chunk: it is serviced even though jobs are waiting
     assert POLICY.needs_service(alloc, spent, [other])
+
+
+def fly_live_rule(legs: dict[str, tuple[str, PolylinePath, float, float, float]],
+                  steps: int = 300, dt: float = 0.5) -> tuple[dict[str, float], float]:
+    """Fly UAVs along their legs under the live rule, as the runner does (one leg per UAV,
+    the clock stops on "hold" and runs back on "back"). ``legs[name] = (kind, path, s,
+    chain, altitude)``. Returns each UAV's progress at the end and the smallest clearance."""
+    s = {n: leg[2] for n, leg in legs.items()}
+    held = dict.fromkeys(legs, 0.0)
+    closest = np.inf
+    for _ in range(steps):
+        views = []
+        for n, (kind, path, _, chain, altitude) in legs.items():
+            here = path.sample(np.array([s[n]]))[0][0]
+            ahead, behind = stretch(path, s[n], path.duration, POLICY.lookahead, dt)
+            views.append(LiveUav(n, here, ahead, live_priority(
+                kind, chain, here[2] >= altitude - 1e-3, held[n],
+                vertical_motion(here, ahead)), behind))
+        a, b = views
+        closest = min(closest, float(uav_distance(a.position, b.position, POLICY.shape)[0]))
+        acts = POLICY.decide_live(views)
+        for n, act in acts.items():
+            held[n] = 0.0 if act == "go" else held[n] + dt
+            step = dt if act == "go" else -dt if act == "back" else 0.0
+            s[n] = min(max(0.0, s[n] + step), legs[n][1].duration)
+        if all(s[n] >= legs[n][1].duration for n in legs):
+            break
+    return s, closest
+
+
+def test_a_uav_climbing_out_beside_the_column_another_comes_down_is_let_out() -> None:
+    # the pavilion's livelock: "dep" leaves the chunk it printed, climbing to its altitude
+    # (6 m) 1.26 m beside where "arr" waits at its own altitude (4.27 m) to come down. Ranked
+    # by altitude alone, "arr" went first at the top of its column, ranked below "dep" one
+    # step down, backed up, went first again... and "dep" never got out
+    transit = TransitModel()
+    arr_path = PolylinePath(POLICY.corridor_points([-3.0, 2.94, 2.0], [1.17, 2.94, 1.2], 4.27),
+                            transit.speed, transit.accel)
+    at_stage = arr_path._starts_list[2]  # climbed and crossed: above its chunk
+    dep_path = PolylinePath(POLICY.corridor_points([2.43, 2.94, 2.25], [6.0, 6.0, 0.5], 6.0),
+                            transit.speed, transit.accel)
+    end, closest = fly_live_rule({"arr": ("transit", arr_path, at_stage, 39.0, 4.27),
+                                  "dep": ("home", dep_path, 0.0, None, 6.0)})
+    assert end == {"arr": arr_path.duration, "dep": dep_path.duration}
+    assert closest >= POLICY.separation
+
+
+def test_climbing_out_ranks_above_crossing_and_coming_down_keeps_its_tier() -> None:
+    climbing = live_priority("home", None, False, 0.0, "up")
+    crossing = live_priority("transit", 100.0, True, 0.0, "level")
+    top_of_descent = live_priority("transit", 100.0, True, 0.0, "down")
+    one_step_down = live_priority("transit", 100.0, False, 0.0, "down")
+    assert live_priority("print", 1.0, False, 0.0) > climbing > crossing > top_of_descent
+    assert top_of_descent == one_step_down  # backing up its descent does not flip its rank
+    # held for long, a climbing UAV keeps its rank (an arrival it let pass would block it)
+    assert live_priority("home", None, False, BACK_OFF_AFTER, "up") == climbing
+    assert vertical_motion(np.zeros(3), line([0, 0, 0], [0, 0, 1])) == "up"
+    assert vertical_motion(np.zeros(3), line([0, 0, 0], [1, 0, -1])) == "down"
+    assert vertical_motion(np.zeros(3), np.zeros((0, 3))) == "level"

@@ -22,6 +22,7 @@ from ..scheduling.policy import (
     live_priority,
     sample_track,
     stretch,
+    vertical_motion,
 )
 from .runtime import (
     BASE_HOVER,
@@ -73,8 +74,8 @@ def _flying_pieces(self: MissionRunner, u: UavRuntime) -> list[tuple[ReferencePa
     leg, od = u.pilot.leg, u.link.latest
     if leg is None or leg.t0 is None or od is None:
         return []
-    t_rel = min(max(0.0, od.t - leg.t0), leg.path.duration)
-    pieces: list[tuple[ReferencePath, float, float]] = [(leg.path, t_rel, leg.path.duration)]
+    t_rel = min(max(-leg.back_limit, od.t - leg.t0), leg.path.duration)
+    pieces: list[tuple[ReferencePath, float, float]] = [(leg.track, t_rel, leg.path.duration)]
     end = np.asarray(leg.path.sample(np.array([leg.path.duration]))[0][0])
     chunk = u.record.current_chunk
     if chunk is not None and leg.kind != "print":
@@ -174,10 +175,11 @@ def _live_view(self: MissionRunner, u: UavRuntime) -> LiveUav:
                                          else "transit")
     held_s = self._t(u) - u.held_since if u.pilot.held and u.held_since is not None else 0.0
     at_altitude = float(here[2]) >= self._transit_altitude(u) - 1e-3
-    priority = live_priority(kind, chain, at_altitude, held_s)
     if leg is None or leg.t0 is None:
-        return LiveUav(u.name, here, here[None, :], priority)
-    t_rel = min(max(0.0, od.t - leg.t0), leg.path.duration)
-    ahead, behind = stretch(leg.path, t_rel, leg.path.duration, self.policy.lookahead,
-                            DECONFLICT_PERIOD * self.speed)
+        return LiveUav(u.name, here, here[None, :],
+                       live_priority(kind, chain, at_altitude, held_s))
+    t_rel = min(max(-leg.back_limit, od.t - leg.t0), leg.path.duration)
+    ahead, behind = stretch(leg.track, t_rel, leg.path.duration, self.policy.lookahead,
+                            DECONFLICT_PERIOD * self.speed, start=-leg.back_limit)
+    priority = live_priority(kind, chain, at_altitude, held_s, vertical_motion(here, ahead))
     return LiveUav(u.name, here, ahead, priority, behind)

@@ -33,7 +33,8 @@ async def _sortie(self: MissionRunner, u: UavRuntime, a: Assignment) -> None:
     path = chunk.path.from_layer(a.start_layer) if resume else chunk.path
     await self._ensure_airborne(u)
     start = np.asarray(path.sample(np.array([0.0]))[0][0])
-    await u.pilot.fly(Leg("transit", self._transit(u, start)))
+    transit = self._transit(u, start)
+    await u.pilot.fly(Leg("transit", transit))
     t = self._t(u)
     if view.start is None:
         view.start = t
@@ -43,7 +44,8 @@ async def _sortie(self: MissionRunner, u: UavRuntime, a: Assignment) -> None:
     sortie = {"uav": u.name, "start": t, "start_layer": path.layers()[0]}
     rec["sorties"].append(sortie)
     u.pilot.layer = -1
-    leg = Leg("print", path, chunk_id=a.chunk_id, settle_timeout=2.0)
+    # backing off at the print's start, it retreats the way it came (the live rule)
+    leg = Leg("print", path, chunk_id=a.chunk_id, settle_timeout=2.0, approach=transit)
     fly = asyncio.create_task(u.pilot.fly(leg))
     while not fly.done():
         await asyncio.wait({fly}, timeout=0.1)

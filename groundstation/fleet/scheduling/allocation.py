@@ -26,9 +26,11 @@ Optional extensions (all off by default):
   (``Assignment.waits_for``), so the UAV is there when they end.
 
 * ``conflicts``: a predicate ``(candidate, busy) -> bool`` where ``candidate`` is a sortie
-  ``(chunk_id, start_layer, uav)`` and ``busy`` lists the sorties being flown in the same form.
-  In parallel mode a UAV is not given a chunk whose working volume (print path and transit
-  corridors) conflicts with a busy sortie's (see ``deconfliction.py``).
+  ``(chunk_id, start_layer, uav)`` and ``busy`` lists the sorties being printed in the same
+  form. A UAV is not given a chunk whose sortie would come too close to a UAV in the air (one
+  printing, or one climbing out and flying home: the predicate looks at every UAV in flight).
+  In sequential mode too: the next UAV waits on its pad while the last one climbs out of the
+  structure, if their ways meet (a pad near the structure).
 * ``partial``: a chunk larger than a full load (material or battery) is handed out in pieces:
   the sortie ends after the last layer the UAV can carry (``Assignment.end_layer``), and the
   rest is resumed from that layer by whoever comes next. Needs ``Job.layer_costs``.
@@ -312,7 +314,7 @@ class Allocator:
             if not idle:
                 break
             free = idle
-            if self.policy == "parallel" and self.conflicts is not None and busy:
+            if self.conflicts is not None:
                 free = [u for u in idle
                         if not self.conflicts((job.chunk_id, job.next_layer, u.name), busy)]
             taken = self._taker(job, free, fleet)

@@ -89,28 +89,23 @@ def resample_polyline(points: np.ndarray, step: float = SWEEP_STEP) -> np.ndarra
     pts = np.asarray(points, dtype=float).reshape(-1, 3)
     if len(pts) < 2:
         return pts.copy()
-    out = [pts[:1]]
-    for a, b in zip(pts[:-1], pts[1:]):
-        n = max(1, math.ceil(float(np.linalg.norm(b - a)) / step))
-        out.append(a + (b - a) * (np.arange(1, n + 1) / n)[:, None])
-    return np.vstack(out)
+    seg = np.diff(pts, axis=0)
+    n = np.maximum(1, np.ceil(np.linalg.norm(seg, axis=1) / step).astype(int))
+    # every segment i split into n[i] equal parts, all segments at once
+    which = np.repeat(np.arange(len(seg)), n)
+    frac = (np.arange(len(which)) - np.repeat(np.cumsum(n) - n, n) + 1) / np.repeat(n, n)
+    return np.vstack([pts[:1], pts[which] + seg[which] * frac[:, None]])
 
 
 def thin_points(points: np.ndarray, step: float = SWEEP_STEP) -> np.ndarray:
-    """Drop consecutive samples closer than ``step`` to the last one kept (dense timed paths)."""
-    pts = np.asarray(points, dtype=float).reshape(-1, 3)
-    if len(pts) == 0:
-        return pts
-    dense = resample_polyline(pts, step)
-    keep = [0]
-    last = dense[0]
-    for i in range(1, len(dense)):
-        if np.linalg.norm(dense[i] - last) >= step:
-            keep.append(i)
-            last = dense[i]
-    if keep[-1] != len(dense) - 1:
-        keep.append(len(dense) - 1)
-    return dense[keep]
+    """The polyline through ``points`` resampled at most ``step`` apart, without the repeats
+    of a UAV standing still (a held UAV's samples are all one point)."""
+    dense = resample_polyline(np.asarray(points, dtype=float).reshape(-1, 3), step)
+    if len(dense) < 2:
+        return dense
+    moved = np.linalg.norm(np.diff(dense, axis=0), axis=1) > 1e-9
+    kept: np.ndarray = dense[np.concatenate([[True], moved])]
+    return kept
 
 
 @dataclass
@@ -254,12 +249,26 @@ def live_actions(uavs: Sequence[LiveUav], separation: float, shape: UavShape = U
     return acts
 
 
+def _in_flight(ts: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Which of the times ``t`` (within ``ts``'s span) a track sampled at ``ts`` was flying:
+    at a sample, or between two samples no more than one and a half sampling steps apart (a
+    longer gap is time on the pad, between sorties)."""
+    if len(ts) < 2:
+        return np.isin(t, ts)
+    gap = 1.5 * float(np.min(np.diff(ts)))
+    i = np.clip(np.searchsorted(ts, t), 1, len(ts) - 1)
+    flying: np.ndarray = (ts[i] - ts[i - 1] <= gap + 1e-9) | np.isin(t, ts)
+    return flying
+
+
 def min_separation(tracks: Mapping[str, tuple[np.ndarray, np.ndarray]],
                    shape: UavShape = UavShape()) -> float:
     """Smallest clearance between any two UAVs flown at the same time.
 
-    ``tracks[name] = (t, p)``: sample times (s, increasing) and body positions. Each pair is
-    compared on the union of their time samples (positions interpolated), only where both fly.
+    ``tracks[name] = (t, p)``: sample times (s, increasing, evenly spaced while flying) and
+    body positions. Each pair is compared on the union of their time samples (positions
+    interpolated), only where both fly: a UAV on its pad between two sorties (a gap in its
+    samples) is not counted, nor interpolated across.
     """
     names = sorted(tracks)
     best = math.inf
@@ -272,6 +281,9 @@ def min_separation(tracks: Mapping[str, tuple[np.ndarray, np.ndarray]],
                 continue
             t = np.unique(np.concatenate([ta[(ta >= lo) & (ta <= hi)],
                                           tb[(tb >= lo) & (tb <= hi)], [lo, hi]]))
+            t = t[_in_flight(ta, t) & _in_flight(tb, t)]
+            if len(t) == 0:
+                continue
             qa = np.column_stack([np.interp(t, ta, pa[:, k]) for k in range(3)])
             qb = np.column_stack([np.interp(t, tb, pb[:, k]) for k in range(3)])
             best = min(best, float(uav_distance(qa, qb, shape).min()))

@@ -61,6 +61,7 @@ from .policy import (
     live_priority,
     shape_from_mission,
     stretch,
+    vertical_motion,
 )
 from .sortie_space import ChunkPaths, SortieSpace
 
@@ -99,7 +100,7 @@ class ScheduleSettings:
     step: float = 0.5  # simulation step (s)
     lookahead: float = LOOKAHEAD  # stretch of reference checked by the live rule each step (s)
     shape: UavShape = field(default_factory=UavShape)
-    deconflict: bool = True  # live wait rule and working-volume check in parallel mode
+    deconflict: bool = True  # live wait rule (parallel mode) and the check before dispatch
     volume_check: bool = True  # the allocator's working-volume check (with deconflict)
     max_time: float = 48 * 3600.0  # give up (a fleet that cannot finish)
     live_margin: float = LIVE_MARGIN  # the live rule keeps separation + this (m)
@@ -224,6 +225,7 @@ class _Leg:
     s: float = 0.0  # progress along the path (s)
     held: float = 0.0  # s held in a row by the live rule
     furthest: float = 0.0  # furthest progress so far: backing off and coming back is no motion
+    flown: bool = False  # done once already (backed onto from the next leg and flown again)
     _at: tuple[float, np.ndarray] | None = field(default=None, repr=False)
 
     def position(self) -> np.ndarray:
@@ -240,6 +242,9 @@ class _Uav:
     record: UavRecord
     index: int
     legs: list[_Leg] = field(default_factory=list)
+    # the legs of this sortie flown so far, out and descent: the way back when it backs off
+    # at the start of the next (in flight the print leg's approach is the whole transit)
+    came_by: list[_Leg] = field(default_factory=list)
     service_until: float | None = None
     sortie: SortieRecord | None = None
     t_log: list[float] = field(default_factory=list)
@@ -289,7 +294,7 @@ class ScheduleSimulation:
                      for i, u in enumerate(fleet)]
         self._by_name = {u.name: u for u in self.uavs}
         parallel = settings.policy == "parallel"
-        self.checked = settings.deconflict and settings.volume_check and parallel
+        self.checked = settings.deconflict and settings.volume_check
         self._forecasts: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self._tracks: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # _candidate_track's
         self._changed = True
@@ -497,11 +502,17 @@ class ScheduleSimulation:
         here = u.position()
         at_altitude = self.space.at_altitude(u.name, here)
         kind = {"out": "transit", "descend": "transit"}.get(leg.kind, leg.kind)
-        priority = live_priority(kind, None if leg.kind == "home" else leg.priority,
-                                 at_altitude, leg.held)
         if leg.kind == "stage":
-            return LiveUav(u.name, here, np.zeros((0, 3)), priority)
-        ahead, behind = stretch(leg.path, leg.s, leg.end, st.lookahead, st.step)
+            ahead, behind = np.zeros((0, 3)), None
+        else:
+            ahead, behind = stretch(leg.path, leg.s, leg.end, st.lookahead, st.step)
+        if behind is None and u.came_by:
+            # at the start of a leg: its way back is the leg it came by, as in flight, where
+            # the print leg's approach is the transit (out, stage and descent in one)
+            last = u.came_by[-1]
+            behind = stretch(last.path, last.end, last.end, 0.0, st.step)[1]
+        priority = live_priority(kind, None if leg.kind == "home" else leg.priority,
+                                 at_altitude, leg.held, vertical_motion(here, ahead))
         return LiveUav(u.name, here, ahead, priority, behind)
 
     def _any_near(self, flying: Sequence[_Uav]) -> bool:
@@ -532,7 +543,7 @@ class ScheduleSimulation:
                 continue
             leg = u.legs[0]
             act = acts.get(u.name, "go")
-            if leg.kind == "stage":
+            if leg.kind == "stage" and act != "back":
                 self.stage_waits[u.name] += st.step
                 self._still_since = self.t  # waiting on a print that goes on
             elif act == "go":
@@ -545,6 +556,8 @@ class ScheduleSimulation:
             else:
                 self.waits[u.name] += st.step
                 leg.held += st.step
+                if act == "back" and leg.s <= 0.0 and u.came_by:
+                    leg = self._back_onto(u)
                 if act == "back":  # the leg's clock runs backwards (extruder off), as in flight
                     leg.s = max(0.0, leg.s - st.step)
             u.record.battery_fraction -= u.record.battery_drain_per_s * st.step
@@ -595,15 +608,29 @@ class ScheduleSimulation:
             u.sortie.home = self.t
         u.legs = self._sortie_legs(u, a.chunk_id, a.start_layer, a.end_layer,
                                    self.allocator.chain(a.chunk_id), a)
+        u.came_by = []
         u.sortie = SortieRecord(a.chunk_id, u.name, 0.0, 0.0, a.start_layer,
                                 a.start_layer, [], takeoff=self.t)
         self._forecasts.pop(u.name, None)
         self._changed = True
 
+    def _back_onto(self, u: _Uav) -> _Leg:
+        """A UAV at the start of a leg backs off: onto the end of the leg it came by (flown
+        again when it goes on; no new ground for the stall check)."""
+        last = u.came_by.pop()
+        last.held = u.legs[0].held
+        u.legs.insert(0, last)
+        return last
+
     def _leg_done(self, u: _Uav, leg: _Leg) -> None:
         u.legs.pop(0)
         self._changed = True
-        if leg.kind == "descend":
+        again, leg.flown = leg.flown, True
+        if leg.kind in ("out", "descend"):
+            u.came_by.append(leg)
+        else:
+            u.came_by.clear()
+        if leg.kind == "descend" and not again:
             u.sortie.start = self.t
         elif leg.kind == "print":
             self._print_done(u, leg)

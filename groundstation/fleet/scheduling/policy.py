@@ -221,24 +221,44 @@ class FleetPolicy:
 
 TIER = 1e6  # live priority tiers: printing, then at one's own altitude, then in a column
 BACK_OFF_AFTER = 5.0  # s held on a transit before it gives way to everyone (breaks rings)
+CLIMB_EPS = 1e-3  # m: a stretch ending this much higher than the UAV is a climb
 
 
-def live_priority(kind: str, chain: float | None, at_altitude: bool, held_s: float) -> float:
+def vertical_motion(here: np.ndarray, ahead: np.ndarray) -> str:
+    """``"up"``, ``"down"`` or ``"level"``: where a UAV's next stretch takes it vertically
+    (from where it is to the stretch's end; an empty stretch is level)."""
+    pts = np.asarray(ahead, dtype=float).reshape(-1, 3)
+    if len(pts) == 0:
+        return "level"
+    dz = float(pts[-1, 2]) - float(np.asarray(here, dtype=float)[2])
+    return "up" if dz > CLIMB_EPS else "down" if dz < -CLIMB_EPS else "level"
+
+
+def live_priority(kind: str, chain: float | None, at_altitude: bool, held_s: float,
+                  motion: str = "level") -> float:
     """Live priority of a UAV (higher goes first), for the forecast and the runner alike.
 
     ``kind``: ``"print"``, ``"stage"`` (waiting above a chunk), ``"transit"`` (on its way to a
-    chunk, take-off and descent included) or ``"home"`` (no chunk). Printing UAVs go first, then
-    those waiting or at their own transit altitude, then those in a column; within a tier the
-    longest critical chain (``chain``, s) first. A UAV leaving the structure in a column goes
-    before those coming (it frees their way), and one held for :data:`BACK_OFF_AFTER` on a
-    transit gives way to all (a ring of UAVs waiting on each other opens).
+    chunk, take-off and descent included) or ``"home"`` (no chunk); ``motion``: where its next
+    stretch goes (:func:`vertical_motion`). Printing UAVs go first; then those climbing out to
+    their altitude, which leave the structure and free the way of those coming; then those
+    waiting or level at their own altitude; then those in a column or coming down into one.
+    Within a tier the longest critical chain (``chain``, s) goes first. A UAV held for
+    :data:`BACK_OFF_AFTER` on a transit gives way to all (a ring of UAVs waiting on each other
+    opens), except a climbing one: an arrival it let pass would stand in its column again.
+
+    The tier depends on the direction of the UAV's way, not on its altitude alone, so a UAV
+    backing up its descent keeps its tier: one that ranked first at the top of its column and
+    last one step down would go down and back up for ever (the livelock of docs/fleet.md).
     """
     p = chain if chain is not None else -1.0
     if kind == "print":
         return 3 * TIER + p
     if kind == "stage":
         return 2 * TIER + p
-    tier = 2 if at_altitude else 1
+    if motion == "up" and not at_altitude:
+        return 2.5 * TIER + p
+    tier = 2 if at_altitude and motion != "down" else 1
     if kind == "home" and tier == 1:
         p = TIER / 2
     if held_s >= BACK_OFF_AFTER:
@@ -246,15 +266,16 @@ def live_priority(kind: str, chain: float | None, at_altitude: bool, held_s: flo
     return tier * TIER + p
 
 
-def stretch(path: Any, s: float, end: float, lookahead: float, step: float
-            ) -> tuple[np.ndarray, np.ndarray | None]:
+def stretch(path: Any, s: float, end: float, lookahead: float, step: float,
+            start: float = 0.0) -> tuple[np.ndarray, np.ndarray | None]:
     """The live rule's view of a leg at progress ``s`` (s) of ``end``: the body positions over
-    the next ``lookahead`` (ahead) and over the last ``step`` backwards (its way back; None at
-    the leg's start)."""
+    the next ``lookahead`` (ahead) and over the last ``step`` backwards (its way back, never
+    before ``start``; None there)."""
     ahead = np.asarray(path.sample(np.linspace(s, min(end, s + lookahead), 6))[0], dtype=float)
     behind = None
-    if s > 0:
-        behind = np.asarray(path.sample(np.linspace(s, max(0.0, s - step), 3))[0], dtype=float)
+    if s > start:
+        behind = np.asarray(path.sample(np.linspace(s, max(start, s - step), 3))[0],
+                            dtype=float)
     return ahead, behind
 
 
