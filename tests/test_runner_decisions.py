@@ -98,6 +98,19 @@ def test_a_uav_just_come_down_onto_its_chunk_backs_up_its_approach_for_a_printer
     assert runner_with(None).deconflict_step() == {"uav1": "back", "uav2": "hold"}
 
 
+def test_the_live_view_of_a_transit_looks_on_into_the_print_after_it(make_runner) -> None:
+    # 0.5 s of its descent left: the 2 s the rule looks ahead run on along the print, so it
+    # does not come down onto a chunk it would have to back away from the next moment
+    r = make_runner([[0, 0, 1.5], [5.0, 0, 1.0]])
+    leg = flying_leg("transit", FakePath([0, 0, 3.0], [0, 0, 1.0], 4.0), t0=-3.5)
+    leg.then = FakePath([0, 0, 1.0], [1.0, 0, 1.0], 10.0)
+    airborne(r, "uav1", leg, 0)
+    view = r._live_view(r.uavs["uav1"])
+    assert view.ahead[-1][0] > 0.1  # 1.5 s into the print, along x
+    leg.then = None
+    assert r._live_view(r.uavs["uav1"]).ahead[-1][0] == 0.0
+
+
 def test_sequential_mode_holds_nobody(make_runner) -> None:
     r = make_runner([[0, 0, 1.0], [0.5, 0, 1.0]], allocation="sequential")
     airborne(r, "uav1", flying_leg("print", FakePath([0, 0, 1.0], [1, 0, 1.0])), 0)

@@ -57,6 +57,10 @@ class Leg:
     # the path flown just before, ending where this one starts: a UAV backing off at the
     # leg's start retreats along it (the leg's clock goes below 0, down to -its duration)
     approach: ReferencePath | None = None
+    # the path flown right after this one (the print after the transit to it): the live rule
+    # looks past this leg's end into it, so a UAV does not come down onto a chunk it would
+    # have to back away from the next moment
+    then: ReferencePath | None = None
 
     @property
     def back_limit(self) -> float:

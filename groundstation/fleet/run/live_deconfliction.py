@@ -19,6 +19,7 @@ from ..flight.legs import ChunkPath, PolylinePath, ReferencePath
 from ..scheduling.allocation import Job, UavRecord
 from ..scheduling.deconfliction import LiveUav, uav_distance
 from ..scheduling.policy import (
+    ahead_into,
     live_priority,
     sample_track,
     stretch,
@@ -181,5 +182,8 @@ def _live_view(self: MissionRunner, u: UavRuntime) -> LiveUav:
     t_rel = min(max(-leg.back_limit, od.t - leg.t0), leg.path.duration)
     ahead, behind = stretch(leg.track, t_rel, leg.path.duration, self.policy.lookahead,
                             DECONFLICT_PERIOD * self.speed, start=-leg.back_limit)
+    ahead = ahead_into(ahead, leg.then, leg.path.duration - t_rel, self.policy.lookahead)
+    if kind == "print" and t_rel < 0.0:  # backed off up its approach: in transit again
+        kind = "transit"
     priority = live_priority(kind, chain, at_altitude, held_s, vertical_motion(here, ahead))
     return LiveUav(u.name, here, ahead, priority, behind)

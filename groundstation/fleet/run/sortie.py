@@ -34,7 +34,7 @@ async def _sortie(self: MissionRunner, u: UavRuntime, a: Assignment) -> None:
     await self._ensure_airborne(u)
     start = np.asarray(path.sample(np.array([0.0]))[0][0])
     transit = self._transit(u, start)
-    await u.pilot.fly(Leg("transit", transit))
+    await u.pilot.fly(Leg("transit", transit, then=path))
     t = self._t(u)
     if view.start is None:
         view.start = t

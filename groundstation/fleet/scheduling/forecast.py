@@ -57,6 +57,7 @@ from .policy import (
     TRANSIT_SPEED,
     FleetPolicy,
     TransitModel,
+    ahead_into,
     endurance_s,
     live_priority,
     shape_from_mission,
@@ -506,6 +507,9 @@ class ScheduleSimulation:
             ahead, behind = np.zeros((0, 3)), None
         else:
             ahead, behind = stretch(leg.path, leg.s, leg.end, st.lookahead, st.step)
+            if leg.kind == "descend" and len(u.legs) > 1:  # and on into the print, as in flight
+                nxt = u.legs[1]
+                ahead = ahead_into(ahead, nxt.path, leg.end - leg.s, st.lookahead)
         if behind is None and u.came_by:
             # at the start of a leg: its way back is the leg it came by, as in flight, where
             # the print leg's approach is the transit (out, stage and descent in one)
