@@ -149,7 +149,8 @@ def summarise(out: dict, counts: list[int], separation: float) -> dict:
         if c is None:
             continue
         best = best_flown(c, separation)
-        out[f"parallel{n}_over_sequential{n}"] = round(best[0] / c["sequential_s"], 3)
+        out[f"parallel{n}_over_sequential{n}"] = (round(best[0] / c["sequential_s"], 3)
+                                                  if best[0] is not None else None)
         out[f"parallel{n}_schedule"] = best[1]
     if "4" in out:
         c = out["4"]
@@ -175,9 +176,11 @@ def best_flown(case: dict, separation: float) -> tuple[float, str]:
     rule) if it is shorter and keeps the separation, else the reactive one."""
     opt_ok = (case["optimised_clearance_m"] is None
               or case["optimised_clearance_m"] >= separation)
-    if opt_ok and case["optimised_s"] is not None and case["optimised_s"] < case["reactive_s"]:
+    reactive = case["reactive_s"]
+    if opt_ok and case["optimised_s"] is not None and (reactive is None
+                                                       or case["optimised_s"] < reactive):
         return case["optimised_s"], "optimised"
-    return case["reactive_s"], "reactive"
+    return reactive, "reactive"
 
 
 def main() -> None:

@@ -17,7 +17,6 @@ from groundstation.fleet.scheduling.policy import (
     BACK_OFF_AFTER,
     FleetPolicy,
     TransitModel,
-    ahead_into,
     battery_drain_per_s,
     endurance_s,
     live_priority,
@@ -194,34 +193,3 @@ def test_climbing_out_ranks_above_crossing_and_coming_down_keeps_its_tier() -> N
     assert vertical_motion(np.zeros(3), line([0, 0, 0], [0, 0, 1])) == "up"
     assert vertical_motion(np.zeros(3), line([0, 0, 0], [1, 0, -1])) == "down"
     assert vertical_motion(np.zeros(3), np.zeros((0, 3))) == "level"
-
-
-def test_a_uav_held_by_one_that_cannot_leave_its_way_backs_off_itself() -> None:
-    # two printers: "hi" (higher) would come towards "lo", which stands in its way, and whose
-    # own path runs towards "hi" ahead and behind (a corner): going on is refused, backing
-    # off takes it deeper into the way. Alone, the rule backs "lo" off and "hi" holds; the
-    # next step "lo" comes on again, for ever, while a third UAV elsewhere keeps moving (so
-    # the deadlock rule never sees everyone hold). "hi" backs off itself, up the transit
-    # that brought it, and "lo" can print on
-    hi = LiveUav("hi", np.array([2.0, 0, 1.0]), line([2.0, 0, 1.0], [1.5, 0, 1.0]), 3e6 + 50,
-                 behind=line([2.0, 0, 1.0], [2.0, 0, 1.3], 3))
-    lo = LiveUav("lo", np.array([0.0, 0, 1.0]), line([0.0, 0, 1.0], [0.2, 0, 1.0]), 3e6 + 10,
-                 behind=line([0.0, 0, 1.0], [0.1, 0, 1.0], 3))
-    far = LiveUav("far", np.array([20.0, 0, 3]), line([20, 0, 3], [21, 0, 3]), 0.0)
-    plain = live_actions([hi, lo, far], POLICY.separation, POLICY.shape, POLICY.live_margin,
-                         back_off="in_way")
-    assert plain == {"hi": "hold", "lo": "back", "far": "go"}
-    assert POLICY.decide_live([hi, lo, far]) == {"hi": "back", "lo": "back", "far": "go"}
-    # a blocker that does get out of the way is waited for
-    leaving = LiveUav("lo", lo.position, lo.ahead, lo.priority,
-                      behind=line([0.0, 0, 1.0], [-0.3, 0, 1.0], 3))
-    assert POLICY.decide_live([hi, leaving, far]) == {"hi": "hold", "lo": "back", "far": "go"}
-
-
-def test_the_live_rule_looks_past_a_legs_end_into_the_next_path() -> None:
-    ahead = line([0, 0, 2.0], [0, 0, 1.0], 6)
-    nxt = PolylinePath(np.array([[0, 0, 1.0], [1.0, 0, 1.0]]), 0.5, 0.5)
-    longer = ahead_into(ahead, nxt, 0.5, 2.0)  # half a second of the leg left, 2 s look-ahead
-    assert len(longer) > len(ahead) and longer[-1][0] > 0.0
-    np.testing.assert_allclose(longer[-1], nxt.sample(np.array([1.5]))[0][0])
-    assert ahead_into(ahead, nxt, 3.0, 2.0) is ahead and ahead_into(ahead, None, 0.0, 2.0) is ahead

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from groundstation.fleet.flight.legs import Leg, PolylinePath
+from groundstation.fleet.flight.legs import PolylinePath
 
 
 def test_polyline_path_limits_and_ends() -> None:
@@ -52,31 +52,3 @@ def test_polyline_sampled_at_one_time_matches_the_vectorised_sample():
         np.testing.assert_allclose(p[0], p_all[k], atol=1e-12)
         np.testing.assert_allclose(v[0], v_all[k], atol=1e-12)
 
-
-def test_a_leg_with_an_approach_runs_back_along_it_before_its_start() -> None:
-    class Printing:  # a print path that extrudes everywhere, two layers
-        duration = 4.0
-
-        def sample(self, t):
-            t = np.asarray(t, float)
-            return np.column_stack([t, 0 * t, 0 * t + 1.0]), np.tile([1.0, 0, 0], (len(t), 1))
-
-        def extruding_at(self, t):
-            return True
-
-        def layer_at(self, t):
-            return 0 if t < 2.0 else 1
-
-    approach = PolylinePath(np.array([[0.0, 0, 3.0], [0.0, 0, 1.0]]), 0.5, 0.5)
-    leg = Leg("print", Printing(), approach=approach)
-    assert leg.back_limit == approach.duration
-    track = leg.track
-    p, _ = track.sample(np.array([-approach.duration, -1e-9, 0.0, 1.0]))
-    np.testing.assert_allclose(p[0], [0, 0, 3.0])  # the approach's start
-    np.testing.assert_allclose(p[1], [0, 0, 1.0], atol=1e-6)  # its end is the path's start
-    np.testing.assert_allclose(p[3], [1.0, 0, 1.0])
-    np.testing.assert_allclose(track.sample(np.array([-99.0]))[0][0], [0, 0, 3.0])
-    assert not track.extruding_at(-0.5) and track.extruding_at(0.5)
-    assert track.layer_at(-0.5) == 0 and track.layer_at(3.0) == 1
-    assert track.duration == 4.0
-    assert Leg("transit", approach).track is approach and Leg("transit", approach).back_limit == 0

@@ -74,43 +74,6 @@ def test_one_uav_above_another_moving_towards_it_one_backs_off(make_runner) -> N
     assert r.uavs[backing].pilot.backing
 
 
-def test_a_uav_just_come_down_onto_its_chunk_backs_up_its_approach_for_a_printer(
-        make_runner) -> None:
-    # uav1 prints towards where uav2 has just come down to start a print towards uav1: uav2
-    # is in the way, at the start of its print leg. It backs off up the transit that brought
-    # it (the leg's approach); without that way back both held, and the deadlock rule backed
-    # uav1 off, which came on again, for ever
-    def runner_with(approach: FakePath | None) -> MissionRunner:
-        r = make_runner([[0, 0, 1.0], [1.62, 0, 1.0]])  # 1.02 m: closer than 1 m + margin
-        airborne(r, "uav1", flying_leg("print", FakePath([-0.25, 0, 1.0], [1.0, 0, 1.0], 5.0),
-                                       t0=-1.0), 0)
-        leg = flying_leg("print", FakePath([1.62, 0, 1.0], [1.0, 0, 1.0], 5.0))
-        leg.approach = approach
-        airborne(r, "uav2", leg, 1)
-        return r
-
-    r = runner_with(FakePath([1.62, 0, 4.0], [1.62, 0, 1.0], 5.0))
-    view = r._live_view(r.uavs["uav2"])
-    assert view.behind is not None and view.behind[-1][2] > 1.0  # its way back goes up
-    assert r.deconflict_step() == {"uav1": "hold", "uav2": "back"}
-    assert r.uavs["uav2"].pilot.backing
-    # no way back: uav1 backs off instead, and would come on again
-    assert runner_with(None).deconflict_step() == {"uav1": "back", "uav2": "hold"}
-
-
-def test_the_live_view_of_a_transit_looks_on_into_the_print_after_it(make_runner) -> None:
-    # 0.5 s of its descent left: the 2 s the rule looks ahead run on along the print, so it
-    # does not come down onto a chunk it would have to back away from the next moment
-    r = make_runner([[0, 0, 1.5], [5.0, 0, 1.0]])
-    leg = flying_leg("transit", FakePath([0, 0, 3.0], [0, 0, 1.0], 4.0), t0=-3.5)
-    leg.then = FakePath([0, 0, 1.0], [1.0, 0, 1.0], 10.0)
-    airborne(r, "uav1", leg, 0)
-    view = r._live_view(r.uavs["uav1"])
-    assert view.ahead[-1][0] > 0.1  # 1.5 s into the print, along x
-    leg.then = None
-    assert r._live_view(r.uavs["uav1"]).ahead[-1][0] == 0.0
-
-
 def test_sequential_mode_holds_nobody(make_runner) -> None:
     r = make_runner([[0, 0, 1.0], [0.5, 0, 1.0]], allocation="sequential")
     airborne(r, "uav1", flying_leg("print", FakePath([0, 0, 1.0], [1, 0, 1.0])), 0)

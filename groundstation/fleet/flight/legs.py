@@ -54,59 +54,6 @@ class Leg:
     stop_at_layer_end: bool = False  # set to end a print leg when its current layer is done
     interrupted_at_layer: int | None = None  # first layer not printed, if it ended early
     meta: dict = field(default_factory=dict)
-    # the path flown just before, ending where this one starts: a UAV backing off at the
-    # leg's start retreats along it (the leg's clock goes below 0, down to -its duration)
-    approach: ReferencePath | None = None
-    # the path flown right after this one (the print after the transit to it): the live rule
-    # looks past this leg's end into it, so a UAV does not come down onto a chunk it would
-    # have to back away from the next moment
-    then: ReferencePath | None = None
-
-    @property
-    def back_limit(self) -> float:
-        """How far (s) the leg's clock may run below 0 when backing off."""
-        return self.approach.duration if self.approach is not None else 0.0
-
-    @property
-    def track(self) -> ReferencePath:
-        """The reference flown: the path, and before its start (negative times) the way back
-        along ``approach``."""
-        return self.path if self.approach is None else ApproachedPath(self.path, self.approach)
-
-
-class ApproachedPath:
-    """A path with the way it was reached: times from ``-approach.duration`` to 0 sample the
-    approach (which ends where the path starts), never extruding; from 0 on, the path.
-
-    Why: the live rule backs a UAV off along the way it came. At the start of a print leg
-    that way is the transit that brought it; without it a UAV that has just come down onto
-    its chunk could not give way to a printing neighbour, and both would wait for ever.
-    """
-
-    def __init__(self, path: ReferencePath, approach: ReferencePath) -> None:
-        self.path = path
-        self.approach = approach
-
-    @property
-    def duration(self) -> float:
-        return self.path.duration
-
-    def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        before = t < 0.0
-        if not before.any():
-            return self.path.sample(t)
-        p, v = (np.array(a, dtype=float) for a in self.path.sample(np.maximum(t, 0.0)))
-        pa, va = self.approach.sample(self.approach.duration + np.maximum(
-            t[before], -self.approach.duration))
-        p[before], v[before] = pa, va
-        return p, v
-
-    def extruding_at(self, t: float) -> bool:
-        return t >= 0.0 and self.path.extruding_at(t)
-
-    def layer_at(self, t: float) -> int:
-        return self.path.layer_at(max(t, 0.0))
 
 
 class PolylinePath:

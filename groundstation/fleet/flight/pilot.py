@@ -165,8 +165,7 @@ class Pilot:
     def set_held(self, held: bool, back: bool = False) -> None:
         """Deconfliction: stop (True) or restart (False) the current leg where it is; with
         ``back`` the held leg's clock runs backwards, so the UAV backs off along the way it
-        came (the live rule's ``"back"``; never before the leg's start, or the start of its
-        ``approach``)."""
+        came (the live rule's ``"back"``; never before the leg's start)."""
         if held != self.held or (held and back != self.backing):
             text = ("way clear: going on" if not held else
                     "backing off: another UAV needs the way" if back else
@@ -361,15 +360,13 @@ class Pilot:
             # held (deconfliction or the safety monitor): the leg's clock stops, so the
             # reference stays where it was
             step = od.t - self._prev_control_t
-            leg.t0 = min(leg.t0 + (2.0 * step if self.backing else step),
-                         od.t + leg.back_limit)
+            leg.t0 = min(leg.t0 + (2.0 * step if self.backing else step), od.t)
             self.hold_time += step
         self._prev_control_t = od.t
         t_rel = od.t - leg.t0
-        track = leg.track  # the path, and its approach while backed off before its start
         x = od.model_state()
         d = self.observer.estimate(od.t, x)
-        out = self.controller.step(t_rel, x, track, disturbance=d)
+        out = self.controller.step(t_rel, x, leg.path, disturbance=d)
         u = np.asarray(out.u, dtype=float)
         self.observer.applied(od.t, x, u)
         self.link.send_attitude(u[0], u[1], u[2], self.yaw, self.gravity)
@@ -383,15 +380,14 @@ class Pilot:
         st.solve_times.append(float(stats.solve_time))
         if out.fallback:
             st.solver_failures += 1
-        p_ref, v_ref = track.sample(np.array([t_rel]))
+        p_ref, v_ref = leg.path.sample(np.array([t_rel]))
         p_ref, v_ref = p_ref[0], v_ref[0]
         self.reference = p_ref
         self.tracking_error = float(np.linalg.norm(p_ref - od.position))
-        self.leg_progress = (min(1.0, max(0.0, t_rel) / leg.path.duration)
-                             if leg.path.duration > 0 else 1.0)
+        self.leg_progress = min(1.0, t_rel / leg.path.duration) if leg.path.duration > 0 else 1.0
         tip_ref = p_ref - np.array([0.0, 0.0, self.l_ex])
-        wants = leg.kind == "print" and track.extruding_at(t_rel)
-        layer = track.layer_at(t_rel) if leg.kind == "print" else -1
+        wants = leg.kind == "print" and leg.path.extruding_at(t_rel)
+        layer = leg.path.layer_at(t_rel) if leg.kind == "print" else -1
         stage = Stage.NORMAL
         if leg.kind == "print":
             nmpc_ok = not out.fallback and stats.exit_status == "converged"

@@ -19,7 +19,6 @@ from ..flight.legs import ChunkPath, PolylinePath, ReferencePath
 from ..scheduling.allocation import Job, UavRecord
 from ..scheduling.deconfliction import LiveUav, uav_distance
 from ..scheduling.policy import (
-    ahead_into,
     live_priority,
     sample_track,
     stretch,
@@ -75,8 +74,8 @@ def _flying_pieces(self: MissionRunner, u: UavRuntime) -> list[tuple[ReferencePa
     leg, od = u.pilot.leg, u.link.latest
     if leg is None or leg.t0 is None or od is None:
         return []
-    t_rel = min(max(-leg.back_limit, od.t - leg.t0), leg.path.duration)
-    pieces: list[tuple[ReferencePath, float, float]] = [(leg.track, t_rel, leg.path.duration)]
+    t_rel = min(max(0.0, od.t - leg.t0), leg.path.duration)
+    pieces: list[tuple[ReferencePath, float, float]] = [(leg.path, t_rel, leg.path.duration)]
     end = np.asarray(leg.path.sample(np.array([leg.path.duration]))[0][0])
     chunk = u.record.current_chunk
     if chunk is not None and leg.kind != "print":
@@ -179,11 +178,8 @@ def _live_view(self: MissionRunner, u: UavRuntime) -> LiveUav:
     if leg is None or leg.t0 is None:
         return LiveUav(u.name, here, here[None, :],
                        live_priority(kind, chain, at_altitude, held_s))
-    t_rel = min(max(-leg.back_limit, od.t - leg.t0), leg.path.duration)
-    ahead, behind = stretch(leg.track, t_rel, leg.path.duration, self.policy.lookahead,
-                            DECONFLICT_PERIOD * self.speed, start=-leg.back_limit)
-    ahead = ahead_into(ahead, leg.then, leg.path.duration - t_rel, self.policy.lookahead)
-    if kind == "print" and t_rel < 0.0:  # backed off up its approach: in transit again
-        kind = "transit"
+    t_rel = min(max(0.0, od.t - leg.t0), leg.path.duration)
+    ahead, behind = stretch(leg.path, t_rel, leg.path.duration, self.policy.lookahead,
+                            DECONFLICT_PERIOD * self.speed)
     priority = live_priority(kind, chain, at_altitude, held_s, vertical_motion(here, ahead))
     return LiveUav(u.name, here, ahead, priority, behind)

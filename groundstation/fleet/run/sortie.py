@@ -33,8 +33,7 @@ async def _sortie(self: MissionRunner, u: UavRuntime, a: Assignment) -> None:
     path = chunk.path.from_layer(a.start_layer) if resume else chunk.path
     await self._ensure_airborne(u)
     start = np.asarray(path.sample(np.array([0.0]))[0][0])
-    transit = self._transit(u, start)
-    await u.pilot.fly(Leg("transit", transit, then=path))
+    await u.pilot.fly(Leg("transit", self._transit(u, start)))
     t = self._t(u)
     if view.start is None:
         view.start = t
@@ -44,8 +43,7 @@ async def _sortie(self: MissionRunner, u: UavRuntime, a: Assignment) -> None:
     sortie = {"uav": u.name, "start": t, "start_layer": path.layers()[0]}
     rec["sorties"].append(sortie)
     u.pilot.layer = -1
-    # backing off at the print's start, it retreats the way it came (the live rule)
-    leg = Leg("print", path, chunk_id=a.chunk_id, settle_timeout=2.0, approach=transit)
+    leg = Leg("print", path, chunk_id=a.chunk_id, settle_timeout=2.0)
     fly = asyncio.create_task(u.pilot.fly(leg))
     while not fly.done():
         await asyncio.wait({fly}, timeout=0.1)

@@ -27,10 +27,11 @@ Optional extensions (all off by default):
 
 * ``conflicts``: a predicate ``(candidate, busy) -> bool`` where ``candidate`` is a sortie
   ``(chunk_id, start_layer, uav)`` and ``busy`` lists the sorties being printed in the same
-  form. A UAV is not given a chunk whose sortie would come too close to a UAV in the air (one
-  printing, or one climbing out and flying home: the predicate looks at every UAV in flight).
-  In sequential mode too: the next UAV waits on its pad while the last one climbs out of the
-  structure, if their ways meet (a pad near the structure).
+  form. While a sortie is being printed, a UAV is not given a chunk whose sortie would come
+  too close to a UAV in the air (one printing, or one climbing out and flying home: the
+  predicate looks at every UAV in flight). In sequential mode always: the next UAV waits on
+  its pad while the last one climbs out of the structure, if their ways meet (a pad near
+  the structure); there is no live rule to keep them apart.
 * ``partial``: a chunk larger than a full load (material or battery) is handed out in pieces:
   the sortie ends after the last layer the UAV can carry (``Assignment.end_layer``), and the
   rest is resumed from that layer by whoever comes next. Needs ``Job.layer_costs``.
@@ -314,7 +315,7 @@ class Allocator:
             if not idle:
                 break
             free = idle
-            if self.conflicts is not None:
+            if self.conflicts is not None and (busy or self.policy == "sequential"):
                 free = [u for u in idle
                         if not self.conflicts((job.chunk_id, job.next_layer, u.name), busy)]
             taken = self._taker(job, free, fleet)

@@ -189,8 +189,7 @@ class LiveUav:
 
 
 def live_actions(uavs: Sequence[LiveUav], separation: float, shape: UavShape = UavShape(),
-                 margin: float = 0.05, back_off: str = "held",
-                 blocked: dict[str, set[str]] | None = None) -> dict[str, str]:
+                 margin: float = 0.05, back_off: str = "held") -> dict[str, str]:
     """What each UAV does this step: ``"go"`` on along its stretch, ``"hold"``, or ``"back"``.
 
     UAVs are taken in priority order. A UAV may move along ``ahead`` only if that stretch keeps
@@ -201,9 +200,6 @@ def live_actions(uavs: Sequence[LiveUav], separation: float, shape: UavShape = U
     clear in the same sense: with ``back_off="held"`` whenever it holds, with ``"in_way"`` only
     when it stands in the way of a higher-priority UAV that could otherwise move (that UAV
     waits for it, so one of the two must give way or both would wait for ever).
-
-    ``blocked``, if given, is filled with the UAVs held because lower ones stand in their way,
-    and those lower ones (for the policy's rule of making room, :meth:`FleetPolicy.decide_live`).
     """
     if back_off not in ("held", "in_way"):
         raise ValueError(f"unknown back-off rule {back_off!r}")
@@ -239,8 +235,6 @@ def live_actions(uavs: Sequence[LiveUav], separation: float, shape: UavShape = U
                 continue
             for b in blockers:
                 wanted.setdefault(b, []).append(moving)
-            if blocked is not None and blockers:
-                blocked[u.name] = blockers
         if u.behind is not None and len(u.behind) and (back_off == "held" or blocking):
             back = WorkingVolume.from_paths([np.vstack([here, u.behind])], shape)
             clear, blockers = free_way(back, lower)

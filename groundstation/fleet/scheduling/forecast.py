@@ -57,7 +57,6 @@ from .policy import (
     TRANSIT_SPEED,
     FleetPolicy,
     TransitModel,
-    ahead_into,
     endurance_s,
     live_priority,
     shape_from_mission,
@@ -226,7 +225,6 @@ class _Leg:
     s: float = 0.0  # progress along the path (s)
     held: float = 0.0  # s held in a row by the live rule
     furthest: float = 0.0  # furthest progress so far: backing off and coming back is no motion
-    flown: bool = False  # done once already (backed onto from the next leg and flown again)
     _at: tuple[float, np.ndarray] | None = field(default=None, repr=False)
 
     def position(self) -> np.ndarray:
@@ -243,8 +241,8 @@ class _Uav:
     record: UavRecord
     index: int
     legs: list[_Leg] = field(default_factory=list)
-    # the legs of this sortie flown so far, out and descent: the way back when it backs off
-    # at the start of the next (in flight the print leg's approach is the whole transit)
+    # the transit flown out to the staging point: the way back of a UAV staged there or at
+    # the top of its descent (in flight out, stage and descent are one leg)
     came_by: list[_Leg] = field(default_factory=list)
     service_until: float | None = None
     sortie: SortieRecord | None = None
@@ -507,12 +505,9 @@ class ScheduleSimulation:
             ahead, behind = np.zeros((0, 3)), None
         else:
             ahead, behind = stretch(leg.path, leg.s, leg.end, st.lookahead, st.step)
-            if leg.kind == "descend" and len(u.legs) > 1:  # and on into the print, as in flight
-                nxt = u.legs[1]
-                ahead = ahead_into(ahead, nxt.path, leg.end - leg.s, st.lookahead)
         if behind is None and u.came_by:
-            # at the start of a leg: its way back is the leg it came by, as in flight, where
-            # the print leg's approach is the transit (out, stage and descent in one)
+            # staged, or at the top of its descent: its way back is the transit it came by,
+            # as in flight, where out, stage and descent are one leg
             last = u.came_by[-1]
             behind = stretch(last.path, last.end, last.end, 0.0, st.step)[1]
         priority = live_priority(kind, None if leg.kind == "home" else leg.priority,
@@ -629,12 +624,11 @@ class ScheduleSimulation:
     def _leg_done(self, u: _Uav, leg: _Leg) -> None:
         u.legs.pop(0)
         self._changed = True
-        again, leg.flown = leg.flown, True
-        if leg.kind in ("out", "descend"):
+        if leg.kind == "out":
             u.came_by.append(leg)
         else:
             u.came_by.clear()
-        if leg.kind == "descend" and not again:
+        if leg.kind == "descend":
             u.sortie.start = self.t
         elif leg.kind == "print":
             self._print_done(u, leg)

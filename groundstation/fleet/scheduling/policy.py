@@ -31,15 +31,7 @@ from typing import Any
 import numpy as np
 
 from .allocation import Allocator, UavRecord
-from .deconfliction import (
-    LiveUav,
-    UavShape,
-    WorkingVolume,
-    live_actions,
-    tracks_clearance,
-    uav_distance,
-    volume_clearance,
-)
+from .deconfliction import LiveUav, UavShape, live_actions, tracks_clearance, uav_distance
 
 HOVER_POWER_W = 250.0  # the emulator's default hover power: endurance = energy / power
 TRANSIT_SPEED = 0.6  # m/s: take-off, transit and return legs
@@ -169,65 +161,11 @@ class FleetPolicy:
         UAV standing in a higher one's way backs off along its way back (``behind``) if that is
         clear. If nobody moves at all, the deadlock rule (:meth:`break_deadlock`) picks one.
         """
-        blocked: dict[str, set[str]] = {}
         acts = live_actions(uavs, self.separation, self.shape, self.live_margin,
-                            back_off="in_way", blocked=blocked)
+                            back_off="in_way")
         if uavs and all(a == "hold" for a in acts.values()):
             self.break_deadlock(uavs, acts)
-        self.make_room(uavs, acts, blocked)
         return acts
-
-    def make_room(self, uavs: Sequence[LiveUav], acts: dict[str, str],
-                  blocked: dict[str, set[str]]) -> None:
-        """A UAV held by lower ones standing in its way, none of which gets out of it this
-        step, backs off itself if its way back is clear of where every other UAV goes and
-        takes it farther from each of them.
-
-        Why: the lower one may have nowhere to go (a printing UAV whose path turns towards
-        the higher one: on and back both keep it in the way); it would take turns going on
-        and backing off while the higher one held for ever, with others moving elsewhere,
-        so the deadlock rule never saw everyone hold. The higher one backing off (at the
-        start of a print, up the transit that brought it) opens the lower one's way."""
-        if not blocked:
-            return
-        view = {u.name: u for u in uavs}
-        need = self.separation + self.live_margin
-
-        def after(u: LiveUav) -> np.ndarray:
-            act = acts.get(u.name, "hold")
-            if act == "go" and len(u.ahead):
-                return np.asarray(u.ahead, dtype=float).reshape(-1, 3)
-            if act == "back" and u.behind is not None and len(u.behind):
-                return np.asarray(u.behind, dtype=float).reshape(-1, 3)
-            return np.zeros((0, 3))
-
-        def volume(points: np.ndarray, u: LiveUav) -> WorkingVolume:
-            here = np.asarray(u.position, dtype=float).reshape(1, 3)
-            return WorkingVolume.from_paths([np.vstack([here, points])], self.shape)
-
-        for name in sorted(blocked, key=lambda n: (-view[n].priority, n)):
-            h = view[name]
-            if acts.get(name) != "hold" or h.behind is None or len(h.behind) == 0:
-                continue
-            way = volume(np.asarray(h.ahead, dtype=float).reshape(-1, 3), h)
-            if any(self._leaving(view[b], after(view[b]), way) for b in blocked[name]):
-                continue  # a blocker is making room: wait for it
-            back = volume(np.asarray(h.behind, dtype=float).reshape(-1, 3), h)
-            end = np.asarray(h.behind, dtype=float).reshape(-1, 3)[-1:]
-            others = [o for o in uavs if o is not h]
-            if all(volume_clearance(back, volume(after(o), o), need) >= need for o in others) \
-                    and all(self._clearance(end, [view[b].position])
-                            > self._clearance(h.position, [view[b].position])
-                            for b in blocked[name]):
-                acts[name] = "back"
-
-    def _leaving(self, u: LiveUav, to: np.ndarray, way: WorkingVolume) -> bool:
-        """Whether ``u`` moving to the end of ``to`` gets farther from ``way``."""
-        if len(to) == 0:
-            return False
-        a = WorkingVolume(np.asarray(u.position, dtype=float).reshape(1, 3), self.shape, 0.0)
-        b = WorkingVolume(to[-1:], self.shape, 0.0)
-        return volume_clearance(b, way, math.inf) > volume_clearance(a, way, math.inf)
 
     def break_deadlock(self, uavs: Sequence[LiveUav], acts: dict[str, str]) -> None:
         """Every UAV holds: none would ever move again. Documented rule, in two steps.
@@ -339,17 +277,6 @@ def stretch(path: Any, s: float, end: float, lookahead: float, step: float,
         behind = np.asarray(path.sample(np.linspace(s, max(start, s - step), 3))[0],
                             dtype=float)
     return ahead, behind
-
-
-def ahead_into(ahead: np.ndarray, then: Any, remaining: float, lookahead: float
-               ) -> np.ndarray:
-    """``ahead`` (a leg's next stretch, ``remaining`` s of it left) continued into the path
-    flown next, ``then``, up to ``lookahead`` s in all: the live rule sees past a leg's end."""
-    if then is None or remaining >= lookahead:
-        return ahead
-    more = np.asarray(then.sample(np.linspace(0.0, min(then.duration, lookahead - remaining),
-                                              4))[0], dtype=float)
-    return np.vstack([ahead, more])
 
 
 def sampling_error(track: tuple[np.ndarray, np.ndarray]) -> float:
