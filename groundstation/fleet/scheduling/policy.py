@@ -266,16 +266,15 @@ def live_priority(kind: str, chain: float | None, at_altitude: bool, held_s: flo
     return tier * TIER + p
 
 
-def stretch(path: Any, s: float, end: float, lookahead: float, step: float,
-            start: float = 0.0) -> tuple[np.ndarray, np.ndarray | None]:
+def stretch(path: Any, s: float, end: float, lookahead: float, step: float
+            ) -> tuple[np.ndarray, np.ndarray | None]:
     """The live rule's view of a leg at progress ``s`` (s) of ``end``: the body positions over
-    the next ``lookahead`` (ahead) and over the last ``step`` backwards (its way back, never
-    before ``start``; None there)."""
+    the next ``lookahead`` (ahead) and over the last ``step`` backwards (its way back; None at
+    the leg's start)."""
     ahead = np.asarray(path.sample(np.linspace(s, min(end, s + lookahead), 6))[0], dtype=float)
     behind = None
-    if s > start:
-        behind = np.asarray(path.sample(np.linspace(s, max(start, s - step), 3))[0],
-                            dtype=float)
+    if s > 0:
+        behind = np.asarray(path.sample(np.linspace(s, max(0.0, s - step), 3))[0], dtype=float)
     return ahead, behind
 
 
