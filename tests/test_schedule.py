@@ -172,23 +172,3 @@ def test_the_paper_mission_is_planned_with_its_schedule(tmp_path: Path) -> None:
     plan_chunks = {int(r.split(",")[0]) for r in rows}
     assert plan_chunks == set(range(18))
 
-
-def test_sequential_the_next_uav_waits_on_its_pad_while_the_last_climbs_out_beside_it(
-        mission) -> None:
-    # the paper's rule, one print at a time, with the second pad 1 m from the chunks (the
-    # paper mission's are 1.4 m from its ring's corners, and came within 0.99 m): the second
-    # UAV would climb beside the first as it leaves the structure. The check before dispatch
-    # holds it back
-    chunks = [box_chunk(mission, 0, (0.0, 0.0), 0.0, 0.15),
-              box_chunk(mission, 1, (0.0, 0.0), 0.15, 0.3, (0,))]
-    # u0 (the fuller) takes the first chunk, then has too little left for the second
-    fleet = [FleetUav("u0", (-4.0, 0.0, 0.0), chunks[0].material_m3 * 1.1, 1500.0),
-             FleetUav("u1", (1.0, 0.0, 0.0), chunks[1].material_m3 * 1.05, 1500.0)]
-    sequential = dataclasses.replace(FAST, policy="sequential")
-    unchecked = simulate(chunks, fleet, dataclasses.replace(sequential, volume_check=False))
-    assert [x.uav for x in unchecked.sorties] == ["u0", "u1"]
-    assert unchecked.min_separation() < sequential.separation  # not vacuous
-    s = simulate(chunks, fleet, sequential)
-    assert [x.uav for x in s.sorties] == ["u0", "u1"]
-    assert s.min_separation() >= sequential.separation
-    assert s.sorties[1].takeoff > unchecked.sorties[1].takeoff

@@ -195,11 +195,10 @@ class MissionRunner:
         self.policy = FleetPolicy.from_mission(mission)
         self.shape = self.policy.shape
         self.print_top = print_top([c.path for c in chunks]) if chunks else structure_top
-        # the forecast's options: the space-time check before dispatch (in sequential mode
-        # too: the next UAV waits while the last climbs out, if their ways meet), and in
-        # parallel mode, of the UAVs that can carry a chunk the one that can start it soonest
-        self.allocator.conflicts = self._conflicts
         if r.allocation == "parallel":
+            # the forecast's options: the space-time check before dispatch, and of the UAVs
+            # that can carry a chunk the one that can start it soonest takes it
+            self.allocator.conflicts = self._conflicts
             self.allocator.eta = self._eta
         # run.schedule = "optimised" (parallel): the CP-SAT schedule is the plan of record;
         # the allocator falls back on the reactive rules for a chunk whose UAV drops out

@@ -26,12 +26,9 @@ Optional extensions (all off by default):
   (``Assignment.waits_for``), so the UAV is there when they end.
 
 * ``conflicts``: a predicate ``(candidate, busy) -> bool`` where ``candidate`` is a sortie
-  ``(chunk_id, start_layer, uav)`` and ``busy`` lists the sorties being printed in the same
-  form. While a sortie is being printed, a UAV is not given a chunk whose sortie would come
-  too close to a UAV in the air (one printing, or one climbing out and flying home: the
-  predicate looks at every UAV in flight). In sequential mode always: the next UAV waits on
-  its pad while the last one climbs out of the structure, if their ways meet (a pad near
-  the structure); there is no live rule to keep them apart.
+  ``(chunk_id, start_layer, uav)`` and ``busy`` lists the sorties being flown in the same form.
+  In parallel mode a UAV is not given a chunk whose working volume (print path and transit
+  corridors) conflicts with a busy sortie's (see ``deconfliction.py``).
 * ``partial``: a chunk larger than a full load (material or battery) is handed out in pieces:
   the sortie ends after the last layer the UAV can carry (``Assignment.end_layer``), and the
   rest is resumed from that layer by whoever comes next. Needs ``Job.layer_costs``.
@@ -315,7 +312,7 @@ class Allocator:
             if not idle:
                 break
             free = idle
-            if self.conflicts is not None and (busy or self.policy == "sequential"):
+            if self.policy == "parallel" and self.conflicts is not None and busy:
                 free = [u for u in idle
                         if not self.conflicts((job.chunk_id, job.next_layer, u.name), busy)]
             taken = self._taker(job, free, fleet)

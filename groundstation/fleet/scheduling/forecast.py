@@ -100,7 +100,7 @@ class ScheduleSettings:
     step: float = 0.5  # simulation step (s)
     lookahead: float = LOOKAHEAD  # stretch of reference checked by the live rule each step (s)
     shape: UavShape = field(default_factory=UavShape)
-    deconflict: bool = True  # live wait rule (parallel mode) and the check before dispatch
+    deconflict: bool = True  # live wait rule and working-volume check in parallel mode
     volume_check: bool = True  # the allocator's working-volume check (with deconflict)
     max_time: float = 48 * 3600.0  # give up (a fleet that cannot finish)
     live_margin: float = LIVE_MARGIN  # the live rule keeps separation + this (m)
@@ -293,7 +293,7 @@ class ScheduleSimulation:
                      for i, u in enumerate(fleet)]
         self._by_name = {u.name: u for u in self.uavs}
         parallel = settings.policy == "parallel"
-        self.checked = settings.deconflict and settings.volume_check
+        self.checked = settings.deconflict and settings.volume_check and parallel
         self._forecasts: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self._tracks: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # _candidate_track's
         self._changed = True
