@@ -172,7 +172,7 @@ def test_a_uav_climbing_out_beside_the_column_another_comes_down_is_let_out() ->
     transit = TransitModel()
     arr_path = PolylinePath(POLICY.corridor_points([-3.0, 2.94, 2.0], [1.17, 2.94, 1.2], 4.27),
                             transit.speed, transit.accel)
-    at_stage = arr_path._starts_list[2]  # climbed and crossed: above its chunk
+    at_stage = transit.time(4.27 - 2.0) + transit.time(4.17)  # climbed, crossed: above its chunk
     dep_path = PolylinePath(POLICY.corridor_points([2.43, 2.94, 2.25], [6.0, 6.0, 0.5], 6.0),
                             transit.speed, transit.accel)
     end, closest = fly_live_rule({"arr": ("transit", arr_path, at_stage, 39.0, 4.27),

@@ -51,4 +51,3 @@ def test_polyline_sampled_at_one_time_matches_the_vectorised_sample():
         assert p.shape == (1, 3) and v.shape == (1, 3)
         np.testing.assert_allclose(p[0], p_all[k], atol=1e-12)
         np.testing.assert_allclose(v[0], v_all[k], atol=1e-12)
-

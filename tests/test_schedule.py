@@ -171,4 +171,3 @@ def test_the_paper_mission_is_planned_with_its_schedule(tmp_path: Path) -> None:
     rows = (out / "schedule.csv").read_text().splitlines()[1:]
     plan_chunks = {int(r.split(",")[0]) for r in rows}
     assert plan_chunks == set(range(18))
-

@@ -243,7 +243,7 @@ class _Uav:
     legs: list[_Leg] = field(default_factory=list)
     # the transit flown out to the staging point: the way back of a UAV staged there or at
     # the top of its descent (in flight out, stage and descent are one leg)
-    came_by: list[_Leg] = field(default_factory=list)
+    came_by: _Leg | None = None
     service_until: float | None = None
     sortie: SortieRecord | None = None
     t_log: list[float] = field(default_factory=list)
@@ -505,11 +505,11 @@ class ScheduleSimulation:
             ahead, behind = np.zeros((0, 3)), None
         else:
             ahead, behind = stretch(leg.path, leg.s, leg.end, st.lookahead, st.step)
-        if behind is None and u.came_by:
+        if behind is None and u.came_by is not None:
             # staged, or at the top of its descent: its way back is the transit it came by,
             # as in flight, where out, stage and descent are one leg
-            last = u.came_by[-1]
-            behind = stretch(last.path, last.end, last.end, 0.0, st.step)[1]
+            out = u.came_by
+            behind = stretch(out.path, out.end, out.end, 0.0, st.step)[1]
         priority = live_priority(kind, None if leg.kind == "home" else leg.priority,
                                  at_altitude, leg.held, vertical_motion(here, ahead))
         return LiveUav(u.name, here, ahead, priority, behind)
@@ -555,8 +555,8 @@ class ScheduleSimulation:
             else:
                 self.waits[u.name] += st.step
                 leg.held += st.step
-                if act == "back" and leg.s <= 0.0 and u.came_by:
-                    leg = self._back_onto(u)
+                if act == "back" and leg.s <= 0.0 and u.came_by is not None:
+                    leg = self._back_onto(u, u.came_by)
                 if act == "back":  # the leg's clock runs backwards (extruder off), as in flight
                     leg.s = max(0.0, leg.s - st.step)
             u.record.battery_fraction -= u.record.battery_drain_per_s * st.step
@@ -607,27 +607,24 @@ class ScheduleSimulation:
             u.sortie.home = self.t
         u.legs = self._sortie_legs(u, a.chunk_id, a.start_layer, a.end_layer,
                                    self.allocator.chain(a.chunk_id), a)
-        u.came_by = []
+        u.came_by = None
         u.sortie = SortieRecord(a.chunk_id, u.name, 0.0, 0.0, a.start_layer,
                                 a.start_layer, [], takeoff=self.t)
         self._forecasts.pop(u.name, None)
         self._changed = True
 
-    def _back_onto(self, u: _Uav) -> _Leg:
-        """A UAV at the start of a leg backs off: onto the end of the leg it came by (flown
-        again when it goes on; no new ground for the stall check)."""
-        last = u.came_by.pop()
-        last.held = u.legs[0].held
-        u.legs.insert(0, last)
-        return last
+    def _back_onto(self, u: _Uav, out: _Leg) -> _Leg:
+        """A staged UAV, or one at the top of its descent, backs off onto the end of the
+        transit it came by (flown again when it goes on; no new ground for the stall check)."""
+        u.came_by = None
+        out.held = u.legs[0].held
+        u.legs.insert(0, out)
+        return out
 
     def _leg_done(self, u: _Uav, leg: _Leg) -> None:
         u.legs.pop(0)
         self._changed = True
-        if leg.kind == "out":
-            u.came_by.append(leg)
-        else:
-            u.came_by.clear()
+        u.came_by = leg if leg.kind == "out" else None  # a stage ends in _step, keeping it
         if leg.kind == "descend":
             u.sortie.start = self.t
         elif leg.kind == "print":

@@ -219,7 +219,7 @@ class FleetPolicy:
         return allocator.needs_service(record, fleet, soon)
 
 
-TIER = 1e6  # live priority tiers: printing, then at one's own altitude, then in a column
+TIER = 1e6  # live priority tiers: printing, climbing out, at one's altitude, in a column
 BACK_OFF_AFTER = 5.0  # s held on a transit before it gives way to everyone (breaks rings)
 CLIMB_EPS = 1e-3  # m: a stretch ending this much higher than the UAV is a climb
 
