@@ -4,6 +4,7 @@ The runner, its allocator, policy and recorder are the real ones."""
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import time
 from pathlib import Path
@@ -90,8 +91,11 @@ class FakePilot:
         self.tracking_error = 0.0
         self.leg_progress = 0.0
         self.hold_time = 0.0
+        self.stalled_s = 0.0  # s the leg has gone without new ground (a test sets it)
         self.stats = SimpleNamespace(solve_times=[])
         self.stopped = False
+        self.flown: list[Leg] = []
+        self._printing: asyncio.Event | None = None
 
     async def wait_until(self, t: float, timeout: float | None = None) -> None:
         """As the pilot's: returns once the vehicle clock reached ``t`` (a test sets it)."""
@@ -103,6 +107,28 @@ class FakePilot:
 
     def set_held(self, held: bool, back: bool = False) -> None:
         self.held, self.backing = held, held and back
+
+    async def fly(self, leg: Leg) -> Leg:
+        """As the pilot's, flown at once, except a print leg: that one flies until a test
+        calls :meth:`finish` or the runner :meth:`suspend_leg` (a test moves the clock)."""
+        self.flown.append(leg)
+        self.leg = leg
+        leg.t0 = self.link.latest.t - leg.start_s
+        if leg.kind == "print":
+            self._printing = asyncio.Event()
+            await self._printing.wait()
+        return leg
+
+    def finish(self) -> None:
+        self._printing.set()
+
+    def suspend_leg(self) -> bool:
+        """As the pilot's: ends the print leg where it is, noting how far it got."""
+        if self._printing is None or self._printing.is_set():
+            return False
+        self.leg.suspended_at = self.link.latest.t - self.leg.t0
+        self._printing.set()
+        return True
 
     async def stop(self) -> None:
         self.stopped = True

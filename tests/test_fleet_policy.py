@@ -15,6 +15,7 @@ from groundstation.fleet.scheduling.deconfliction import (
 )
 from groundstation.fleet.scheduling.policy import (
     BACK_OFF_AFTER,
+    STEP_ASIDE_AFTER,
     FleetPolicy,
     TransitModel,
     battery_drain_per_s,
@@ -193,3 +194,36 @@ def test_climbing_out_ranks_above_crossing_and_coming_down_keeps_its_tier() -> N
     assert vertical_motion(np.zeros(3), line([0, 0, 0], [0, 0, 1])) == "up"
     assert vertical_motion(np.zeros(3), line([0, 0, 0], [1, 0, -1])) == "down"
     assert vertical_motion(np.zeros(3), np.zeros((0, 3))) == "level"
+
+
+def test_a_printer_stalled_in_another_printers_way_steps_aside_the_lower_first() -> None:
+    # "low" has just come down at the start of its chunk, beside where "high" prints on
+    # towards it: neither can go on, and "low" has no way back along its own path
+    high_path = line([-1.5, 0.0, 1.0], [-0.2, 0.0, 1.0])
+    low_here = np.array([0.9, 0.0, 1.0])
+
+    def views(stalled: float, printing: bool = True) -> list[LiveUav]:
+        return [LiveUav("high", high_path[0], high_path, live_priority("print", 90.0, False, 0.0),
+                        line(high_path[0], [-1.6, 0.0, 1.0], 3), may_step_aside=printing,
+                        stalled_s=stalled),
+                LiveUav("low", low_here, line(low_here, [-0.4, 0.0, 1.0]),
+                        live_priority("print", 30.0, False, 0.0), None,
+                        may_step_aside=printing, stalled_s=stalled)]
+
+    assert "aside" not in POLICY.decide_live(views(STEP_ASIDE_AFTER - 1.0)).values()
+    acts = POLICY.decide_live(views(STEP_ASIDE_AFTER))
+    assert acts["low"] == "aside" and acts["high"] != "aside"
+    # only printers step aside (a transit has its own way back and the hold rules)
+    assert "aside" not in POLICY.decide_live(views(100.0, printing=False)).values()
+    # one at a time: none while another is on its way up
+    climbing = LiveUav("up", np.array([5.0, 5.0, 2.0]), line([5.0, 5.0, 2.0], [5.0, 5.0, 3.0]),
+                       live_priority("transit", 10.0, False, 0.0, "up"), stepping_aside=True)
+    assert "aside" not in POLICY.decide_live([*views(100.0), climbing]).values()
+
+
+def test_the_way_aside_goes_straight_up_then_over_and_down_to_the_run_up() -> None:
+    up, back = POLICY.step_aside_points([1.0, 2.0, 1.5], [1.2, 2.0, 1.5], 6.0)
+    assert np.allclose(up[0], [1.0, 2.0, 1.5]) and np.allclose(up[-1], [1.0, 2.0, 6.0])
+    assert np.allclose(up[:, :2], [1.0, 2.0])  # no sideways move on the way up
+    assert np.allclose(back[0], up[-1]) and np.allclose(back[-1], [1.2, 2.0, 1.5])
+    assert back[:, 2].min() >= 1.5 - 1e-9

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from groundstation.fleet.flight.legs import PolylinePath
+from groundstation.fleet.flight.legs import Leg, PolylinePath
 
 
 def test_polyline_path_limits_and_ends() -> None:
@@ -51,3 +51,14 @@ def test_polyline_sampled_at_one_time_matches_the_vectorised_sample():
         assert p.shape == (1, 3) and v.shape == (1, 3)
         np.testing.assert_allclose(p[0], p_all[k], atol=1e-12)
         np.testing.assert_allclose(v[0], v_all[k], atol=1e-12)
+
+
+def test_a_leg_counts_the_time_without_new_ground() -> None:
+    # what the live rule's step-aside looks at: holding or backing off gains no ground
+    leg = Leg("print", PolylinePath(np.array([[0, 0, 1.0], [1, 0, 1.0]]), 0.5, 0.5))
+    assert leg.progress(0.0, 10.0) == 0.0
+    assert leg.progress(1.0, 11.0) == 0.0  # moving on
+    assert leg.progress(1.0, 14.0) == 3.0  # held
+    assert leg.progress(0.5, 16.0) == 5.0  # backed off
+    assert leg.progress(0.9, 17.0) == 6.0  # coming back over ground already flown
+    assert leg.progress(1.2, 18.0) == 0.0 and leg.furthest == 1.2

@@ -15,9 +15,10 @@ import numpy as np
 import pytest
 from runner_fakes import FakePath, airborne, fake_runner, flying_leg
 
+from groundstation.fleet.flight.legs import Leg
 from groundstation.fleet.run.runner import MissionRunner
-from groundstation.fleet.scheduling.allocation import UavState
-from groundstation.fleet.scheduling.policy import IDLE_HOVER_MAX
+from groundstation.fleet.scheduling.allocation import Assignment, UavState
+from groundstation.fleet.scheduling.policy import IDLE_HOVER_MAX, RUN_UP, STEP_ASIDE_AFTER
 from groundstation.recording.run_log import RunLog
 
 
@@ -72,6 +73,60 @@ def test_one_uav_above_another_moving_towards_it_one_backs_off(make_runner) -> N
     assert sorted(acts.values()) == ["back", "hold"]
     backing = next(n for n, a in acts.items() if a == "back")
     assert r.uavs[backing].pilot.backing
+
+
+def test_a_printer_stalled_in_another_printers_way_is_sent_aside(make_runner) -> None:
+    # uav2 has just come down at the start of chunk 1, 1.4 m ahead of where uav1 prints
+    # towards it; neither can go on and uav2 has no way back along its print
+    r = make_runner([[0, 0, 1.0], [1.4, 0, 1.0]])
+    airborne(r, "uav1", flying_leg("print", FakePath([0, 0, 1.0], [1.2, 0, 1.0], 20.0)), 0)
+    airborne(r, "uav2", flying_leg("print", FakePath([1.4, 0, 1.0], [0.2, 0, 1.0], 5.0)), 1)
+    acts = r.deconflict_step()
+    assert "aside" not in acts.values() and not r.uavs["uav2"].step_aside
+    for u in r.uavs.values():
+        u.pilot.stalled_s = STEP_ASIDE_AFTER
+    acts = r.deconflict_step()
+    aside = [n for n, a in acts.items() if a == "aside"]
+    assert len(aside) == 1 and r.uavs[aside[0]].step_aside and r.uavs[aside[0]].pilot.held
+    # the lower-priority one (the shorter chain left) steps aside
+    chains = {n: r.allocator.chain(r.uavs[n].record.current_chunk) for n in r.uavs}
+    assert chains[aside[0]] == min(chains.values())
+
+
+async def test_a_printer_sent_aside_climbs_comes_back_and_prints_on_from_its_run_up(
+        make_runner) -> None:
+    r = make_runner([[0, 0, 1.0], [6.0, 0, 1.0]])
+    u = r.uavs["uav1"]
+    u.airborne = True
+    path = r.chunks[0].path  # 10 s, four layers
+    printing = asyncio.create_task(r._print_leg(u, Assignment("uav1", 0, 0), path,
+                                                Leg("print", path, chunk_id=0)))
+    await asyncio.sleep(0.05)
+    u.link.move([0.6, 0, 1.0], dt=6.0)
+    u.step_aside = True  # the live rule's "aside"
+    leg = await asyncio.wait_for(printing, 5.0)
+    assert leg.suspended_at == pytest.approx(6.0) and not u.step_aside
+    resumed = await asyncio.wait_for(r._step_aside(u, Assignment("uav1", 0, 0), path, leg), 5.0)
+    up, back = u.pilot.flown[-2:]
+    assert [up.meta["aside"], back.meta["aside"]] == ["up", "back"]
+    top = r._transit_altitude(u)
+    assert np.allclose(up.path.end_position, [0.6, 0, top])  # straight up
+    assert np.allclose(back.path.end_position, path.sample(np.array([6.0 - RUN_UP]))[0][0])
+    assert resumed.start_s == pytest.approx(6.0 - RUN_UP)
+    assert resumed.extrude_from == pytest.approx(6.0)
+    texts = [text for _, _, text in r.state.events]
+    assert any("stepped aside" in t for t in texts) and any("resumed" in t for t in texts)
+
+
+async def test_a_printer_aside_with_its_battery_low_hands_the_layer_back(make_runner) -> None:
+    r = make_runner([[0, 0, 1.0], [6.0, 0, 1.0]])
+    u = r.uavs["uav1"]
+    path = r.chunks[0].path
+    leg = Leg("print", path, chunk_id=0, suspended_at=6.0)
+    u.link.status.battery_fraction = 0.5 * r.mission.run.battery_reserve
+    assert await r._step_aside(u, Assignment("uav1", 0, 0), path, leg) is None
+    assert leg.interrupted_at_layer == path.layer_at(6.0)  # the layer in progress goes back
+    assert u.pilot.flown == []  # it did not climb: the sortie ends, it goes home
 
 
 def test_sequential_mode_holds_nobody(make_runner) -> None:

@@ -53,7 +53,22 @@ class Leg:
     finished_late: bool = False
     stop_at_layer_end: bool = False  # set to end a print leg when its current layer is done
     interrupted_at_layer: int | None = None  # first layer not printed, if it ended early
+    # a print resumed after stepping aside: it starts ``start_s`` into its path and extrudes
+    # only from ``extrude_from`` on (the run-up before it retraces what is already printed)
+    start_s: float = 0.0
+    extrude_from: float = 0.0
+    suspended_at: float | None = None  # progress (s) at which it was suspended, if it was
+    furthest: float = 0.0  # furthest progress flown (s): holding or backing gains no ground
+    gained_t: float | None = None  # vehicle time (s) at which it last gained ground
     meta: dict = field(default_factory=dict)
+
+    def progress(self, t_rel: float, t: float) -> float:
+        """Note progress ``t_rel`` (s along the path) at vehicle time ``t``; return how long
+        (s) the leg has gone without new ground: what the live rule's step-aside looks at."""
+        if self.gained_t is None or t_rel > self.furthest + 1e-9:
+            self.furthest = max(self.furthest, t_rel)
+            self.gained_t = t
+        return t - self.gained_t
 
 
 class PolylinePath:

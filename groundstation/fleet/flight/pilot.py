@@ -116,6 +116,7 @@ class Pilot:
         self.held = False  # deconfliction: the reference stands still, the extruder is off
         self.backing = False  # held and backing off: the leg's clock runs backwards
         self.hold_time = 0.0  # s of vehicle time spent held
+        self.stalled_s = 0.0  # s the current leg has gone without new ground (Leg.progress)
         self._prev_control_t: float | None = None
         self._control_clock = ControlClock(self.dt)  # integer microseconds: see its module
         self._leg_done: asyncio.Future | None = None
@@ -355,7 +356,7 @@ class Pilot:
         if leg is None or not self.streaming:
             return False
         if leg.t0 is None:
-            leg.t0 = od.t
+            leg.t0 = od.t - leg.start_s
         elif (self.held or self.safety.holding) and self._prev_control_t is not None:
             # held (deconfliction or the safety monitor): the leg's clock stops, so the
             # reference stays where it was
@@ -364,6 +365,7 @@ class Pilot:
             self.hold_time += step
         self._prev_control_t = od.t
         t_rel = od.t - leg.t0
+        self.stalled_s = leg.progress(t_rel, od.t)
         x = od.model_state()
         d = self.observer.estimate(od.t, x)
         out = self.controller.step(t_rel, x, leg.path, disturbance=d)
@@ -386,7 +388,8 @@ class Pilot:
         self.tracking_error = float(np.linalg.norm(p_ref - od.position))
         self.leg_progress = min(1.0, t_rel / leg.path.duration) if leg.path.duration > 0 else 1.0
         tip_ref = p_ref - np.array([0.0, 0.0, self.l_ex])
-        wants = leg.kind == "print" and leg.path.extruding_at(t_rel)
+        wants = (leg.kind == "print" and t_rel >= leg.extrude_from
+                 and leg.path.extruding_at(t_rel))
         layer = leg.path.layer_at(t_rel) if leg.kind == "print" else -1
         stage = Stage.NORMAL
         if leg.kind == "print":
@@ -524,6 +527,18 @@ class Pilot:
 
     def _now(self) -> float:
         return self.link.latest.t if self.link.latest is not None else 0.0
+
+    def suspend_leg(self) -> bool:
+        """End the current leg where the UAV is (extruder off, hovering there), noting how far
+        it got in ``Leg.suspended_at``: a blocked printer steps aside and resumes later from
+        there. False when no leg had started."""
+        leg, od = self.leg, self.link.latest
+        if (self._leg_done is None or self._leg_done.done() or leg is None or od is None
+                or leg.t0 is None):
+            return False
+        leg.suspended_at = min(max(0.0, od.t - leg.t0), leg.path.duration)
+        self._end_leg(leg, od.position)
+        return True
 
     def abort_leg(self, reason: str, error: type[FleetError] = FleetError) -> bool:
         """End the current leg with ``error`` (the sortie that awaits it decides what next);

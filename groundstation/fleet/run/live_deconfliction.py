@@ -161,6 +161,8 @@ def deconflict_step(self: MissionRunner) -> dict[str, str]:
         if act != "go" and not u.pilot.held:
             self.deconflict_holds += 1
             u.held_since = self._t(u)
+        if act == "aside":
+            u.step_aside = True  # the sortie suspends the print and flies the way aside
         u.pilot.set_held(act != "go", back=act == "back")
     return acts
 
@@ -182,4 +184,7 @@ def _live_view(self: MissionRunner, u: UavRuntime) -> LiveUav:
     ahead, behind = stretch(leg.path, t_rel, leg.path.duration, self.policy.lookahead,
                             DECONFLICT_PERIOD * self.speed)
     priority = live_priority(kind, chain, at_altitude, held_s, vertical_motion(here, ahead))
-    return LiveUav(u.name, here, ahead, priority, behind)
+    return LiveUav(u.name, here, ahead, priority, behind,
+                   may_step_aside=kind == "print" and not u.step_aside,
+                   stalled_s=u.pilot.stalled_s,
+                   stepping_aside=u.step_aside or leg.meta.get("aside") == "up")

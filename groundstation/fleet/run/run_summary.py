@@ -83,6 +83,7 @@ def summary(self: MissionRunner) -> dict:
                              else round(self.min_separation, 3)),
         "separation_m": self.mission.run.separation,
         "deconfliction_holds": self.deconflict_holds,
+        "step_asides": list(self.step_asides),
         "resumed_from": None if self.resume_point is None else {
             "run_dir": str(self.resume_point.source),
             "done_before": sorted(self.resume_point.done),

@@ -101,6 +101,8 @@ class MissionRunner:
     _maybe_replan = replanning._maybe_replan
     # sortie
     _sortie = sortie._sortie
+    _print_leg = sortie._print_leg
+    _step_aside = sortie._step_aside
     # manoeuvres
     _transit_altitude = manoeuvres._transit_altitude
     _transit = manoeuvres._transit
@@ -214,6 +216,7 @@ class MissionRunner:
         self._verdicts: dict[tuple, tuple[float, bool]] = {}
         self.min_separation = float("inf")  # smallest clearance flown between two UAVs
         self.deconflict_holds = 0
+        self.step_asides: list[dict] = []  # printers the live rule sent aside (sortie.py)
         self._deconflict_task: asyncio.Task | None = None
         self.geofence = self._geofence_box(chunks)
         self.link_events: list[dict] = []  # lost / recovered, for summary.json

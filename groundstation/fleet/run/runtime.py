@@ -84,6 +84,7 @@ class UavRuntime:
     breach: bool = False  # outside the geofence (until it has landed)
     idle_since: float | None = None  # vehicle time it began to hover idle above its pad
     held_since: float | None = None  # vehicle time the live rule began to hold it
+    step_aside: bool = False  # the live rule asked this printer to step aside (policy.step_aside)
 
     @property
     def odometry(self) -> Odometry:

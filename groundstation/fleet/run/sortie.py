@@ -11,8 +11,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..flight.legs import Leg
+from ..flight.legs import ChunkPath, Leg, PolylinePath
 from ..scheduling.allocation import Assignment, UavState
+from ..scheduling.policy import RUN_UP
 from .runtime import (
     UavRuntime,
 )
@@ -43,24 +44,13 @@ async def _sortie(self: MissionRunner, u: UavRuntime, a: Assignment) -> None:
     sortie = {"uav": u.name, "start": t, "start_layer": path.layers()[0]}
     rec["sorties"].append(sortie)
     u.pilot.layer = -1
-    leg = Leg("print", path, chunk_id=a.chunk_id, settle_timeout=2.0)
-    fly = asyncio.create_task(u.pilot.fly(leg))
-    while not fly.done():
-        await asyncio.wait({fly}, timeout=0.1)
-        if leg.t0 is not None:
-            layer = path.layer_at(u.odometry.t - leg.t0)
-            view.layer = layer
-        if self._estop:
-            u.pilot.abort_leg("emergency stop")
-            break
-        if self._stop.is_set() or u.recall or self._battery_low(u):
-            if not leg.stop_at_layer_end:
-                why = ("stop" if self._stop.is_set() else
-                       "recalled" if u.recall else "battery low")
-                self._event("warning", f"{u.name}: {why}, chunk {a.chunk_id} stops at "
-                                       "the end of the current layer")
-            leg.stop_at_layer_end = True
-    await fly
+    leg: Leg | None = Leg("print", path, chunk_id=a.chunk_id, settle_timeout=2.0)
+    while leg is not None:
+        printed = await self._print_leg(u, a, path, leg)
+        leg = None
+        if printed.suspended_at is not None:  # stepped aside: up, back, and on from there
+            leg = await self._step_aside(u, a, path, printed)
+    leg = printed
     t = self._t(u)
     sortie["end"] = t
     if leg.meta.get("safety_abort"):
@@ -82,3 +72,60 @@ async def _sortie(self: MissionRunner, u: UavRuntime, a: Assignment) -> None:
     u.record.current_chunk = None
     await self._after_sortie(u)
     self._changed.set()
+
+
+async def _print_leg(self: MissionRunner, u: UavRuntime, a: Assignment, path: ChunkPath,
+                     leg: Leg) -> Leg:
+    """Fly one print leg of the sortie until it ends: done, stopped at the end of a layer
+    (stop, recall, battery low), aborted, or suspended for the live rule's step aside."""
+    view = self.state.chunks[a.chunk_id]
+    u.step_aside = False
+    fly = asyncio.create_task(u.pilot.fly(leg))
+    while not fly.done():
+        await asyncio.wait({fly}, timeout=0.1)
+        if leg.t0 is not None:
+            layer = path.layer_at(u.odometry.t - leg.t0)
+            view.layer = layer
+        if self._estop:
+            u.pilot.abort_leg("emergency stop")
+            break
+        if u.step_aside and not fly.done() and u.pilot.suspend_leg():
+            break
+        if self._stop.is_set() or u.recall or self._battery_low(u):
+            if not leg.stop_at_layer_end:
+                why = ("stop" if self._stop.is_set() else
+                       "recalled" if u.recall else "battery low")
+                self._event("warning", f"{u.name}: {why}, chunk {a.chunk_id} stops at "
+                                       "the end of the current layer")
+            leg.stop_at_layer_end = True
+    u.step_aside = False
+    return await fly
+
+
+async def _step_aside(self: MissionRunner, u: UavRuntime, a: Assignment, path: ChunkPath,
+                      leg: Leg) -> Leg | None:
+    """The live rule's step aside (:meth:`FleetPolicy.step_aside`): the blocked printer
+    climbs straight up to its own altitude, extruder off, comes back down to
+    :data:`RUN_UP` s before where it stopped and the print goes on (the run-up retraces what
+    is printed, extruder off). Returns the leg that goes on, or None when the sortie ends
+    instead (stop, recall or battery low while aside: the chunk goes back from the layer in
+    progress, which is printed again from its start, as after a safety abort)."""
+    at = float(leg.suspended_at or 0.0)
+    layer = path.layer_at(at)
+    t = self._t(u)
+    self._chunk_event(t, a.chunk_id, u.name, "stepped aside", layer)
+    self.step_asides.append({"uav": u.name, "chunk": a.chunk_id, "t": round(t, 2),
+                             "layer": layer, "stalled_s": round(u.pilot.stalled_s, 1)})
+    resume_s = max(0.0, at - RUN_UP)
+    resume = np.asarray(path.sample(np.array([resume_s]))[0][0])
+    transit = self.policy.transit
+    ways = self.policy.step_aside_points(u.odometry.position, resume, self._transit_altitude(u))
+    for way, points in zip(("up", "back"), ways):
+        if self._stop.is_set() or u.recall or self._battery_low(u) or leg.stop_at_layer_end:
+            leg.interrupted_at_layer = layer
+            return None
+        await u.pilot.fly(Leg("transit", PolylinePath(points, transit.speed, transit.accel),
+                              chunk_id=a.chunk_id, meta={"aside": way}))
+    self._chunk_event(self._t(u), a.chunk_id, u.name, "resumed", layer)
+    return Leg("print", path, chunk_id=a.chunk_id, settle_timeout=2.0, start_s=resume_s,
+               extrude_from=at)

@@ -186,6 +186,9 @@ class LiveUav:
     ahead: np.ndarray
     priority: float
     behind: np.ndarray | None = None  # the way back to a safe point (reverse of the last stretch)
+    may_step_aside: bool = False  # printing: it may leave its path straight up and come back
+    stalled_s: float = 0.0  # s its leg has gone without new ground
+    stepping_aside: bool = False  # on its way up out of another printer's way
 
 
 def live_actions(uavs: Sequence[LiveUav], separation: float, shape: UavShape = UavShape(),
@@ -212,11 +215,20 @@ def live_actions(uavs: Sequence[LiveUav], separation: float, shape: UavShape = U
     acts: dict[str, str] = {}
 
     def free_way(stretch: WorkingVolume, lower: Sequence[LiveUav],
-                 also: Sequence[WorkingVolume] = ()) -> tuple[bool, set[str]]:
-        """Whether ``stretch`` clears the decided UAVs (and ``also``), and which lower UAVs
-        stand in it."""
-        if not all(volume_clearance(stretch, d, need) >= need for d in (*decided, *also)):
+                 way: Sequence[WorkingVolume] = (), here: WorkingVolume | None = None
+                 ) -> tuple[bool, set[str]]:
+        """Whether ``stretch`` clears the decided UAVs and keeps out of ``way`` (the stretches
+        of higher UAVs the UAV at ``here`` stands in: it may move only where it comes no
+        deeper into them, so one that climbs or slides out of a way is let go), and which
+        lower UAVs stand in it."""
+        if not all(volume_clearance(stretch, d, need) >= need for d in decided):
             return False, set()
+        for w in way:
+            in_way = volume_clearance(here, w, need) if here is not None else need
+            # the stretch's sampling tolerance is a safety margin, and safety is the decided
+            # UAVs' check: here it would make even a move straight away look deeper in
+            if volume_clearance(stretch, w, need) + stretch.tolerance < in_way - 1e-9:
+                return False, set()
         return True, {o.name for o in lower
                       if volume_clearance(stretch, standing[o.name], need) < need}
 
@@ -228,7 +240,7 @@ def live_actions(uavs: Sequence[LiveUav], separation: float, shape: UavShape = U
         blocking = wanted.get(u.name, [])
         if len(ahead):
             moving = WorkingVolume.from_paths([np.vstack([here, ahead])], shape)
-            clear, blockers = free_way(moving, lower, blocking)
+            clear, blockers = free_way(moving, lower, blocking, standing[u.name])
             if clear and not blockers:
                 acts[u.name] = "go"
                 decided.append(moving)

@@ -52,6 +52,7 @@ from .policy import (
     LIVE_MARGIN,
     LOOKAHEAD,
     PLAN_SLACK,
+    RUN_UP,
     TAKEOFF_OVERHEAD,
     TRANSIT_ACCEL,
     TRANSIT_SPEED,
@@ -162,6 +163,7 @@ class Schedule:
     stage_waits: dict[str, float] = field(default_factory=dict)  # s above a chunk, per UAV
     optimised: object | None = None  # the optimised schedule it followed (optimiser.py), if any
     note: str | None = None  # what the forecast could not do as asked (forecast_output.py)
+    step_asides: list[tuple[str, float, int]] = field(default_factory=list)  # uav, t, chunk
 
     def table(self) -> list[dict]:
         """Rows chunk, UAV, start, end, layers (one per sortie, in start order)."""
@@ -183,7 +185,8 @@ class Schedule:
         return {"makespan_s": round(self.makespan, 1), "sorties": len(self.sorties),
                 "services": len(self.services), "utilisation": round(self.utilisation(), 3),
                 "wait_s": round(sum(self.waits.values()), 1),
-                "stage_wait_s": round(sum(self.stage_waits.values()), 1)}
+                "stage_wait_s": round(sum(self.stage_waits.values()), 1),
+                "step_asides": len(self.step_asides)}
 
 
 # -- helpers over timed paths ---------------------------------------------------------------------
@@ -216,7 +219,9 @@ def stop_time(path: object, end_layer: int | None) -> float:
 
 @dataclass
 class _Leg:
-    kind: str  # "out" (to the staging point), "stage", "descend", "print", "home"
+    # "out" (to the staging point), "stage", "descend", "print", "home"; "aside" and
+    # "rejoin": a printer stepping aside, up and back to where it stopped (policy.step_aside)
+    kind: str
     path: object
     end: float  # duration flown on this path (a partial print stops early)
     chunk_id: int | None = None
@@ -225,6 +230,7 @@ class _Leg:
     s: float = 0.0  # progress along the path (s)
     held: float = 0.0  # s held in a row by the live rule
     furthest: float = 0.0  # furthest progress so far: backing off and coming back is no motion
+    stalled: float = 0.0  # s in a row without new ground (the step-aside rule's measure)
     _at: tuple[float, np.ndarray] | None = field(default=None, repr=False)
 
     def position(self) -> np.ndarray:
@@ -312,6 +318,7 @@ class ScheduleSimulation:
         self.services: list[tuple[str, float, float]] = []
         self.waits = {u.name: 0.0 for u in self.uavs}
         self.stage_waits = {u.name: 0.0 for u in self.uavs}
+        self.step_asides: list[tuple[str, float, int]] = []
         self._still_since = 0.0
 
     # -- what the allocator asks -----------------------------------------------------------------
@@ -484,7 +491,8 @@ class ScheduleSimulation:
         return Schedule(st.policy, self.sorties, self.services, self.waits,
                         {u.name: (np.asarray(u.t_log), np.asarray(u.p_log))
                          for u in self.uavs if u.t_log}, self.t,
-                        [u.name for u in self.uavs], st.shape, self.stage_waits)
+                        [u.name for u in self.uavs], st.shape, self.stage_waits,
+                        step_asides=self.step_asides)
 
     def _rate(self, name: str) -> float:
         rate = 1.0
@@ -500,7 +508,8 @@ class ScheduleSimulation:
         leg = u.legs[0]
         here = u.position()
         at_altitude = self.space.at_altitude(u.name, here)
-        kind = {"out": "transit", "descend": "transit"}.get(leg.kind, leg.kind)
+        kind = {"out": "transit", "descend": "transit", "aside": "transit",
+                "rejoin": "transit"}.get(leg.kind, leg.kind)
         if leg.kind == "stage":
             ahead, behind = np.zeros((0, 3)), None
         else:
@@ -512,7 +521,9 @@ class ScheduleSimulation:
             behind = stretch(out.path, out.end, out.end, 0.0, st.step)[1]
         priority = live_priority(kind, None if leg.kind == "home" else leg.priority,
                                  at_altitude, leg.held, vertical_motion(here, ahead))
-        return LiveUav(u.name, here, ahead, priority, behind)
+        return LiveUav(u.name, here, ahead, priority, behind,
+                       may_step_aside=leg.kind == "print", stalled_s=leg.stalled,
+                       stepping_aside=leg.kind == "aside")
 
     def _any_near(self, flying: Sequence[_Uav]) -> bool:
         """Whether two flying UAVs are close enough for the live rule to hold one of them:
@@ -551,10 +562,17 @@ class ScheduleSimulation:
                 if leg.s > leg.furthest or leg.end == 0.0:
                     # new ground: two UAVs taking turns to back off never count as motion
                     leg.furthest = leg.s
+                    leg.stalled = 0.0
                     self._still_since = self.t
+                else:
+                    leg.stalled += st.step
             else:
                 self.waits[u.name] += st.step
                 leg.held += st.step
+                leg.stalled += st.step
+                if act == "aside":
+                    self._step_aside(u, leg)
+                    leg = u.legs[0]
                 if act == "back" and leg.s <= 0.0 and u.came_by is not None:
                     leg = self._back_onto(u, u.came_by)
                 if act == "back":  # the leg's clock runs backwards (extruder off), as in flight
@@ -613,6 +631,20 @@ class ScheduleSimulation:
         self._forecasts.pop(u.name, None)
         self._changed = True
 
+    def _step_aside(self, u: _Uav, leg: _Leg) -> None:
+        """The printer ``u`` steps aside (:meth:`FleetPolicy.step_aside`): up to its altitude,
+        back to :data:`RUN_UP` s before where it stopped, and its print goes on from there."""
+        st = self.settings
+        resume_s = max(0.0, leg.s - RUN_UP)
+        up, back = self.policy.step_aside_points(
+            leg.position(), leg.path.sample(np.array([resume_s]))[0][0],
+            self.space.altitude(u.name))
+        paths = [PolylinePath(pts, st.transit_speed, st.transit_accel) for pts in (up, back)]
+        leg.s, leg.held, leg.stalled = resume_s, 0.0, 0.0
+        u.legs[0:0] = [_Leg(kind, path, path.duration, leg.chunk_id, leg.assignment,
+                            leg.priority) for kind, path in zip(("aside", "rejoin"), paths)]
+        self.step_asides.append((u.name, self.t, leg.chunk_id))
+
     def _back_onto(self, u: _Uav, out: _Leg) -> _Leg:
         """A staged UAV, or one at the top of its descent, backs off onto the end of the
         transit it came by (flown again when it goes on; no new ground for the stall check)."""
@@ -624,7 +656,8 @@ class ScheduleSimulation:
     def _leg_done(self, u: _Uav, leg: _Leg) -> None:
         u.legs.pop(0)
         self._changed = True
-        u.came_by = leg if leg.kind == "out" else None  # a stage ends in _step, keeping it
+        # a stage ends in _step, keeping it
+        u.came_by = leg if leg.kind in ("out", "aside") else None
         if leg.kind == "descend":
             u.sortie.start = self.t
         elif leg.kind == "print":

@@ -36,7 +36,8 @@ def schedule_text(schedule: Schedule) -> str:
     f = schedule.figures()
     lines.append(f"expected makespan {f['makespan_s']:.0f} s ({schedule.policy}), "
                  f"{f['sorties']} sorties, {f['services']} services, utilisation "
-                 f"{f['utilisation']:.0%}, deconfliction waits {f['wait_s']:.0f} s")
+                 f"{f['utilisation']:.0%}, deconfliction waits {f['wait_s']:.0f} s"
+                 + (f", {f['step_asides']} step-asides" if f["step_asides"] else ""))
     return "\n".join(lines)
 
 

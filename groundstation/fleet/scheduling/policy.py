@@ -51,6 +51,8 @@ PLAN_SLACK = 5.0  # s either way the pre-dispatch check allows a sortie to drift
 TAKEOFF_OVERHEAD = 3.0
 LANDING_OVERHEAD = 3.8
 FORECAST_STEP = 0.5  # s between the samples of a forecast track
+STEP_ASIDE_AFTER = 20.0  # s a printer may gain no ground before it steps aside (step_aside)
+RUN_UP = 1.0  # s of its path a printer coming back from a step aside retraces, extruder off
 
 
 @dataclass(frozen=True)
@@ -125,6 +127,15 @@ class FleetPolicy:
         z = max(altitude, a[2], b[2])
         return np.array([a, [a[0], a[1], z], [b[0], b[1], z], b])
 
+    def step_aside_points(self, here: np.ndarray, resume: np.ndarray, altitude: float
+                          ) -> tuple[np.ndarray, np.ndarray]:
+        """The way of a printer stepping aside (:meth:`step_aside`): straight up from ``here``
+        to ``altitude``, then over to above ``resume`` and down to it."""
+        here = np.asarray(here, dtype=float)
+        top = np.array([here[0], here[1], max(altitude, here[2])])
+        return (self.corridor_points(here, top, altitude),
+                self.corridor_points(top, resume, altitude))
+
     def eta(self, position: np.ndarray, stage: np.ndarray, start: np.ndarray) -> float:
         """Estimated flight time (s) from ``position`` up to the staging point ``stage`` above a
         chunk and down to its approach point ``start`` (the allocator's ETA)."""
@@ -154,18 +165,37 @@ class FleetPolicy:
         return self.allocation == "parallel" and flying > 1
 
     def decide_live(self, uavs: Sequence[LiveUav]) -> dict[str, str]:
-        """``"go"``, ``"hold"`` or ``"back"`` for every UAV this step.
+        """``"go"``, ``"hold"``, ``"back"`` or ``"aside"`` for every UAV this step.
 
         The rule (:func:`deconfliction.live_actions`, ``back_off="in_way"``): in priority order a
         UAV goes on if its next stretch keeps ``separation + live_margin`` from the others; a
         UAV standing in a higher one's way backs off along its way back (``behind``) if that is
         clear. If nobody moves at all, the deadlock rule (:meth:`break_deadlock`) picks one.
+        Then the step-aside rule (:meth:`step_aside`) may send one stalled printer up.
         """
         acts = live_actions(uavs, self.separation, self.shape, self.live_margin,
                             back_off="in_way")
         if uavs and all(a == "hold" for a in acts.values()):
             self.break_deadlock(uavs, acts)
+        self.step_aside(uavs, acts)
         return acts
+
+    def step_aside(self, uavs: Sequence[LiveUav], acts: dict[str, str]) -> None:
+        """Two printers can block each other where neither can leave the other's way along
+        its own path: one has just come down at the start of its chunk (no way back), or
+        both are mid-layer and the deadlock rule moves one a step on and the live rule a step
+        back, for ever, while others still move. So a printer that has gained no ground for
+        :data:`STEP_ASIDE_AFTER` and is not let go now steps aside (``"aside"``: it holds
+        this step, then climbs straight up to its own altitude with its extruder off, comes
+        back down to where it stopped and prints on from there). One at a time, the lowest by
+        priority, and none while another is on its way up: the printer it blocked is let go
+        once it is out of the way, and both stepping aside would only lose time."""
+        if any(u.stepping_aside for u in uavs):
+            return
+        stalled = [u for u in uavs if u.may_step_aside and acts.get(u.name) != "go"
+                   and u.stalled_s >= STEP_ASIDE_AFTER]
+        if stalled:
+            acts[min(stalled, key=lambda u: (u.priority, u.name)).name] = "aside"
 
     def break_deadlock(self, uavs: Sequence[LiveUav], acts: dict[str, str]) -> None:
         """Every UAV holds: none would ever move again. Documented rule, in two steps.
