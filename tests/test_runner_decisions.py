@@ -17,6 +17,7 @@ from runner_fakes import FakePath, airborne, fake_runner, flying_leg
 
 from groundstation.fleet.flight.legs import Leg
 from groundstation.fleet.run.runner import MissionRunner
+from groundstation.fleet.run.runtime import HELD_REPORT_AFTER
 from groundstation.fleet.scheduling.allocation import Assignment, UavState
 from groundstation.fleet.scheduling.policy import IDLE_HOVER_MAX, RUN_UP, STEP_ASIDE_AFTER
 from groundstation.recording.run_log import RunLog
@@ -50,6 +51,26 @@ def test_the_uav_in_a_printing_ones_way_holds_the_printing_one_goes(make_runner)
     assert r.uavs["uav2"].pilot.held and not r.uavs["uav1"].pilot.held
     assert r.deconflict_holds == 1
     assert r.min_separation < 2.0
+
+
+def test_a_uav_held_for_a_minute_is_reported_to_the_operator_once(make_runner) -> None:
+    r = make_runner([[0, 0, 1.0], [2.0, 0, 1.0]])
+    airborne(r, "uav1", flying_leg("print", FakePath([0, 0, 1.0], [1, 0, 1.0], 500.0)), 0)
+    airborne(r, "uav2", flying_leg("transit", FakePath([2.0, 0, 1.0], [-1.0, 0, 1.0])), None)
+
+    def reports() -> list[str]:
+        return [text for _, _, text in r.state.events if "held" in text and "uav2" in text]
+
+    r.deconflict_step()
+    for u in r.uavs.values():
+        u.link.move(dt=HELD_REPORT_AFTER - 1.0)
+    r.deconflict_step()
+    assert reports() == []
+    for u in r.uavs.values():
+        u.link.move(dt=2.0)
+    r.deconflict_step()
+    r.deconflict_step()
+    assert len(reports()) == 1 and "transit" in reports()[0]
 
 
 def test_two_uavs_in_each_others_way_are_not_held_for_ever(make_runner) -> None:

@@ -27,6 +27,7 @@ from ..scheduling.policy import (
 from .runtime import (
     BASE_HOVER,
     DECONFLICT_PERIOD,
+    HELD_REPORT_AFTER,
     UavRuntime,
 )
 
@@ -164,7 +165,23 @@ def deconflict_step(self: MissionRunner) -> dict[str, str]:
         if act == "aside":
             u.step_aside = True  # the sortie suspends the print and flies the way aside
         u.pilot.set_held(act != "go", back=act == "back")
+        self._report_long_hold(u, act)
     return acts
+
+
+def _report_long_hold(self: MissionRunner, u: UavRuntime, act: str) -> None:
+    """Tell the operator, once per hold, of a UAV the live rule has kept from going on for
+    :data:`HELD_REPORT_AFTER` s (it spends its battery where it waits)."""
+    if act == "go" or u.held_since is None:
+        u.hold_reported = False
+        return
+    held = self._t(u) - u.held_since
+    if held >= HELD_REPORT_AFTER and not u.hold_reported:
+        u.hold_reported = True
+        leg = u.pilot.leg
+        self._event("warning", f"{u.name} held {held:.0f} s by the live rule "
+                               f"({leg.kind if leg is not None else 'no leg'}, battery "
+                               f"{u.link.status.battery_fraction:.0%})")
 
 
 def _live_view(self: MissionRunner, u: UavRuntime) -> LiveUav:

@@ -130,6 +130,7 @@ class MissionRunner:
     _deconflict = live_deconfliction._deconflict
     deconflict_step = live_deconfliction.deconflict_step
     _live_view = live_deconfliction._live_view
+    _report_long_hold = live_deconfliction._report_long_hold
     # monitor
     _geofence_box = monitor._geofence_box
     _monitor = monitor._monitor

@@ -24,6 +24,7 @@ MAX_SORTIE_FAILURES = 3  # a UAV whose sorties keep failing leaves the print
 SERVICED = 0.95  # battery and material fractions of a serviced UAV (the crew's threshold)
 MONITOR_PERIOD = 0.02  # s of wall time between link and geofence checks
 DECONFLICT_PERIOD = 0.05  # s of wall time between two live deconfliction checks
+HELD_REPORT_AFTER = 60.0  # s of vehicle time held by the live rule before the operator is told
 INHERITED = "earlier run"  # the "uav" of a chunk event a resumed run inherited
 REJECTIONS_LOGGED = 10  # implausible odometry samples logged one by one per UAV
 OFF_CHUNK_TOLERANCE = 0.15  # m: a marker farther than this from its chunk's tip path is off
@@ -84,6 +85,7 @@ class UavRuntime:
     breach: bool = False  # outside the geofence (until it has landed)
     idle_since: float | None = None  # vehicle time it began to hover idle above its pad
     held_since: float | None = None  # vehicle time the live rule began to hold it
+    hold_reported: bool = False  # the operator was told of its current long hold
     step_aside: bool = False  # the live rule asked this printer to step aside (policy.step_aside)
 
     @property
