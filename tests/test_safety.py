@@ -16,17 +16,13 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
+from emulated_pilot import Flying, emulated_pilot
 
-from groundstation.control.controller import NmpcController
 from groundstation.fleet.flight.legs import Leg, PolylinePath
 from groundstation.fleet.flight.pilot import Pilot
 from groundstation.fleet.flight.safety import SafetyLimits, SafetyMonitor, Stage
-from groundstation.fleet.link.vehicle_link import VehicleLink
 from groundstation.mission import load_mission
 from groundstation.recording.reader import read_log
-from groundstation.recording.run_log import RunLog
-from sitl_emulator import EmulatedFleet, fleet_of
-from sitl_emulator.ports import free_udp_port_block
 
 ROOT = Path(__file__).resolve().parents[1]
 LIMITS = SafetyLimits(extrude_error_max=0.05, hold_error_max=0.3, nmpc_failures_max=3,
@@ -93,28 +89,13 @@ async def _fly_scenario(tmp_path: Path) -> tuple[Pilot, list[Leg], list[bool]]:
     mission = load_mission(ROOT / "missions" / "quick_demo.toml")
     mission = dataclasses.replace(mission, run=dataclasses.replace(
         mission.run, recover_time=3.0, extrude_error_max=0.05, hold_error_max=0.3))
-    port = free_udp_port_block(1)
-    fleet = EmulatedFleet(fleet_of(1, base_port=port, speed=5.0, lockstep=True,
-                                   lockstep_latency=0.02))
-    fleet.start()
-    log = RunLog(tmp_path / "run.mcap")
-    link = VehicleLink("uav1", f"udpin://127.0.0.1:{port}", lockstep=True)
     legs: list[Leg] = []
     over_when_placed: list[bool] = []  # the monitor's verdict whenever markers were placed
-    try:
-        await link.connect(timeout=20.0)
-        await link.read_hover_thrust()
-        controller = NmpcController(dataclasses.replace(mission.nmpc, time_budget=1.0))
-        controller.warm_up()  # compiled before the clock starts, as the session does
-        pilot = Pilot(link, controller, mission, log, 0,
-                      on_markers=lambda _n, _p: over_when_placed.append(pilot.safety.tip_over))
-        await pilot.wait_until(0.5, timeout=30.0)  # odometry first, as the runner's preflight
-        await pilot.start_streaming()
-        await link.arm()
-        await pilot.start_offboard()
-        p = link.latest.position.copy()
-        up = p + [0.0, 0.0, 1.0]
-        await pilot.fly(Leg("takeoff", PolylinePath(np.array([p, up]), 0.5, 0.5, 1.0)))
+    flying: list[Flying] = []
+    async with emulated_pilot(mission, tmp_path / "run.mcap", on_markers=lambda _n, _p: (
+            over_when_placed.append(flying[0].pilot.safety.tip_over))) as f:
+        flying.append(f)
+        pilot, fleet, up = f.pilot, f.fleet, f.up
 
         async def gusts() -> None:
             # a sideways gust while printing: pushed off its path...
@@ -133,12 +114,6 @@ async def _fly_scenario(tmp_path: Path) -> tuple[Pilot, list[Leg], list[bool]]:
         legs.append(leg)
         push.cancel()
         await pilot.stop()
-    finally:
-        with fleet.paused() as vs:  # the test is over: disarm without landing
-            vs[0].autopilot.armed = False
-        await link.close()
-        fleet.stop()
-        log.close()
     return pilot, legs, over_when_placed
 
 

@@ -10,21 +10,15 @@ ends as a whole print (no layer handed back).
 from __future__ import annotations
 
 import asyncio
-import dataclasses
 from pathlib import Path
 
 import numpy as np
+from emulated_pilot import emulated_pilot
 from test_safety import PrintLine
 
-from groundstation.control.controller import NmpcController
 from groundstation.fleet.flight.legs import Leg, PolylinePath
-from groundstation.fleet.flight.pilot import Pilot
-from groundstation.fleet.link.vehicle_link import VehicleLink
 from groundstation.fleet.scheduling.policy import RUN_UP, FleetPolicy
 from groundstation.mission import load_mission
-from groundstation.recording.run_log import RunLog
-from sitl_emulator import EmulatedFleet, fleet_of
-from sitl_emulator.ports import free_udp_port_block
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEED = 0.1  # m/s along the print line
@@ -32,29 +26,12 @@ SPEED = 0.1  # m/s along the print line
 
 async def _fly(tmp_path: Path) -> dict:
     mission = load_mission(ROOT / "missions" / "quick_demo.toml")
-    port = free_udp_port_block(1)
-    fleet = EmulatedFleet(fleet_of(1, base_port=port, speed=5.0, lockstep=True,
-                                   lockstep_latency=0.02))
-    fleet.start()
-    log = RunLog(tmp_path / "run.mcap")
-    link = VehicleLink("uav1", f"udpin://127.0.0.1:{port}", lockstep=True)
     batches: list[tuple[str, np.ndarray]] = []
     phase = ["print"]
     out: dict = {}
-    try:
-        await link.connect(timeout=20.0)
-        await link.read_hover_thrust()
-        controller = NmpcController(dataclasses.replace(mission.nmpc, time_budget=1.0))
-        controller.warm_up()
-        pilot = Pilot(link, controller, mission, log, 0,
-                      on_markers=lambda _n, p: batches.append((phase[0], np.array(p))))
-        await pilot.wait_until(0.5, timeout=30.0)
-        await pilot.start_streaming()
-        await link.arm()
-        await pilot.start_offboard()
-        p = link.latest.position.copy()
-        up = p + [0.0, 0.0, 1.0]
-        await pilot.fly(Leg("takeoff", PolylinePath(np.array([p, up]), 0.5, 0.5, 1.0)))
+    async with emulated_pilot(mission, tmp_path / "run.mcap", on_markers=lambda _n, p: (
+            batches.append((phase[0], np.array(p))))) as f:
+        pilot, link, up = f.pilot, f.link, f.up
         line = PrintLine(up, up + [1.2, 0.0, 0.0], SPEED)
         leg = Leg("print", line, chunk_id=0)
         flying = asyncio.create_task(pilot.fly(leg))
@@ -79,12 +56,6 @@ async def _fly(tmp_path: Path) -> dict:
         await pilot.stop()
         out["start"], out["end"] = up, up + [1.2, 0.0, 0.0]
         out["spacing"] = 2.0 * pilot.emitter.radius
-    finally:
-        with fleet.paused() as vs:
-            vs[0].autopilot.armed = False
-        await link.close()
-        fleet.stop()
-        log.close()
     out["batches"] = batches
     return out
 
