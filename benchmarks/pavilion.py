@@ -9,7 +9,8 @@ line measured from the run's own files:
 * chunks printed / planned, exit code, errors;
 * the flown makespan (first print start to last print end, summary.json) against the
   forecast of the same mission (:func:`forecast.simulate` following the optimised plan of
-  record, as ``groundstation plan`` shows it) and against the optimised model's makespan;
+  record, as ``groundstation plan`` shows it; the reactive forecast, with the reason, when
+  that one deadlocks) and against the optimised model's makespan;
 * how many chunks were printed by the UAV the plan of record gave them to;
 * the smallest clearance flown between two UAVs, and the separation asked for;
 * extruder-tip p95 tracking error per axis (cm), markers more than 5 cm outside their chunk;
@@ -36,6 +37,7 @@ sys.path.insert(1, str(ROOT / "benchmarks"))
 
 from paper import fly, print_figures  # noqa: E402
 
+from groundstation.errors import FleetError  # noqa: E402
 from groundstation.fleet.scheduling.forecast import (  # noqa: E402
     chunks_from_slices,
     fleet_from_mission,
@@ -103,8 +105,15 @@ def main() -> int:
     plan = read_plan(run_dir / "plan")
     chunks = chunks_from_slices(plan, slice_plan(plan, mission))
     record, optimised = plan_of_record(mission, chunks)
-    forecast = simulate(chunks, fleet_from_mission(mission), settings_from_mission(mission),
-                        plan=record)
+    fleet, settings = fleet_from_mission(mission), settings_from_mission(mission)
+    forecast_error = None
+    try:
+        forecast = simulate(chunks, fleet, settings, plan=record)
+    except FleetError as exc:
+        # as `groundstation plan` does: the reactive forecast stands in, and the reason is
+        # reported (the plan of record can still walk the forecast into a deadlock)
+        forecast_error = exc.message
+        forecast = simulate(chunks, fleet, settings)
     span = max(x.end for x in forecast.sorties) - min(x.start for x in forecast.sorties)
     figures, _ = print_figures(s, run_dir)
     flown_uav = {c["chunk"]: c["uav"][-1] for c in s["chunks"] if c["uav"]}
@@ -118,6 +127,8 @@ def main() -> int:
         "chunks": f"{s['chunks_done']}/{s['chunks_total']}",
         "makespan_s": round(s["makespan_s"], 1),
         "forecast_makespan_s": round(span, 1),
+        "forecast": "plan of record" if forecast_error is None else "reactive",
+        "forecast_error": forecast_error,
         "makespan_over_forecast": round(s["makespan_s"] / span, 3),
         "optimised_model_s": None if optimised is None else round(optimised.makespan, 1),
         "lower_bound_s": None if optimised is None else round(optimised.lower_bound, 1),
