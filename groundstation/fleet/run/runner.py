@@ -103,6 +103,7 @@ class MissionRunner:
     _sortie = sortie._sortie
     _print_leg = sortie._print_leg
     _step_aside = sortie._step_aside
+    _stop_reason = sortie._stop_reason
     # manoeuvres
     _transit_altitude = manoeuvres._transit_altitude
     _transit = manoeuvres._transit

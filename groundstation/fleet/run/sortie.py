@@ -13,7 +13,6 @@ import numpy as np
 
 from ..flight.legs import ChunkPath, Leg, PolylinePath
 from ..scheduling.allocation import Assignment, UavState
-from ..scheduling.policy import RUN_UP
 from .runtime import (
     UavRuntime,
 )
@@ -91,10 +90,9 @@ async def _print_leg(self: MissionRunner, u: UavRuntime, a: Assignment, path: Ch
             break
         if u.step_aside and not fly.done() and u.pilot.suspend_leg():
             break
-        if self._stop.is_set() or u.recall or self._battery_low(u):
+        why = self._stop_reason(u)
+        if why is not None:
             if not leg.stop_at_layer_end:
-                why = ("stop" if self._stop.is_set() else
-                       "recalled" if u.recall else "battery low")
                 self._event("warning", f"{u.name}: {why}, chunk {a.chunk_id} stops at "
                                        "the end of the current layer")
             leg.stop_at_layer_end = True
@@ -102,11 +100,21 @@ async def _print_leg(self: MissionRunner, u: UavRuntime, a: Assignment, path: Ch
     return await fly
 
 
+def _stop_reason(self: MissionRunner, u: UavRuntime) -> str | None:
+    """Why ``u`` should stop printing at the end of its layer ("stop", "recalled", "battery
+    low"), or None."""
+    if self._stop.is_set():
+        return "stop"
+    if u.recall:
+        return "recalled"
+    return "battery low" if self._battery_low(u) else None
+
+
 async def _step_aside(self: MissionRunner, u: UavRuntime, a: Assignment, path: ChunkPath,
                       leg: Leg) -> Leg | None:
     """The live rule's step aside (:meth:`FleetPolicy.step_aside`): the blocked printer
     climbs straight up to its own altitude, extruder off, comes back down to
-    :data:`RUN_UP` s before where it stopped and the print goes on (the run-up retraces what
+    ``RUN_UP`` s before where it stopped and the print goes on (the run-up retraces what
     is printed, extruder off). Returns the leg that goes on, or None when the sortie ends
     instead (stop, recall or battery low while aside: the chunk goes back from the layer in
     progress, which is printed again from its start, as after a safety abort)."""
@@ -116,12 +124,11 @@ async def _step_aside(self: MissionRunner, u: UavRuntime, a: Assignment, path: C
     self._chunk_event(t, a.chunk_id, u.name, "stepped aside", layer)
     self.step_asides.append({"uav": u.name, "chunk": a.chunk_id, "t": round(t, 2),
                              "layer": layer, "stalled_s": round(u.pilot.stalled_s, 1)})
-    resume_s = max(0.0, at - RUN_UP)
-    resume = np.asarray(path.sample(np.array([resume_s]))[0][0])
+    *ways, resume_s = self.policy.way_aside(u.odometry.position, path, at,
+                                            self._transit_altitude(u))
     transit = self.policy.transit
-    ways = self.policy.step_aside_points(u.odometry.position, resume, self._transit_altitude(u))
     for way, points in zip(("up", "back"), ways):
-        if self._stop.is_set() or u.recall or self._battery_low(u) or leg.stop_at_layer_end:
+        if self._stop_reason(u) is not None or leg.stop_at_layer_end:
             leg.interrupted_at_layer = layer
             return None
         await u.pilot.fly(Leg("transit", PolylinePath(points, transit.speed, transit.accel),

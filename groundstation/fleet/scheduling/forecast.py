@@ -52,7 +52,6 @@ from .policy import (
     LIVE_MARGIN,
     LOOKAHEAD,
     PLAN_SLACK,
-    RUN_UP,
     TAKEOFF_OVERHEAD,
     TRANSIT_ACCEL,
     TRANSIT_SPEED,
@@ -635,10 +634,8 @@ class ScheduleSimulation:
         """The printer ``u`` steps aside (:meth:`FleetPolicy.step_aside`): up to its altitude,
         back to :data:`RUN_UP` s before where it stopped, and its print goes on from there."""
         st = self.settings
-        resume_s = max(0.0, leg.s - RUN_UP)
-        up, back = self.policy.step_aside_points(
-            leg.position(), leg.path.sample(np.array([resume_s]))[0][0],
-            self.space.altitude(u.name))
+        up, back, resume_s = self.policy.way_aside(leg.position(), leg.path, leg.s,
+                                                   self.space.altitude(u.name))
         paths = [PolylinePath(pts, st.transit_speed, st.transit_accel) for pts in (up, back)]
         leg.s, leg.held, leg.stalled = resume_s, 0.0, 0.0
         u.legs[0:0] = [_Leg(kind, path, path.duration, leg.chunk_id, leg.assignment,

@@ -136,6 +136,15 @@ class FleetPolicy:
         return (self.corridor_points(here, top, altitude),
                 self.corridor_points(top, resume, altitude))
 
+    def way_aside(self, here: np.ndarray, path: Any, at: float, altitude: float
+                  ) -> tuple[np.ndarray, np.ndarray, float]:
+        """A printer stopped ``at`` s along its print ``path``: the points of its way up and
+        of its way back (:meth:`step_aside_points`), and where along the path it resumes,
+        :data:`RUN_UP` s before where it stopped (forecast and runner alike)."""
+        resume_s = max(0.0, at - RUN_UP)
+        resume = np.asarray(path.sample(np.array([resume_s]))[0][0], dtype=float)
+        return (*self.step_aside_points(here, resume, altitude), resume_s)
+
     def eta(self, position: np.ndarray, stage: np.ndarray, start: np.ndarray) -> float:
         """Estimated flight time (s) from ``position`` up to the staging point ``stage`` above a
         chunk and down to its approach point ``start`` (the allocator's ETA)."""
