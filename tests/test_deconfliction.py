@@ -97,6 +97,24 @@ def test_allocator_skips_conflicting_chunks() -> None:
     assert [a.chunk_id for a in alloc.assign(uavs)] == [1]
 
 
+def test_sequential_allocation_waits_for_the_way_to_clear_and_keeps_the_order() -> None:
+    """The paper's rule gives out the next chunk in order once nothing prints; a UAV still in
+    the air (flying home past the next one's pad) can stand in that sortie's way: the chunk
+    then waits for it, and no later chunk jumps the queue."""
+    jobs = {i: Job(i, order=i, depends_on=(), material_m3=0.01, duration_s=100.0, layers=5)
+            for i in range(3)}
+    in_the_way = [True]
+
+    def conflicts(candidate, busy):
+        return in_the_way[0]
+
+    alloc = Allocator(jobs, policy="sequential", conflicts=conflicts)
+    uavs = [UavRecord(f"u{i}", material_m3=0.05, material_capacity_m3=0.05) for i in range(2)]
+    assert alloc.assign(uavs) == []
+    in_the_way[0] = False
+    assert [a.chunk_id for a in alloc.assign(uavs)] == [0]
+
+
 def test_partial_sorties_end_before_the_first_layer_that_does_not_fit() -> None:
     costs = tuple((k, 0.01, 10.0) for k in range(10))
     job = Job(0, 0, (), 0.1, 100.0, 10, layer_costs=costs)

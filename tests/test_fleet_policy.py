@@ -221,9 +221,25 @@ def test_a_printer_stalled_in_another_printers_way_steps_aside_the_lower_first()
     assert "aside" not in POLICY.decide_live([*views(100.0), climbing]).values()
 
 
-def test_the_way_aside_goes_straight_up_then_over_and_down_to_the_run_up() -> None:
-    up, back = POLICY.step_aside_points([1.0, 2.0, 1.5], [1.2, 2.0, 1.5], 6.0)
-    assert np.allclose(up[0], [1.0, 2.0, 1.5]) and np.allclose(up[-1], [1.0, 2.0, 6.0])
-    assert np.allclose(up[:, :2], [1.0, 2.0])  # no sideways move on the way up
+def test_the_way_aside_goes_up_over_its_pad_then_back_over_and_down_to_the_run_up() -> None:
+    up, back = POLICY.step_aside_points([1.0, 2.0, 1.5], [1.2, 2.0, 1.5], 6.0, [4.0, 5.0])
+    assert np.allclose(up[0], [1.0, 2.0, 1.5]) and np.allclose(up[1], [1.0, 2.0, 6.0])
+    assert np.allclose(up[-1], [4.0, 5.0, 6.0])  # over its pad, at its altitude
+    assert up[1:, 2].min() >= 6.0 - 1e-9  # no sideways move below its altitude
     assert np.allclose(back[0], up[-1]) and np.allclose(back[-1], [1.2, 2.0, 1.5])
     assert back[:, 2].min() >= 1.5 - 1e-9
+
+
+def test_a_printer_aside_comes_back_only_once_its_neighbour_has_left() -> None:
+    # the rest of its sortie: 20 s back down to x = 0 and printing there; the neighbour prints
+    # 1.2 m away for another 60 s, then climbs out and flies off
+    t = np.arange(0.0, 80.0, 0.5)
+    mine = (t, np.column_stack([np.zeros_like(t), np.zeros_like(t),
+                                np.clip(6.0 - 0.3 * t, 1.0, None)]))
+    theirs_t = np.arange(0.0, 90.0, 0.5)
+    x = np.where(theirs_t < 60.0, 1.2, 1.2 + 0.6 * (theirs_t - 60.0))
+    theirs = (theirs_t, np.column_stack([x, np.zeros_like(x), np.ones_like(x)]))
+    assert not POLICY.rejoin_clear(mine, [theirs])
+    later = (theirs_t - 75.0, theirs[1])  # the same, 75 s on: it has gone
+    assert POLICY.rejoin_clear(mine, [later])
+    assert POLICY.rejoin_clear(mine, [])

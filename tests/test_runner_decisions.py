@@ -114,7 +114,7 @@ def test_a_printer_stalled_in_another_printers_way_is_sent_aside(make_runner) ->
     assert chains[aside[0]] == min(chains.values())
 
 
-async def test_a_printer_sent_aside_climbs_comes_back_and_prints_on_from_its_run_up(
+async def test_a_printer_sent_aside_climbs_over_its_pad_comes_back_and_prints_on(
         make_runner) -> None:
     r = make_runner([[0, 0, 1.0], [6.0, 0, 1.0]])
     u = r.uavs["uav1"]
@@ -131,7 +131,9 @@ async def test_a_printer_sent_aside_climbs_comes_back_and_prints_on_from_its_run
     up, back = u.pilot.flown[-2:]
     assert [up.meta["aside"], back.meta["aside"]] == ["up", "back"]
     top = r._transit_altitude(u)
-    assert np.allclose(up.path.end_position, [0.6, 0, top])  # straight up
+    assert np.allclose(up.path.points[1], [0.6, 0, top])  # straight up
+    assert np.allclose(up.path.end_position, [*u.base[:2], top])  # then over its pad
+    assert r.step_asides[-1]["waited_s"] == 0.0  # nobody near: it came straight back
     assert np.allclose(back.path.end_position, path.sample(np.array([6.0 - RUN_UP]))[0][0])
     assert resumed.start_s == pytest.approx(6.0 - RUN_UP)
     assert resumed.extrude_from == pytest.approx(6.0)
@@ -148,6 +150,43 @@ async def test_a_printer_aside_with_its_battery_low_hands_the_layer_back(make_ru
     assert await r._step_aside(u, Assignment("uav1", 0, 0), path, leg) is None
     assert leg.interrupted_at_layer == path.layer_at(6.0)  # the layer in progress goes back
     assert u.pilot.flown == []  # it did not climb: the sortie ends, it goes home
+
+
+async def test_a_printer_aside_waits_over_its_pad_until_its_neighbour_has_gone(
+        make_runner) -> None:
+    # uav2 prints where uav1 would come back to: uav1 hovers over its pad until uav2 is
+    # down on its own pad, then flies back and prints on
+    r = make_runner([[0, 0, 1.0], [0.8, 0, 1.0]], spacing=0.0)
+    u, other = r.uavs["uav1"], r.uavs["uav2"]
+    u.airborne = True
+    path = r.chunks[0].path
+    airborne(r, "uav2", flying_leg("print", FakePath([0.8, 0, 1.0], [0.8, 1.0, 1.0], 60.0)), 1)
+    leg = Leg("print", path, chunk_id=0, suspended_at=6.0)
+    aside = asyncio.create_task(r._step_aside(u, Assignment("uav1", 0, 0), path, leg))
+    await asyncio.sleep(0.6)
+    assert not aside.done() and [f.meta["aside"] for f in u.pilot.flown] == ["up"]
+    other.airborne = False  # landed
+    for o in r.uavs.values():
+        o.link.move(dt=30.0)
+    resumed = await asyncio.wait_for(aside, 5.0)
+    assert [f.meta["aside"] for f in u.pilot.flown] == ["up", "back"]
+    assert resumed.start_s == pytest.approx(6.0 - RUN_UP)
+    assert r.step_asides[-1]["waited_s"] >= 30.0
+
+
+async def test_a_printer_waiting_aside_hands_the_layer_back_when_recalled(make_runner) -> None:
+    r = make_runner([[0, 0, 1.0], [0.8, 0, 1.0]], spacing=0.0)
+    u = r.uavs["uav1"]
+    u.airborne = True
+    path = r.chunks[0].path
+    airborne(r, "uav2", flying_leg("print", FakePath([0.8, 0, 1.0], [0.8, 1.0, 1.0], 60.0)), 1)
+    leg = Leg("print", path, chunk_id=0, suspended_at=6.0)
+    aside = asyncio.create_task(r._step_aside(u, Assignment("uav1", 0, 0), path, leg))
+    await asyncio.sleep(0.6)
+    u.recall = True
+    assert await asyncio.wait_for(aside, 5.0) is None
+    assert leg.interrupted_at_layer == path.layer_at(6.0)
+    assert [f.meta["aside"] for f in u.pilot.flown] == ["up"]  # it never came back
 
 
 def test_sequential_mode_holds_nobody(make_runner) -> None:

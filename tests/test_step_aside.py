@@ -1,10 +1,10 @@
 """A printer stepping aside, flown by the real pilot against the emulator over MAVLink.
 
 The live rule's step aside (:meth:`FleetPolicy.step_aside`) suspends a print mid-layer, flies
-the UAV straight up and back, and prints on from where it stopped after a run-up that retraces
-what is printed. What must hold: the extruder is off while aside and during the run-up, the
-deposited bead has no gap and nothing laid twice where the print resumed, and the resumed leg
-ends as a whole print (no layer handed back).
+the UAV straight up, over (to its pad, here 1 m aside) and back, and prints on from where it
+stopped after a run-up that retraces what is printed. What must hold: the extruder is off
+while aside and during the run-up, the deposited bead has no gap and nothing laid twice where
+the print resumed, and the resumed leg ends as a whole print (no layer handed back).
 """
 
 from __future__ import annotations
@@ -45,7 +45,9 @@ async def _fly(tmp_path: Path) -> dict:
         resume_s = max(0.0, at - RUN_UP)
         resume = line.sample(np.array([resume_s]))[0][0]
         t = policy.transit
-        for points in policy.step_aside_points(link.latest.position, resume, up[2] + 1.5):
+        refuge = up[:2] + [0.0, 1.0]  # over its pad, 1 m aside
+        for points in policy.step_aside_points(link.latest.position, resume, up[2] + 1.5,
+                                               refuge):
             await pilot.fly(Leg("transit", PolylinePath(points, t.speed, t.accel)))
             out.setdefault("tops", []).append(float(np.max(points[:, 2])))
         phase[0] = "resumed"

@@ -121,6 +121,20 @@ def _conflicts(self: MissionRunner, candidate: tuple[int, int, str],
     return verdict
 
 
+def _rejoin_clear(self: MissionRunner, u: UavRuntime,
+                  pieces: list[tuple[ReferencePath, float, float]]) -> bool:
+    """The policy's rejoin check after a step aside (:meth:`FleetPolicy.rejoin_clear`, as the
+    forecast asks it): the rest of ``u``'s sortie (``pieces``: the way back, the rest of the
+    print, home) at the planned pace against the rest of every other flying UAV's."""
+    theirs = []
+    for other in self.uavs.values():
+        if other is not u and other.airborne and other.pilot.leg is not None:
+            flying = self._flying_pieces(other)
+            if flying:
+                theirs.append(sample_track(flying))
+    return self.policy.rejoin_clear(sample_track(pieces), theirs)
+
+
 def _eta(self: MissionRunner, record: UavRecord, job: Job) -> float:
     """The policy's ETA of this UAV to the job's approach point (as the forecast asks)."""
     u = self.uavs[record.name]

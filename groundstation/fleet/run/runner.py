@@ -103,6 +103,7 @@ class MissionRunner:
     _sortie = sortie._sortie
     _print_leg = sortie._print_leg
     _step_aside = sortie._step_aside
+    _wait_to_rejoin = sortie._wait_to_rejoin
     _stop_reason = sortie._stop_reason
     # manoeuvres
     _transit_altitude = manoeuvres._transit_altitude
@@ -127,6 +128,7 @@ class MissionRunner:
     _corridor = live_deconfliction._corridor
     _flying_pieces = live_deconfliction._flying_pieces
     _conflicts = live_deconfliction._conflicts
+    _rejoin_clear = live_deconfliction._rejoin_clear
     _eta = live_deconfliction._eta
     _deconflict = live_deconfliction._deconflict
     deconflict_step = live_deconfliction.deconflict_step
@@ -199,10 +201,12 @@ class MissionRunner:
         self.policy = FleetPolicy.from_mission(mission)
         self.shape = self.policy.shape
         self.print_top = print_top([c.path for c in chunks]) if chunks else structure_top
+        # the forecast's space-time check before dispatch, in both modes: in sequential mode
+        # too the next UAV takes off only once its sortie clears the one flying home (a pad
+        # near the structure is inside the separation of a chunk beside it, docs/fleet.md)
+        self.allocator.conflicts = self._conflicts
         if r.allocation == "parallel":
-            # the forecast's options: the space-time check before dispatch, and of the UAVs
-            # that can carry a chunk the one that can start it soonest takes it
-            self.allocator.conflicts = self._conflicts
+            # of the UAVs that can carry a chunk the one that can start it soonest takes it
             self.allocator.eta = self._eta
         # run.schedule = "optimised" (parallel): the CP-SAT schedule is the plan of record;
         # the allocator falls back on the reactive rules for a chunk whose UAV drops out

@@ -11,11 +11,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..flight.legs import ChunkPath, Leg, PolylinePath
+from ..flight.legs import ChunkPath, Leg, PolylinePath, ReferencePath
 from ..scheduling.allocation import Assignment, UavState
 from .runtime import (
     UavRuntime,
 )
+
+REJOIN_POLL = 0.2  # s of wall time between two rejoin checks of a printer waiting aside
 
 if TYPE_CHECKING:
     from .runner import MissionRunner
@@ -113,26 +115,46 @@ def _stop_reason(self: MissionRunner, u: UavRuntime) -> str | None:
 async def _step_aside(self: MissionRunner, u: UavRuntime, a: Assignment, path: ChunkPath,
                       leg: Leg) -> Leg | None:
     """The live rule's step aside (:meth:`FleetPolicy.step_aside`): the blocked printer
-    climbs straight up to its own altitude, extruder off, comes back down to
-    ``RUN_UP`` s before where it stopped and the print goes on (the run-up retraces what
-    is printed, extruder off). Returns the leg that goes on, or None when the sortie ends
-    instead (stop, recall or battery low while aside: the chunk goes back from the layer in
-    progress, which is printed again from its start, as after a safety abort)."""
+    climbs straight up to its own altitude, extruder off, crosses to above its own pad (out
+    of every neighbour's way), waits there until the rest of its sortie clears the others'
+    (:meth:`FleetPolicy.rejoin_clear`), comes back down to ``RUN_UP`` s before where it
+    stopped and the print goes on (the run-up retraces what is printed, extruder off).
+    Returns the leg that goes on, or None when the sortie ends instead (stop, recall or
+    battery low while aside: the chunk goes back from the layer in progress, which is
+    printed again from its start, as after a safety abort)."""
     at = float(leg.suspended_at or 0.0)
     layer = path.layer_at(at)
     t = self._t(u)
     self._chunk_event(t, a.chunk_id, u.name, "stepped aside", layer)
-    self.step_asides.append({"uav": u.name, "chunk": a.chunk_id, "t": round(t, 2),
-                             "layer": layer, "stalled_s": round(u.pilot.stalled_s, 1)})
+    record = {"uav": u.name, "chunk": a.chunk_id, "t": round(t, 2), "layer": layer,
+              "stalled_s": round(u.pilot.stalled_s, 1)}
+    self.step_asides.append(record)
     *ways, resume_s = self.policy.way_aside(u.odometry.position, path, at,
-                                            self._transit_altitude(u))
+                                            self._transit_altitude(u), u.base)
     transit = self.policy.transit
-    for way, points in zip(("up", "back"), ways):
+    up, back = (PolylinePath(points, transit.speed, transit.accel) for points in ways)
+    end = np.asarray(path.sample(np.array([path.duration]))[0][0])
+    rest: list[tuple[ReferencePath, float, float]] = [
+        (back, 0.0, back.duration), (path, resume_s, path.duration), *self._home_piece(u, end)]
+    for way, way_path in (("up", up), ("back", back)):
+        if way == "back":
+            record["waited_s"] = round(await self._wait_to_rejoin(u, leg, rest), 1)
         if self._stop_reason(u) is not None or leg.stop_at_layer_end:
             leg.interrupted_at_layer = layer
             return None
-        await u.pilot.fly(Leg("transit", PolylinePath(points, transit.speed, transit.accel),
-                              chunk_id=a.chunk_id, meta={"aside": way}))
+        await u.pilot.fly(Leg("transit", way_path, chunk_id=a.chunk_id, meta={"aside": way}))
     self._chunk_event(self._t(u), a.chunk_id, u.name, "resumed", layer)
     return Leg("print", path, chunk_id=a.chunk_id, settle_timeout=2.0, start_s=resume_s,
                extrude_from=at)
+
+
+async def _wait_to_rejoin(self: MissionRunner, u: UavRuntime, leg: Leg,
+                          rest: list[tuple[ReferencePath, float, float]]) -> float:
+    """Hover over the pad until the rest of the sortie clears the others' (vehicle s waited);
+    a stop, a recall or a low battery ends the wait, and the caller ends the sortie."""
+    t0 = self._t(u)
+    while not self._rejoin_clear(u, rest):
+        if self._stop_reason(u) is not None or leg.stop_at_layer_end:
+            break
+        await asyncio.sleep(REJOIN_POLL)
+    return self._t(u) - t0

@@ -27,8 +27,9 @@ Optional extensions (all off by default):
 
 * ``conflicts``: a predicate ``(candidate, busy) -> bool`` where ``candidate`` is a sortie
   ``(chunk_id, start_layer, uav)`` and ``busy`` lists the sorties being flown in the same form.
-  In parallel mode a UAV is not given a chunk whose working volume (print path and transit
-  corridors) conflicts with a busy sortie's (see ``deconfliction.py``).
+  A UAV is not given a chunk whose working volume (print path and transit corridors)
+  conflicts with a busy sortie's or with a UAV's in the air (see ``deconfliction.py``); in
+  sequential mode the next chunk in order then waits (it is never skipped).
 * ``partial``: a chunk larger than a full load (material or battery) is handed out in pieces:
   the sortie ends after the last layer the UAV can carry (``Assignment.end_layer``), and the
   rest is resumed from that layer by whoever comes next. Needs ``Job.layer_costs``.
@@ -312,7 +313,7 @@ class Allocator:
             if not idle:
                 break
             free = idle
-            if self.policy == "parallel" and self.conflicts is not None and busy:
+            if self.conflicts is not None:
                 free = [u for u in idle
                         if not self.conflicts((job.chunk_id, job.next_layer, u.name), busy)]
             taken = self._taker(job, free, fleet)

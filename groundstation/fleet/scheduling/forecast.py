@@ -20,10 +20,11 @@ allocator and may be sent straight to its next chunk. On the pad it is serviced
 (:meth:`Allocator.needs_service`). A chunk larger than a full load is printed in several sorties
 that hand over at a layer boundary.
 
-Deconfliction, in parallel mode: before a chunk is given out, the candidate sortie and every UAV
-in flight are forecast at their planned pace and must keep ``separation + live_margin`` even if
-either runs ``plan_slack`` s early or late (:func:`deconfliction.tracks_clearance`); the
-allocator asks again every ``dispatch_period``, so a chunk refused now goes out once it fits.
+Deconfliction: before a chunk is given out (in both modes: in sequential mode the next UAV waits
+for the one flying home), the candidate sortie and every UAV in flight are forecast at their
+planned pace and must keep ``separation + live_margin`` even if either runs ``plan_slack`` s
+early or late (:func:`deconfliction.tracks_clearance`); the allocator asks again every
+``dispatch_period``, so a chunk refused now goes out once it fits.
 Each step the live rule (:meth:`FleetPolicy.decide_live`, parallel mode only, as in flight)
 keeps the separation whatever the drift: priority to printing UAVs, then UAVs at their own
 altitude, then those in a column (:func:`policy.live_priority`); a lower UAV in a higher one's
@@ -218,8 +219,9 @@ def stop_time(path: object, end_layer: int | None) -> float:
 
 @dataclass
 class _Leg:
-    # "out" (to the staging point), "stage", "descend", "print", "home"; "aside" and
-    # "rejoin": a printer stepping aside, up and back to where it stopped (policy.step_aside)
+    # "out" (to the staging point), "stage", "descend", "print", "home"; "aside", "refuge"
+    # and "rejoin": a printer stepping aside, up and over its pad, waiting there, and back to
+    # where it stopped (policy.step_aside)
     kind: str
     path: object
     end: float  # duration flown on this path (a partial print stops early)
@@ -298,7 +300,7 @@ class ScheduleSimulation:
                      for i, u in enumerate(fleet)]
         self._by_name = {u.name: u for u in self.uavs}
         parallel = settings.policy == "parallel"
-        self.checked = settings.deconflict and settings.volume_check and parallel
+        self.checked = settings.deconflict and settings.volume_check
         self._forecasts: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self._tracks: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # _candidate_track's
         self._changed = True
@@ -393,6 +395,19 @@ class ScheduleSimulation:
         return not any(w is not u and w.legs and w.sortie is not None
                        and w.sortie.chunk_id in supports and w.legs[0].kind == "home"
                        and not self.space.at_altitude(w.name, w.position()) for w in self.uavs)
+
+    def _rejoin_clear(self, u: _Uav) -> bool:
+        """A printer waiting over its pad after a step aside flies back once the rest of its
+        sortie clears the others' forecasts (:meth:`FleetPolicy.rejoin_clear`)."""
+        mine = self._forecast(u, u.legs[1:], uniform=True)
+        theirs = []
+        for o in self.uavs:
+            if o is u or not o.legs:
+                continue
+            if o.name not in self._forecasts:
+                self._forecasts[o.name] = self._forecast(o, o.legs)
+            theirs.append(self._forecasts[o.name])
+        return self.policy.rejoin_clear(mine, theirs)
 
     def _print_end(self, u: _Uav, chunk_id: int, depth: int = 0) -> float | None:
         """Forecast time at which ``u`` ends printing the chunk (None: it is not flying it)."""
@@ -508,12 +523,14 @@ class ScheduleSimulation:
         here = u.position()
         at_altitude = self.space.at_altitude(u.name, here)
         kind = {"out": "transit", "descend": "transit", "aside": "transit",
-                "rejoin": "transit"}.get(leg.kind, leg.kind)
+                "rejoin": "transit", "refuge": "transit"}.get(leg.kind, leg.kind)
         if leg.kind == "stage":
             ahead, behind = np.zeros((0, 3)), None
+        elif leg.kind == "refuge":  # hovering over its pad, as the pilot between two legs
+            ahead, behind = here[None, :], None
         else:
             ahead, behind = stretch(leg.path, leg.s, leg.end, st.lookahead, st.step)
-        if behind is None and u.came_by is not None:
+        if behind is None and u.came_by is not None and leg.kind != "refuge":
             # staged, or at the top of its descent: its way back is the transit it came by,
             # as in flight, where out, stage and descent are one leg
             out = u.came_by
@@ -555,6 +572,8 @@ class ScheduleSimulation:
             if leg.kind == "stage" and act != "back":
                 self.stage_waits[u.name] += st.step
                 self._still_since = self.t  # waiting on a print that goes on
+            elif leg.kind == "refuge":
+                self.waits[u.name] += st.step  # for the others to leave its way back
             elif act == "go":
                 leg.held = 0.0
                 leg.s = min(leg.end, leg.s + st.step * self._rate(u.name))
@@ -583,6 +602,9 @@ class ScheduleSimulation:
                 if self._clear_below(u, leg.chunk_id):
                     u.legs.pop(0)
                     self._changed = True
+            elif leg.kind == "refuge":
+                if self._rejoin_clear(u):
+                    u.legs.pop(0)
             elif leg.s >= leg.end - 1e-9:
                 self._leg_done(u, leg)
 
@@ -632,14 +654,17 @@ class ScheduleSimulation:
 
     def _step_aside(self, u: _Uav, leg: _Leg) -> None:
         """The printer ``u`` steps aside (:meth:`FleetPolicy.step_aside`): up to its altitude,
-        back to :data:`RUN_UP` s before where it stopped, and its print goes on from there."""
+        over its pad, waits there for its way back to clear, back to :data:`RUN_UP` s before
+        where it stopped, and its print goes on from there."""
         st = self.settings
         up, back, resume_s = self.policy.way_aside(leg.position(), leg.path, leg.s,
-                                                   self.space.altitude(u.name))
-        paths = [PolylinePath(pts, st.transit_speed, st.transit_accel) for pts in (up, back)]
+                                                   self.space.altitude(u.name), u.base)
+        out, rejoin = (PolylinePath(pts, st.transit_speed, st.transit_accel) for pts in (up, back))
+        wait = PolylinePath(np.array([up[-1], up[-1]]), 1.0, 1.0)
         leg.s, leg.held, leg.stalled = resume_s, 0.0, 0.0
-        u.legs[0:0] = [_Leg(kind, path, path.duration, leg.chunk_id, leg.assignment,
-                            leg.priority) for kind, path in zip(("aside", "rejoin"), paths)]
+        u.legs[0:0] = [_Leg(kind, path, end, leg.chunk_id, leg.assignment, leg.priority)
+                       for kind, path, end in (("aside", out, out.duration), ("refuge", wait, 0.0),
+                                               ("rejoin", rejoin, rejoin.duration))]
         self.step_asides.append((u.name, self.t, leg.chunk_id))
 
     def _back_onto(self, u: _Uav, out: _Leg) -> _Leg:

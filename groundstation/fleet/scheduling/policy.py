@@ -127,23 +127,43 @@ class FleetPolicy:
         z = max(altitude, a[2], b[2])
         return np.array([a, [a[0], a[1], z], [b[0], b[1], z], b])
 
-    def step_aside_points(self, here: np.ndarray, resume: np.ndarray, altitude: float
-                          ) -> tuple[np.ndarray, np.ndarray]:
+    def step_aside_points(self, here: np.ndarray, resume: np.ndarray, altitude: float,
+                          refuge: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The way of a printer stepping aside (:meth:`step_aside`): straight up from ``here``
-        to ``altitude``, then over to above ``resume`` and down to it."""
-        here = np.asarray(here, dtype=float)
-        top = np.array([here[0], here[1], max(altitude, here[2])])
-        return (self.corridor_points(here, top, altitude),
-                self.corridor_points(top, resume, altitude))
+        to ``altitude`` and over to above ``refuge`` (its own pad), then back over to above
+        ``resume`` and down to it.
 
-    def way_aside(self, here: np.ndarray, path: Any, at: float, altitude: float
-                  ) -> tuple[np.ndarray, np.ndarray, float]:
+        Why over its pad and not just straight up: a neighbour printing beside it (closer than
+        the separation plus both bodies) climbs out past it at the end of its chunk, and two
+        UAVs in columns that close can never pass each other vertically; the one up there
+        could not come down either, with the neighbour still below (the forecast deadlock of
+        docs/fleet.md). Nobody else climbs or descends over a UAV's own pad, and the stacked
+        altitudes keep its crossings clear of every other transit."""
+        here = np.asarray(here, dtype=float)
+        over = np.array([refuge[0], refuge[1], max(altitude, here[2])])
+        return (self.corridor_points(here, over, altitude),
+                self.corridor_points(over, resume, altitude))
+
+    def way_aside(self, here: np.ndarray, path: Any, at: float, altitude: float,
+                  refuge: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """A printer stopped ``at`` s along its print ``path``: the points of its way up and
-        of its way back (:meth:`step_aside_points`), and where along the path it resumes,
-        :data:`RUN_UP` s before where it stopped (forecast and runner alike)."""
+        over to its ``refuge`` and of its way back (:meth:`step_aside_points`), and where along
+        the path it resumes, :data:`RUN_UP` s before where it stopped (forecast and runner
+        alike)."""
         resume_s = max(0.0, at - RUN_UP)
         resume = np.asarray(path.sample(np.array([resume_s]))[0][0], dtype=float)
-        return (*self.step_aside_points(here, resume, altitude), resume_s)
+        return (*self.step_aside_points(here, resume, altitude, refuge), resume_s)
+
+    def rejoin_clear(self, mine: tuple[np.ndarray, np.ndarray],
+                     theirs: Sequence[tuple[np.ndarray, np.ndarray]]) -> bool:
+        """Whether a printer waiting over its pad after a step aside may fly back: the rest of
+        its sortie from now (``mine``: the way back, the rest of the print, home) passes the
+        pre-dispatch check (:meth:`tracks_conflict`) against the rest of every other flying
+        UAV's (``theirs``), as a chunk given out anew would. So the neighbour it made way for
+        prints on and climbs out before it comes back: coming back beside it while that one
+        still prints, each would stand in the other's way again, one a step on and a step
+        back for ever (docs/fleet.md)."""
+        return not any(self.tracks_conflict(mine, other) for other in theirs)
 
     def eta(self, position: np.ndarray, stage: np.ndarray, start: np.ndarray) -> float:
         """Estimated flight time (s) from ``position`` up to the staging point ``stage`` above a
@@ -195,8 +215,10 @@ class FleetPolicy:
         both are mid-layer and the deadlock rule moves one a step on and the live rule a step
         back, for ever, while others still move. So a printer that has gained no ground for
         :data:`STEP_ASIDE_AFTER` and is not let go now steps aside (``"aside"``: it holds
-        this step, then climbs straight up to its own altitude with its extruder off, comes
-        back down to where it stopped and prints on from there). One at a time, the lowest by
+        this step, then climbs straight up to its own altitude with its extruder off, crosses
+        to above its own pad (:meth:`step_aside_points`), waits there until the rest of its
+        sortie clears the others' (:meth:`rejoin_clear`), comes back down to where it stopped
+        and prints on from there). One at a time, the lowest by
         priority, and none while another is on its way up: the printer it blocked is let go
         once it is out of the way, and both stepping aside would only lose time."""
         if any(u.stepping_aside for u in uavs):
