@@ -118,8 +118,12 @@ def run_mission(name: str, counts: list[int], time_limit: float, partial: dict,
             flown = simulate(chunks, fleet, dataclasses.replace(parallel, max_time=cap),
                              plan=result.plan_of_record())
         except FleetError as exc:  # a deadlock of the plan of record is a result too
+            # with the plan itself: CP-SAT's search on two workers is not repeatable, and a
+            # deadlock that cannot be replayed cannot be read
             case.update({"optimised_s": None, "optimised_error": exc.message,
-                         "optimised_clearance_m": None})
+                         "optimised_clearance_m": None,
+                         "optimised_plan": {str(c): [u, round(t, 3)]
+                                            for c, (u, t) in result.plan_of_record().items()}})
             print(f"{name} x{n} optimised: {exc.message}", file=sys.stderr, flush=True)
             out[str(n)] = case
             continue

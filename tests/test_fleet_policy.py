@@ -21,6 +21,7 @@ from groundstation.fleet.scheduling.policy import (
     battery_drain_per_s,
     endurance_s,
     live_priority,
+    print_started,
     shape_from_mission,
     stretch,
     vertical_motion,
@@ -243,3 +244,29 @@ def test_a_printer_aside_comes_back_only_once_its_neighbour_has_left() -> None:
     later = (theirs_t - 75.0, theirs[1])  # the same, 75 s on: it has gone
     assert POLICY.rejoin_clear(mine, [later])
     assert POLICY.rejoin_clear(mine, [])
+
+
+def test_of_two_printers_waiting_aside_the_first_to_step_aside_goes_back_first() -> None:
+    first, second = (100.0, "uav3"), (140.0, "uav1")
+    assert POLICY.rejoin_yields_to(first, None)  # anyone not waiting counts
+    assert POLICY.rejoin_yields_to(second, first)  # the later one waits for the first
+    assert not POLICY.rejoin_yields_to(first, second)  # the first does not wait for it
+    tie_a, tie_b = (100.0, "uav1"), (100.0, "uav2")  # the same instant: by name, one way only
+    assert POLICY.rejoin_yields_to(tie_b, tie_a) != POLICY.rejoin_yields_to(tie_a, tie_b)
+
+
+def test_a_print_still_coming_down_to_its_first_bead_ranks_as_a_descent() -> None:
+    """Found on the paper ring's plan of record with 8 UAVs (benchmarks/fleet.py): a printer
+    stepping aside straight up below one coming down to the start of its chunk; both ranked
+    as printing, the one above went a step down and a step back for ever and the one below
+    never got out. Before its first bead a print can still go back up: it yields."""
+    from types import SimpleNamespace
+
+    path = SimpleNamespace(t=np.array([0.0, 2.0, 4.0, 6.0]),
+                           extrude=np.array([False, False, True, True]))
+    assert not print_started(path, 1.0) and print_started(path, 4.0)
+    assert print_started(SimpleNamespace(t=np.zeros(2), extrude=np.zeros(2, bool)), 0.0)
+    coming_down = live_priority("print", 500.0, False, 0.0, "down", started=False)
+    climbing_aside = live_priority("transit", 10.0, False, 0.0, "up")
+    assert coming_down < climbing_aside < live_priority("print", 10.0, False, 0.0, "down")
+    assert coming_down == live_priority("transit", 500.0, False, 0.0, "down")

@@ -9,6 +9,7 @@ live view of each UAV).
 from __future__ import annotations
 
 import asyncio
+import math
 import time
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
@@ -20,6 +21,7 @@ from ..scheduling.allocation import Job, UavRecord
 from ..scheduling.deconfliction import LiveUav, uav_distance
 from ..scheduling.policy import (
     live_priority,
+    print_started,
     sample_track,
     stretch,
     vertical_motion,
@@ -127,7 +129,10 @@ def _rejoin_clear(self: MissionRunner, u: UavRuntime,
     forecast asks it): the rest of ``u``'s sortie (``pieces``: the way back, the rest of the
     print, home) at the planned pace against the rest of every other flying UAV's."""
     theirs = []
+    key = u.rejoin_wait or (math.inf, u.name)
     for other in self.uavs.values():
+        if not self.policy.rejoin_yields_to(key, other.rejoin_wait):
+            continue
         if other is not u and other.airborne and other.pilot.leg is not None:
             flying = self._flying_pieces(other)
             if flying:
@@ -214,7 +219,8 @@ def _live_view(self: MissionRunner, u: UavRuntime) -> LiveUav:
     t_rel = min(max(0.0, od.t - leg.t0), leg.path.duration)
     ahead, behind = stretch(leg.path, t_rel, leg.path.duration, self.policy.lookahead,
                             DECONFLICT_PERIOD * self.speed)
-    priority = live_priority(kind, chain, at_altitude, held_s, vertical_motion(here, ahead))
+    priority = live_priority(kind, chain, at_altitude, held_s, vertical_motion(here, ahead),
+                             kind != "print" or print_started(leg.path, t_rel))
     return LiveUav(u.name, here, ahead, priority, behind,
                    may_step_aside=kind == "print" and not u.step_aside,
                    stalled_s=u.pilot.stalled_s,

@@ -87,6 +87,7 @@ class UavRuntime:
     held_since: float | None = None  # vehicle time the live rule began to hold it
     hold_reported: bool = False  # the operator was told of its current long hold
     step_aside: bool = False  # the live rule asked this printer to step aside (policy.step_aside)
+    rejoin_wait: tuple[float, str] | None = None  # (stepped aside at, name) while waiting aside
 
     @property
     def odometry(self) -> Odometry:

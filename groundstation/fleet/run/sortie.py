@@ -153,8 +153,12 @@ async def _wait_to_rejoin(self: MissionRunner, u: UavRuntime, leg: Leg,
     """Hover over the pad until the rest of the sortie clears the others' (vehicle s waited);
     a stop, a recall or a low battery ends the wait, and the caller ends the sortie."""
     t0 = self._t(u)
-    while not self._rejoin_clear(u, rest):
-        if self._stop_reason(u) is not None or leg.stop_at_layer_end:
-            break
-        await asyncio.sleep(REJOIN_POLL)
+    u.rejoin_wait = (t0, u.name)
+    try:
+        while not self._rejoin_clear(u, rest):
+            if self._stop_reason(u) is not None or leg.stop_at_layer_end:
+                break
+            await asyncio.sleep(REJOIN_POLL)
+    finally:
+        u.rejoin_wait = None
     return self._t(u) - t0

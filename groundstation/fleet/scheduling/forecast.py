@@ -60,6 +60,7 @@ from .policy import (
     TransitModel,
     endurance_s,
     live_priority,
+    print_started,
     shape_from_mission,
     stretch,
     vertical_motion,
@@ -255,6 +256,12 @@ class _Uav:
     sortie: SortieRecord | None = None
     t_log: list[float] = field(default_factory=list)
     p_log: list[np.ndarray] = field(default_factory=list)
+    aside_since: float | None = None  # stepped aside then, and not back yet
+
+    def rejoin_key(self) -> tuple[float, str] | None:
+        """(when it stepped aside, name) while it waits over its pad to rejoin, else None."""
+        waiting = bool(self.legs) and self.legs[0].kind == "refuge" and self.aside_since is not None
+        return (float(self.aside_since), self.name) if waiting else None
 
     @property
     def name(self) -> str:
@@ -400,9 +407,11 @@ class ScheduleSimulation:
         """A printer waiting over its pad after a step aside flies back once the rest of its
         sortie clears the others' forecasts (:meth:`FleetPolicy.rejoin_clear`)."""
         mine = self._forecast(u, u.legs[1:], uniform=True)
+        key = u.rejoin_key()
+        assert key is not None
         theirs = []
         for o in self.uavs:
-            if o is u or not o.legs:
+            if o is u or not o.legs or not self.policy.rejoin_yields_to(key, o.rejoin_key()):
                 continue
             if o.name not in self._forecasts:
                 self._forecasts[o.name] = self._forecast(o, o.legs)
@@ -536,7 +545,8 @@ class ScheduleSimulation:
             out = u.came_by
             behind = stretch(out.path, out.end, out.end, 0.0, st.step)[1]
         priority = live_priority(kind, None if leg.kind == "home" else leg.priority,
-                                 at_altitude, leg.held, vertical_motion(here, ahead))
+                                 at_altitude, leg.held, vertical_motion(here, ahead),
+                                 leg.kind != "print" or print_started(leg.path, leg.s))
         return LiveUav(u.name, here, ahead, priority, behind,
                        may_step_aside=leg.kind == "print", stalled_s=leg.stalled,
                        stepping_aside=leg.kind == "aside")
@@ -605,6 +615,7 @@ class ScheduleSimulation:
             elif leg.kind == "refuge":
                 if self._rejoin_clear(u):
                     u.legs.pop(0)
+                    u.aside_since = None
             elif leg.s >= leg.end - 1e-9:
                 self._leg_done(u, leg)
 
@@ -666,6 +677,7 @@ class ScheduleSimulation:
                        for kind, path, end in (("aside", out, out.duration), ("refuge", wait, 0.0),
                                                ("rejoin", rejoin, rejoin.duration))]
         self.step_asides.append((u.name, self.t, leg.chunk_id))
+        u.aside_since = self.t
 
     def _back_onto(self, u: _Uav, out: _Leg) -> _Leg:
         """A staged UAV, or one at the top of its descent, backs off onto the end of the

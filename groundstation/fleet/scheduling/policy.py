@@ -165,6 +165,15 @@ class FleetPolicy:
         back for ever (docs/fleet.md)."""
         return not any(self.tracks_conflict(mine, other) for other in theirs)
 
+    @staticmethod
+    def rejoin_yields_to(mine: tuple[float, str], theirs: tuple[float, str] | None) -> bool:
+        """Whether a printer waiting to rejoin (``mine``: when it stepped aside, its name)
+        checks its way back against another UAV's (:meth:`rejoin_clear`): always, unless that
+        one waits to rejoin too (``theirs``, else None) and stepped aside later. Two waiting
+        printers whose ways back cross would otherwise each wait for the other for ever; the
+        first to step aside goes back first, the later one waits for it."""
+        return theirs is None or theirs < mine
+
     def eta(self, position: np.ndarray, stage: np.ndarray, start: np.ndarray) -> float:
         """Estimated flight time (s) from ``position`` up to the staging point ``stage`` above a
         chunk and down to its approach point ``start`` (the allocator's ETA)."""
@@ -295,8 +304,17 @@ def vertical_motion(here: np.ndarray, ahead: np.ndarray) -> str:
     return "up" if dz > CLIMB_EPS else "down" if dz < -CLIMB_EPS else "level"
 
 
+def print_started(path: Any, s: float) -> bool:
+    """Whether a print ``s`` s along its path has reached its first bead: before it, on the
+    way down to the chunk's start, nothing is laid and the UAV can still go back up."""
+    on = np.asarray(getattr(path, "extrude", ()), dtype=bool)
+    if not on.any():
+        return True
+    return s >= float(np.asarray(path.t)[int(np.argmax(on))]) - 1e-9
+
+
 def live_priority(kind: str, chain: float | None, at_altitude: bool, held_s: float,
-                  motion: str = "level") -> float:
+                  motion: str = "level", started: bool = True) -> float:
     """Live priority of a UAV (higher goes first), for the forecast and the runner alike.
 
     ``kind``: ``"print"``, ``"stage"`` (waiting above a chunk), ``"transit"`` (on its way to a
@@ -311,8 +329,15 @@ def live_priority(kind: str, chain: float | None, at_altitude: bool, held_s: flo
     The tier depends on the direction of the UAV's way, not on its altitude alone, so a UAV
     backing up its descent keeps its tier: one that ranked first at the top of its column and
     last one step down would go down and back up for ever (the livelock of docs/fleet.md).
+
+    A print not ``started`` (:func:`print_started`: still coming down to its first bead) ranks
+    as a transit coming down: it can go back up, while a printer beside it that is climbing
+    out of its way, or printing, cannot wait for ever (the step-aside deadlock of
+    docs/fleet.md: a printer stepping aside straight up below one coming down to its chunk).
     """
     p = chain if chain is not None else -1.0
+    if kind == "print" and not started:
+        kind = "transit"
     if kind == "print":
         return 3 * TIER + p
     if kind == "stage":
