@@ -152,20 +152,27 @@ async def test_a_printer_aside_with_its_battery_low_hands_the_layer_back(make_ru
     assert u.pilot.flown == []  # it did not climb: the sortie ends, it goes home
 
 
-async def test_a_printer_aside_waits_over_its_pad_until_its_neighbour_has_gone(
-        make_runner) -> None:
-    # uav2 prints where uav1 would come back to: uav1 hovers over its pad until uav2 is
-    # down on its own pad, then flies back and prints on
+async def _aside_beside_a_printing_neighbour(make_runner):
+    """uav1 steps aside 6 s into its print while uav2 prints where uav1 would come back to;
+    returns the runner, uav1's print leg and its step aside, uav1 waiting over its pad."""
     r = make_runner([[0, 0, 1.0], [0.8, 0, 1.0]], spacing=0.0)
-    u, other = r.uavs["uav1"], r.uavs["uav2"]
-    u.airborne = True
+    r.uavs["uav1"].airborne = True
     path = r.chunks[0].path
     airborne(r, "uav2", flying_leg("print", FakePath([0.8, 0, 1.0], [0.8, 1.0, 1.0], 60.0)), 1)
     leg = Leg("print", path, chunk_id=0, suspended_at=6.0)
-    aside = asyncio.create_task(r._step_aside(u, Assignment("uav1", 0, 0), path, leg))
+    aside = asyncio.create_task(r._step_aside(r.uavs["uav1"], Assignment("uav1", 0, 0), path,
+                                              leg))
     await asyncio.sleep(0.6)
+    return r, leg, aside
+
+
+async def test_a_printer_aside_waits_over_its_pad_until_its_neighbour_has_gone(
+        make_runner) -> None:
+    # uav1 hovers over its pad until uav2 is down on its own pad, then flies back, prints on
+    r, leg, aside = await _aside_beside_a_printing_neighbour(make_runner)
+    u = r.uavs["uav1"]
     assert not aside.done() and [f.meta["aside"] for f in u.pilot.flown] == ["up"]
-    other.airborne = False  # landed
+    r.uavs["uav2"].airborne = False  # landed
     for o in r.uavs.values():
         o.link.move(dt=30.0)
     resumed = await asyncio.wait_for(aside, 5.0)
@@ -175,17 +182,11 @@ async def test_a_printer_aside_waits_over_its_pad_until_its_neighbour_has_gone(
 
 
 async def test_a_printer_waiting_aside_hands_the_layer_back_when_recalled(make_runner) -> None:
-    r = make_runner([[0, 0, 1.0], [0.8, 0, 1.0]], spacing=0.0)
+    r, leg, aside = await _aside_beside_a_printing_neighbour(make_runner)
     u = r.uavs["uav1"]
-    u.airborne = True
-    path = r.chunks[0].path
-    airborne(r, "uav2", flying_leg("print", FakePath([0.8, 0, 1.0], [0.8, 1.0, 1.0], 60.0)), 1)
-    leg = Leg("print", path, chunk_id=0, suspended_at=6.0)
-    aside = asyncio.create_task(r._step_aside(u, Assignment("uav1", 0, 0), path, leg))
-    await asyncio.sleep(0.6)
     u.recall = True
     assert await asyncio.wait_for(aside, 5.0) is None
-    assert leg.interrupted_at_layer == path.layer_at(6.0)
+    assert leg.interrupted_at_layer == r.chunks[0].path.layer_at(6.0)
     assert [f.meta["aside"] for f in u.pilot.flown] == ["up"]  # it never came back
 
 
