@@ -30,6 +30,7 @@ async def _print_all(self: MissionRunner) -> None:
     if impossible:
         ids = ", ".join(str(j.chunk_id) for j in impossible)
         raise FleetError(f"no UAV of this fleet can carry chunk(s) {ids}")
+    told_paused = False
     while not self.allocator.finished and not self._stop.is_set():
         self._refresh_records()
         self._maybe_replan()
@@ -52,8 +53,16 @@ async def _print_all(self: MissionRunner) -> None:
                     u.record.state = UavState.RETURNING
                     self._start_recovery(u, exc)
         if not busy and not self.allocator.finished and self._stuck():
-            raise FleetError("no UAV can take the next chunk (battery or material too "
-                             "low and no service possible)")
+            if not any(u.paused and u.record.state is not UavState.INACTIVE
+                       for u in self.uavs.values()):
+                raise FleetError("no UAV can take the next chunk (battery or material too "
+                                 "low and no service possible)")
+            if not told_paused:  # the operator's pause: wait for their resume, not an error
+                self._event("warning", "every UAV left in the print is paused: resume one "
+                                       "to go on, or stop the run")
+                told_paused = True
+        else:
+            told_paused = False
         self._changed.clear()
         await self._wait_changed(0.2)
     for u in self.uavs.values():  # let sorties end their legs cleanly
