@@ -262,10 +262,9 @@ def test_a_print_still_coming_down_to_its_first_bead_ranks_as_a_descent() -> Non
     never got out. Before its first bead a print can still go back up: it yields."""
     from types import SimpleNamespace
 
-    path = SimpleNamespace(t=np.array([0.0, 2.0, 4.0, 6.0]),
-                           extrude=np.array([False, False, True, True]))
+    path = SimpleNamespace(extrude_intervals=np.array([[4.0, 6.0]]))  # first bead at 4 s
     assert not print_started(path, 1.0) and print_started(path, 4.0)
-    assert print_started(SimpleNamespace(t=np.zeros(2), extrude=np.zeros(2, bool)), 0.0)
+    assert print_started(SimpleNamespace(extrude_intervals=np.zeros((0, 2))), 0.0)
     coming_down = live_priority("print", 500.0, False, 0.0, "down", started=False)
     climbing_aside = live_priority("transit", 10.0, False, 0.0, "up")
     assert coming_down < climbing_aside < live_priority("print", 10.0, False, 0.0, "down")

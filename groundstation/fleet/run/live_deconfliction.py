@@ -131,12 +131,12 @@ def _rejoin_clear(self: MissionRunner, u: UavRuntime,
     theirs = []
     key = u.rejoin_wait or (math.inf, u.name)
     for other in self.uavs.values():
-        if not self.policy.rejoin_yields_to(key, other.rejoin_wait):
+        if (other is u or not other.airborne or other.pilot.leg is None
+                or not self.policy.rejoin_yields_to(key, other.rejoin_wait)):
             continue
-        if other is not u and other.airborne and other.pilot.leg is not None:
-            flying = self._flying_pieces(other)
-            if flying:
-                theirs.append(sample_track(flying))
+        flying = self._flying_pieces(other)
+        if flying:
+            theirs.append(sample_track(flying))
     return self.policy.rejoin_clear(sample_track(pieces), theirs)
 
 

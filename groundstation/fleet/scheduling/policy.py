@@ -307,10 +307,10 @@ def vertical_motion(here: np.ndarray, ahead: np.ndarray) -> str:
 def print_started(path: Any, s: float) -> bool:
     """Whether a print ``s`` s along its path has reached its first bead: before it, on the
     way down to the chunk's start, nothing is laid and the UAV can still go back up."""
-    on = np.asarray(getattr(path, "extrude", ()), dtype=bool)
-    if not on.any():
+    beads = getattr(path, "extrude_intervals", None)  # the slicer's TimedPath keeps them
+    if beads is None or len(beads) == 0:
         return True
-    return s >= float(np.asarray(path.t)[int(np.argmax(on))]) - 1e-9
+    return s >= float(beads[0][0]) - 1e-9
 
 
 def live_priority(kind: str, chain: float | None, at_altitude: bool, held_s: float,
