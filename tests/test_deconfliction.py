@@ -142,3 +142,44 @@ def test_tracks_clearance_in_space_and_time() -> None:
     assert tracks_clearance(a, b, SHAPE, slack=2.0) == pytest.approx(0.0, abs=1e-6)
     far = (tb, np.tile([0.0, 5.0, 1.0], (len(tb), 1)))
     assert tracks_clearance(a, far, SHAPE, slack=2.0, limit=1.0) == 1.0
+
+
+def _clearance_by_brute_force(a, b, shape, slack):
+    """The check spelled out: every shift of a, b interpolated where it exists."""
+    ta, pa = a
+    tb, pb = b
+    dt = ta[1] - ta[0]
+    best = math.inf
+    for shift in np.arange(-slack, slack + 1e-9, dt):
+        t = ta + shift
+        inside = (t >= tb[0]) & (t <= tb[-1])
+        if inside.any():
+            qb = np.column_stack([np.interp(t[inside], tb, pb[:, k]) for k in range(3)])
+            best = min(best, float(uav_distance(pa[inside], qb, shape).min()))
+    return best
+
+
+def test_tracks_clearance_matches_the_check_spelled_out() -> None:
+    from groundstation.fleet.scheduling.deconfliction import tracks_clearance
+
+    rng = np.random.default_rng(7)
+    for case in range(40):
+        ta = rng.uniform(0.0, 5.0) + 0.5 * np.arange(rng.integers(2, 60))
+        tb = np.sort(rng.uniform(0.0, 40.0, rng.integers(1, 50)))
+        tb = np.unique(tb)
+        pa = np.cumsum(rng.normal(0.0, 0.3, (len(ta), 3)), axis=0)
+        pb = pa[0] + rng.normal(0.0, 1.5, 3) + np.cumsum(rng.normal(0.0, 0.3, (len(tb), 3)),
+                                                         axis=0)
+        slack = float(rng.choice([0.0, 1.0, 2.5, 5.0]))
+        want = _clearance_by_brute_force((ta, pa), (tb, pb), SHAPE, slack)
+        got = tracks_clearance((ta, pa), (tb, pb), SHAPE, slack)
+        assert got == pytest.approx(want, abs=1e-9), case
+        # with a limit: the same below it, the limit above it
+        assert tracks_clearance((ta, pa), (tb, pb), SHAPE, slack, limit=1.0) == \
+            pytest.approx(min(want, 1.0), abs=1e-9), case
+    # a track not evenly spaced is resampled at its first spacing, not misread
+    ta = np.array([0.0, 0.5, 1.0, 3.0, 3.5])
+    pa = np.column_stack([ta, np.zeros(5), np.ones(5)])
+    tb = np.array([2.0, 2.0 + 1e-9])
+    pb = np.array([[2.0, 0.0, 1.0], [2.0, 0.0, 1.0]])
+    assert tracks_clearance((ta, pa), (tb, pb), SHAPE) == pytest.approx(0.0 - 0.6, abs=1e-6)

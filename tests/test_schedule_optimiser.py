@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from groundstation.errors import FleetError
+from groundstation.fleet.scheduling.greedy_schedule import best_greedy, makespan_of
 from groundstation.fleet.scheduling.optimiser import (
     PlannedSortie,
     Problem,
@@ -13,7 +14,9 @@ from groundstation.fleet.scheduling.optimiser import (
     check,
     critical_chain,
     greedy,
+    lower_bound,
     solve,
+    sorties_needed,
 )
 
 
@@ -146,3 +149,47 @@ def test_greedy_first_solution_keeps_the_rules():
                      for c, g in plan.items() if c == t.chunk_id and g.lands) * 0.1
     assert s.makespan <= greedy_end + 1e-6  # the solver starts from the greedy schedule
     assert s.lower_bound <= s.makespan
+
+
+def test_sorties_needed_is_a_bin_packing_bound():
+    assert sorties_needed([], 10) == 0
+    assert sorties_needed([4, 4, 4], 10) == 2  # 12 over a load of 10
+    # four chunks over half the load never share a sortie, though their total fits three
+    assert sorties_needed([6, 6, 6, 6], 10) == 4
+    # two over half, and the two halves fill neither's rest: 6 | 6 | 5 5
+    assert sorties_needed([6, 6, 5, 5], 10) == 3
+    assert sorties_needed([9, 1, 1], 10) == 2
+
+
+def test_lower_bound_counts_the_way_home_and_the_service_of_every_sortie():
+    # one UAV, three chunks of 0.6 m^3 on a load of 1 m^3: three sorties, whatever the 2 s
+    # hops between the chunks offer; 3 x (5 + 100 + 5) + 2 x 20 s of service = 370 s
+    tasks = [Task(i, 100, 0.6) for i in range(3)]
+    hops = {("u0", a, b): 2.0 for a in range(3) for b in range(3) if a != b}
+    p = _problem(tasks, _uavs(1), service_time=20.0, transfer_s=hops)
+    assert lower_bound(p, time_limit=5) == pytest.approx(370.0)
+    s = solve(p, time_limit=10)
+    assert s.makespan == pytest.approx(370.0)
+    # with a load for all three, straight on is the optimum and the bound still holds it
+    light = _problem([Task(i, 100, 0.3) for i in range(3)], _uavs(1), service_time=20.0,
+                     transfer_s=hops)
+    assert lower_bound(light, time_limit=5) == pytest.approx(5 + 300 + 2 + 2 + 5)
+    assert solve(light, time_limit=10).makespan == pytest.approx(314.0)
+
+
+def test_best_greedy_is_repeatable_and_never_longer_than_one_pass():
+    tasks = [Task(i, 40 + 7 * (i % 3), 0.02) for i in range(8)]
+    tasks += [Task(8 + i, 30 + 4 * (i % 2), 0.02, (i, (i + 1) % 8)) for i in range(8)]
+    conflicts = frozenset(frozenset((i, (i + 1) % 8)) for i in range(8))
+    fleet = _uavs(3, load=0.05, usable=400.0)
+    hops = {(v.name, a.chunk_id, b.chunk_id): 3.0 for v in fleet for a in tasks for b in tasks
+            if a is not b}
+    p = _problem(tasks, fleet, service_time=30.0, conflicts=conflicts, approach=2.0,
+                 transfer_s=hops)
+    dur = {t.chunk_id: round(10 * t.print_s) for t in tasks}
+    back = {k: round(10 * x) for k, x in p.back_s.items()}
+    best = best_greedy(p, seed=3)
+    assert best == best_greedy(p, seed=3)
+    assert makespan_of(best, dur, back) <= makespan_of(greedy(p), dur, back)
+    s = solve(p, time_limit=5)
+    assert check(s, p) == []

@@ -30,6 +30,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .clearance_kernel import evenly_spaced, horizontal_gap, shifted_clearance
+
 Sortie = tuple[int, int, str]  # chunk_id, start_layer, uav name
 SWEEP_STEP = 0.05  # m between the samples of a swept volume (its error is at most half of it)
 
@@ -302,6 +304,12 @@ def min_separation(tracks: Mapping[str, tuple[np.ndarray, np.ndarray]],
     return best
 
 
+def _resampled(t: np.ndarray, p: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """A track at evenly spaced times ``dt`` apart from its first (positions interpolated)."""
+    grid = np.arange(t[0], t[-1] + 1e-9, dt)
+    return grid, np.column_stack([np.interp(grid, t, p[:, k]) for k in range(3)])
+
+
 def tracks_clearance(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray],
                      shape: UavShape = UavShape(), slack: float = 0.0,
                      limit: float = math.inf) -> float:
@@ -309,8 +317,9 @@ def tracks_clearance(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.n
     or late against the other (a check in space and time, with room for drift).
 
     ``a`` and ``b`` are ``(t, p)``: increasing times (s) and body positions; ``a``'s times
-    should be evenly spaced, ``b`` is interpolated at them shifted by every multiple of that
-    spacing up to ``slack``. Only times where both tracks exist count. Pairs of samples farther
+    should be evenly spaced (if not, ``a`` is resampled at its first spacing), ``b`` is
+    interpolated at them shifted by every multiple of that spacing up to ``slack``. Only times
+    where both tracks exist count. Pairs of samples farther
     apart horizontally than ``limit`` plus the UAV's reach are skipped (``limit`` is returned
     if nothing comes that close).
     """
@@ -319,22 +328,17 @@ def tracks_clearance(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.n
     if len(ta) == 0 or len(tb) == 0:
         return limit
     reach = limit + 2 * shape.reach
+    pa = np.ascontiguousarray(pa, dtype=float)
+    pb = np.ascontiguousarray(pb, dtype=float)
+    tb = np.ascontiguousarray(tb, dtype=float)
     # tracks whose horizontal extents stay farther apart than that never come close
-    gap = np.maximum(0.0, np.maximum(pa[:, :2].min(axis=0) - pb[:, :2].max(axis=0),
-                                     pb[:, :2].min(axis=0) - pa[:, :2].max(axis=0)))
-    if float(np.hypot(*gap)) >= reach:
+    if horizontal_gap(pa, pb) >= reach:
         return limit
     dt = float(ta[1] - ta[0]) if len(ta) > 1 else max(slack, 1.0)
+    if not evenly_spaced(np.ascontiguousarray(ta, dtype=float)):
+        ta, pa = _resampled(ta, pa, dt)
     shifts = np.arange(-slack, slack + 1e-9, dt) if slack > 0 else np.zeros(1)
-    # every shift at once: row k is ``a`` shifted by shifts[k]
-    t = ta[None, :] + shifts[:, None]
-    inside = (t >= tb[0]) & (t <= tb[-1])
-    if not inside.any():
-        return limit
-    tq = t[inside]
-    qa = np.broadcast_to(pa, (len(shifts), *pa.shape))[inside]
-    qb = np.column_stack([np.interp(tq, tb, pb[:, k]) for k in range(3)])
-    near = np.hypot(qa[:, 0] - qb[:, 0], qa[:, 1] - qb[:, 1]) < reach
-    if not near.any():
-        return limit
-    return min(limit, float(uav_distance(qa[near], qb[near], shape).min()))
+    best = shifted_clearance(pa, float(ta[0] + shifts[0]), dt, len(shifts), tb, pb, reach,
+                             shape.body_radius, shape.rod_radius, shape.extruder_length,
+                             shape.body_radius, shape.rod_radius, shape.extruder_length)
+    return min(limit, best)

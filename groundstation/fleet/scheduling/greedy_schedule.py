@@ -6,10 +6,15 @@ placed, the one that can start soonest goes first (the longest remaining chain a
 ties), to the UAV that can start it soonest: straight on from its last chunk when load,
 battery and :data:`.schedule_model.HOVER_MAX` allow, or after landing, a service and a new
 take-off; never sooner than a conflicting chunk placed before lets it.
+
+One pass of such a rule can be led astray by a single early choice, so :func:`best_greedy`
+runs it several times with other tie windows and randomly perturbed chain lengths (seeded:
+the same problem gives the same schedule) and keeps the shortest.
 """
 
 from __future__ import annotations
 
+import random
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -35,10 +40,18 @@ class _UavState:
     air: int = 0
 
 
-def greedy(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None = None
+TIES_S = 10.0  # s: chunks that can start this close together count as a tie
+TRIES = 48  # passes of best_greedy
+TIE_WINDOWS = (5.0, 10.0, 20.0, 30.0, 45.0, 60.0)  # s, tried by best_greedy
+JITTER = 0.3  # relative perturbation of the chain lengths in best_greedy
+
+
+def greedy(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None = None,
+           ties_s: float = TIES_S, weights: Mapping[int, float] | None = None
            ) -> dict[int, Placement]:
     """A feasible schedule of the model in model units, built chunk by chunk (the solver's
-    first solution): among the chunks whose supports are placed, the longest remaining chain
+    first solution): among the chunks whose supports are placed and that can start within
+    ``ties_s`` of the soonest, the longest remaining chain (times ``weights``, if given)
     first; it goes to the UAV that can start printing it soonest, either straight on from its
     last chunk (if load and battery allow) or after landing, a service and a new take-off, and
     no sooner than any conflicting chunk placed before lets it."""
@@ -89,7 +102,7 @@ def greedy(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None = None
                         s, moved = sk + dur[k] + trail[k] + lead[c], True
         return s
 
-    ties = max(1, units(10.0))
+    ties = max(1, units(ties_s))
 
     def earliest(c: int) -> tuple[int, str | None, int | None]:
         after = max([placed[d].start + dur[d] for d in tasks[c].depends_on if d in placed]
@@ -126,7 +139,7 @@ def greedy(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None = None
         for c in ready:
             option = earliest(c)
             # the chunk that can start soonest; among near ties, the longest chain
-            key = (option[0] // ties, -tail(c), c)
+            key = (option[0] // ties, -tail(c) * (weights[c] if weights else 1.0), c)
             if option[1] is not None and (best is None or key < best[0]):
                 best = (key, c, option)
         assert best is not None, "no ready chunk can be placed"
@@ -150,6 +163,33 @@ def greedy(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None = None
         if st.last is not None:
             placed[st.last].lands = True
     return placed
+
+
+def best_greedy(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None = None,
+                tries: int = TRIES, seed: int = 0) -> dict[int, Placement]:
+    """The shortest of ``tries`` greedy schedules: the plain rule first, then other tie
+    windows, every other pass with each chain length scaled by a random factor within
+    :data:`JITTER` (``seed``: repeatable)."""
+    dur = {t.chunk_id: units(t.print_s) for t in problem.tasks}
+    back = {k: units(x) for k, x in problem.back_s.items()}
+    rng = random.Random(seed)
+    best = greedy(problem, able)
+    best_end = makespan_of(best, dur, back)
+    for i in range(1, tries):
+        weights = ({t.chunk_id: rng.uniform(1 - JITTER, 1 + JITTER) for t in problem.tasks}
+                   if i % 2 else None)
+        plan = greedy(problem, able, TIE_WINDOWS[i % len(TIE_WINDOWS)], weights)
+        end = makespan_of(plan, dur, back)
+        if end < best_end:
+            best, best_end = plan, end
+    return best
+
+
+def makespan_of(plan: Mapping[int, Placement], dur: Mapping[int, int],
+                back: Mapping[tuple[str, int], int]) -> int:
+    """The last landing of a greedy schedule (model units)."""
+    return max((g.start + dur[c] + back[(g.uav, c)] for c, g in plan.items() if g.lands),
+               default=0)
 
 
 def greedy_sorties(plan: Mapping[int, Placement], problem: Problem, dur: Mapping[int, int],

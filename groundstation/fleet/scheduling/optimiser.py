@@ -23,13 +23,16 @@ flyable as is):
   (added lazily by the caller where the transits of a solution came too close);
 * the objective is the makespan: the last UAV back on its pad.
 
-A redundant constraint strengthens the bound: however the chunks are assigned, at most as
-many sorties as there are UAVs are under way at once, each lasting at least its print, its
-shortest transits and a service.
+The proven lower bound comes from a relaxation of this model without UAV identities
+(:func:`lower_bound`), which CP-SAT closes where it cannot close the full model: at most as
+many chunks under way at once as there are UAVs, each holding one for its print and its
+shortest way in, and the chunks that end a sortie for the way home and a service too, with at
+least as many sorties as the material needs (:func:`sorties_needed`).
 
 CP-SAT starts from a complete solution built by a greedy list scheduler (:func:`greedy`:
 longest dependency chain first, each chunk to the UAV that can start it soonest, straight on
-from its last chunk when load and battery allow), so the optimised schedule is never worse
+from its last chunk when load and battery allow; the best of several perturbed passes,
+:func:`.greedy_schedule.best_greedy`), so the optimised schedule is never worse
 than the greedy one, even when the time limit cuts the search short. Pure: no clock
 (except the solver's own time limit), no I/O.
 """
@@ -41,7 +44,7 @@ from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING
 
 from ...errors import FleetError
-from .greedy_schedule import Placement, greedy, greedy_sorties
+from .greedy_schedule import Placement, best_greedy, greedy, greedy_sorties, makespan_of
 from .schedule_model import (
     HOVER_MAX,
     RESOLUTION,
@@ -60,7 +63,7 @@ if TYPE_CHECKING:  # ortools is imported where it is used (it is slow to import)
     from ortools.sat.python import cp_model
 
 __all__ = ["OptimisedSchedule", "PlannedSortie", "Problem", "Task", "Vehicle", "check",
-           "critical_chain", "greedy", "lower_bound", "solve"]
+           "critical_chain", "greedy", "lower_bound", "solve", "sorties_needed"]
 
 SUCCESSORS = 8  # arcs kept per chunk and UAV (nearest next chunks), besides the greedy one
 BOUND_TIME = 5.0  # s of solver time for the lower bound
@@ -108,12 +111,16 @@ def solve(problem: Problem, time_limit: float = DEFAULT_TIME_LIMIT, workers: int
     approach = units(problem.approach)
     near = {c: m.new_interval_var(start[c] - approach, dur[c] + 2 * approach,
                                 start[c] + dur[c] + approach, f"near{c}") for c in dur}
-    plan = greedy(problem, able)
+    plan = best_greedy(problem, able, seed=seed)
     hover_max = units(HOVER_MAX)
     pruned = 0  # arcs left out of the model (its own bound is proven only without any)
     uses: dict[tuple[str, int], cp_model.IntVar] = {}
     lands: dict[tuple[str, int], cp_model.IntVar] = {}
     first: dict[tuple[str, int], cp_model.IntVar] = {}
+    lasts: dict[tuple[str, int], cp_model.IntVar] = {}
+    loads: dict[tuple[str, int], cp_model.IntVar] = {}
+    airs: dict[tuple[str, int], cp_model.IntVar] = {}
+    idle: dict[str, cp_model.IntVar] = {}
     arcs_of: dict[tuple[str, int, int], cp_model.IntVar] = {}
     for v in vehicles:
         mine = [c for c in dur if v in able[c]]
@@ -123,8 +130,10 @@ def solve(problem: Problem, time_limit: float = DEFAULT_TIME_LIMIT, workers: int
         index = {c: i + 1 for i, c in enumerate(mine)}
         load = {c: m.new_int_var(0, cap, f"load{c}_{v.name}") for c in mine}
         air = {c: m.new_int_var(0, usable, f"air{c}_{v.name}") for c in mine}
+        loads.update({(v.name, c): x for c, x in load.items()})
+        airs.update({(v.name, c): x for c, x in air.items()})
         arcs: list[cp_model.ArcT] = []
-        unused = m.new_bool_var(f"unused_{v.name}")
+        unused = idle[v.name] = m.new_bool_var(f"unused_{v.name}")
         arcs.append((0, 0, unused))
         for c in mine:
             x = uses[(v.name, c)] = m.new_bool_var(f"x{c}_{v.name}")
@@ -139,7 +148,7 @@ def solve(problem: Problem, time_limit: float = DEFAULT_TIME_LIMIT, workers: int
             m.add(load[c] == mat).only_enforce_if(f)
             m.add(air[c] == out[(v.name, c)] + dur[c]).only_enforce_if(f)
             # to the pad at the end: lands, and the makespan covers the way home
-            last = m.new_bool_var(f"last{c}_{v.name}")
+            last = lasts[(v.name, c)] = m.new_bool_var(f"last{c}_{v.name}")
             arcs.append((index[c], 0, last))
             m.add_implication(last, lands[(v.name, c)])
             m.add(makespan >= start[c] + dur[c] + back[(v.name, c)]).only_enforce_if(
@@ -196,17 +205,9 @@ def solve(problem: Problem, time_limit: float = DEFAULT_TIME_LIMIT, workers: int
             m.add_no_overlap([_flight(m, problem, able, start, dur, a),
                             _flight(m, problem, able, start, dur, b)])
     m.minimize(makespan)
-    for c, g in plan.items():
-        m.add_hint(start[c], g.start)
-        for v in able[c]:
-            m.add_hint(uses[(v.name, c)], int(v.name == g.uav))
-            m.add_hint(lands[(v.name, c)], int(v.name == g.uav and g.lands))
-            m.add_hint(first[(v.name, c)], int(v.name == g.uav and g.previous is None))
-        for (name, a, b), arc in arcs_of.items():
-            if b == c:
-                m.add_hint(arc, int(name == g.uav and g.previous == a))
-    greedy_end = max(g.start + dur[c] + back[(g.uav, c)] for c, g in plan.items() if g.lands)
-    m.add_hint(makespan, greedy_end)
+    _hint(m, plan, problem, dur, out, by_id, start, uses, lands, first, lasts, loads, airs, idle,
+          arcs_of)
+    m.add_hint(makespan, makespan_of(plan, dur, back))
     solver = cp_model.CpSolver()
     solver.parameters.max_time_in_seconds = float(time_limit)
     solver.parameters.num_workers = max(1, int(workers))
@@ -245,6 +246,54 @@ def solve(problem: Problem, time_limit: float = DEFAULT_TIME_LIMIT, workers: int
                              problem.service_time, [v.name for v in vehicles])
 
 
+def _hint(m: cp_model.CpModel, plan: Mapping[int, Placement], problem: Problem,
+          dur: Mapping[int, int], out: Mapping[tuple[str, int], int], by_id: Mapping[int, Task],
+          start: Mapping[int, cp_model.IntVar], uses: Mapping[tuple[str, int], cp_model.IntVar],
+          lands: Mapping[tuple[str, int], cp_model.IntVar],
+          first: Mapping[tuple[str, int], cp_model.IntVar],
+          lasts: Mapping[tuple[str, int], cp_model.IntVar],
+          loads: Mapping[tuple[str, int], cp_model.IntVar],
+          airs: Mapping[tuple[str, int], cp_model.IntVar], idle: Mapping[str, cp_model.IntVar],
+          arcs_of: Mapping[tuple[str, int, int], cp_model.IntVar]) -> None:
+    """The greedy schedule as a complete hint, every variable of the circuits included, so
+    that CP-SAT takes it as its first solution and improves on it: ``first`` and ``last`` are
+    the ends of a UAV's whole circuit, an arc joins each two chunks it flies one after the
+    other (by way of the pad or not), load and flight time run along each sortie."""
+    seq: dict[str, list[int]] = {v.name: [] for v in problem.vehicles}
+    for c, g in sorted(plan.items(), key=lambda i: i[1].start):
+        seq[g.uav].append(c)
+    for key, x in uses.items():
+        on = plan[key[1]].uav == key[0]
+        m.add_hint(x, int(on))
+        if not on:  # free for a UAV that does not fly the chunk: zero
+            m.add_hint(loads[key], 0)
+            m.add_hint(airs[key], 0)
+        m.add_hint(lands[key], int(on and plan[key[1]].lands))
+        m.add_hint(first[key], int(on and seq[key[0]][0] == key[1]))
+        m.add_hint(lasts[key], int(on and seq[key[0]][-1] == key[1]))
+    for key, arc in arcs_of.items():
+        name, a, b = key
+        mine = seq[name]
+        m.add_hint(arc, int(a in mine and mine.index(a) + 1 < len(mine)
+                            and mine[mine.index(a) + 1] == b))
+    for name, mine in seq.items():
+        if name in idle:
+            m.add_hint(idle[name], int(not mine))
+        load = air = 0
+        for i, c in enumerate(mine):
+            g = plan[c]
+            if i == 0 or plan[mine[i - 1]].lands:
+                load, air = cm3(by_id[c].material_m3), out[(name, c)] + dur[c]
+            else:
+                p = mine[i - 1]
+                load += cm3(by_id[c].material_m3)
+                air += g.start - plan[p].start - dur[p] + dur[c]
+            m.add_hint(loads[(name, c)], load)
+            m.add_hint(airs[(name, c)], air)
+        for c in mine:
+            m.add_hint(start[c], plan[c].start)
+
+
 def _successors(problem: Problem, name: str, mine: Sequence[int], by_id: Mapping[int, Task],
                 k: int, plan: Mapping[int, Placement]) -> dict[int, list[int]]:
     """For every chunk of this UAV, the chunks that may follow it: the ``k`` nearest by
@@ -277,26 +326,38 @@ def _successors(problem: Problem, name: str, mine: Sequence[int], by_id: Mapping
 def lower_bound(problem: Problem, time_limit: float = BOUND_TIME,
                 workers: int = DEFAULT_WORKERS) -> float:
     """A proven lower bound on the makespan (s): a relaxation of the model without UAV
-    identities. Every chunk still needs its print, its shortest way in (from a pad or another
-    chunk) and its shortest way home after the last; dependencies and conflicts hold; at most
-    as many chunks are under way at once as there are UAVs."""
+    identities, so that CP-SAT can close it where the full model's search cannot.
+
+    Every chunk keeps its print, dependencies and conflicts, and occupies one of the fleet's
+    UAVs (at most as many chunks under way at once as there are UAVs) from the end of its
+    way in to the end of its print. The way in is the shortest straight-on hop from another
+    chunk or, when the chunk opens a sortie (``first``), the shortest way from a pad; a chunk
+    that closes one (``lands``) also holds its UAV for the shortest way home and a service.
+    Every sortie has one first and one last chunk, and the fleet flies at least
+    :func:`sorties_needed` sorties to carry the material. One UAV's chunks in the full model
+    never overlap in these windows, so any schedule of the model is one of this relaxation:
+    its optimum is no later than the model's."""
     from ortools.sat.python import cp_model
 
     tasks = {t.chunk_id: t for t in problem.tasks}
     able = {c: [v for v in problem.vehicles if problem.can_fly(v, t)] for c, t in tasks.items()}
     dur = {c: units(t.print_s) for c, t in tasks.items()}
-    lead = {c: min(units(problem.out_s[(v.name, c)]) for v in able[c]) for c in tasks}
-    for (_, _, b), x in problem.transfer_s.items():
-        if b in lead:
-            lead[b] = min(lead[b], units(x))
+    out = {c: min(units(problem.out_s[(v.name, c)]) for v in able[c]) for c in tasks}
+    hop = dict(out)
+    for (_, a, b), x in problem.transfer_s.items():
+        if a in tasks and b in tasks:
+            hop[b] = min(hop[b], units(x))
     tail = {c: min(units(problem.back_s[(v.name, c)]) for v in able[c]) for c in tasks}
-    horizon = sum(dur[c] + lead[c] + tail[c] for c in tasks) + 1
-    m = cp_model.CpModel()
-    makespan = m.new_int_var(0, horizon, "makespan")
+    service = units(problem.service_time)
+    loads = [cm3(v.material_m3, up=False) for v in problem.vehicles]
+    sorties = sorties_needed([cm3(t.material_m3) for t in tasks.values()], max(loads, default=0))
     earliest = {c: max(units(tasks[c].release_s),
                        min(units(problem.out_s[(v.name, c)]) + units(v.ready_s) for v in able[c]))
                 for c in tasks}
-    horizon += max(earliest.values(), default=0)
+    horizon = (sum(dur[c] + out[c] + tail[c] + service for c in tasks)
+               + max(earliest.values(), default=0) + 1)
+    m = cp_model.CpModel()
+    makespan = m.new_int_var(0, horizon, "makespan")
     start = {c: m.new_int_var(earliest[c], horizon, f"s{c}") for c in tasks}
     ap = units(problem.approach)
     near = {c: m.new_interval_var(start[c] - ap, dur[c] + 2 * ap, start[c] + dur[c] + ap,
@@ -305,21 +366,53 @@ def lower_bound(problem: Problem, time_limit: float = BOUND_TIME,
         a, b = sorted(pair)
         if a in tasks and b in tasks:
             m.add_no_overlap([near[a], near[b]])
+    first = {c: m.new_bool_var(f"first{c}") for c in tasks}
+    lands = {c: m.new_bool_var(f"lands{c}") for c in tasks}
+    busy, sizes = [], []
     for c, t in tasks.items():
         m.add(makespan >= start[c] + dur[c] + tail[c])
         for d in t.depends_on:
             if d in tasks:
                 m.add(start[c] >= start[d] + dur[d] + units(problem.support_gap))
-    busy = [m.new_interval_var(start[c] - lead[c], lead[c] + dur[c], start[c] + dur[c], f"b{c}")
-            for c in tasks]
+        lead = hop[c] + (out[c] - hop[c]) * first[c]
+        size = m.new_int_var(hop[c] + dur[c], out[c] + dur[c] + tail[c] + service, f"z{c}")
+        m.add(size == lead + dur[c] + (tail[c] + service) * lands[c])
+        begin = m.new_int_var(earliest[c] - out[c], horizon, f"a{c}")
+        m.add(begin == start[c] - lead)
+        end = m.new_int_var(0, horizon + tail[c] + service, f"e{c}")
+        busy.append(m.new_interval_var(begin, size, end, f"b{c}"))
+        sizes.append(size)
+    m.add(sum(first.values()) == sum(lands.values()))
+    m.add(sum(lands.values()) >= sorties)
     m.add_cumulative(busy, [1] * len(busy), len(problem.vehicles))
-    m.add(sum(lead[c] + dur[c] for c in tasks) <= len(problem.vehicles) * makespan)
+    # the same, summed: every UAV's windows lie between 0 and a service after the makespan
+    m.add(sum(sizes) <= len(problem.vehicles) * (makespan + service))
     m.minimize(makespan)
     solver = cp_model.CpSolver()
     solver.parameters.max_time_in_seconds = float(time_limit)
     solver.parameters.num_workers = max(1, int(workers))
     solver.solve(m)
     return max(0.0, solver.best_objective_bound * RESOLUTION)
+
+
+def sorties_needed(materials: Sequence[int], capacity: int) -> int:
+    """The fewest sorties that can carry these chunks, each within ``capacity`` (integers, the
+    model's cm^3): Martello and Toth's L2 bound for bin packing. For every threshold ``k`` up
+    to half the capacity, the chunks above ``capacity - k`` go alone, those above half share
+    no sortie with each other, and those from ``k`` to half fill what the latter leave."""
+    if not materials:
+        return 0
+    if capacity <= 0:
+        return len(materials)
+    best = -(-sum(materials) // capacity)
+    half = capacity / 2
+    for k in sorted({x for x in materials if x <= half} | {0}):
+        alone = [x for x in materials if x > capacity - k]
+        big = [x for x in materials if half < x <= capacity - k]
+        small = sum(x for x in materials if k <= x <= half)
+        room = len(big) * capacity - sum(big)
+        best = max(best, len(alone) + len(big) + max(0, -(-(small - room) // capacity)))
+    return best
 
 
 def _ancestors(by_id: Mapping[int, Task], c: int) -> set[int]:
