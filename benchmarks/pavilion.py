@@ -104,11 +104,12 @@ def main() -> int:
     mission = load_mission(mission_path)
     plan = read_plan(run_dir / "plan")
     chunks = chunks_from_slices(plan, slice_plan(plan, mission))
-    record, optimised = plan_of_record(mission, chunks)
+    choice = plan_of_record(mission, chunks)
+    record, optimised = choice.record, choice.optimised
     fleet, settings = fleet_from_mission(mission), settings_from_mission(mission)
     forecast_error = None
     try:
-        forecast = simulate(chunks, fleet, settings, plan=record)
+        forecast = choice.forecast or simulate(chunks, fleet, settings, plan=record)
     except FleetError as exc:
         # as `groundstation plan` does: the reactive forecast stands in, and the reason is
         # reported (the plan of record can still walk the forecast into a deadlock)
@@ -127,7 +128,8 @@ def main() -> int:
         "chunks": f"{s['chunks_done']}/{s['chunks_total']}",
         "makespan_s": round(s["makespan_s"], 1),
         "forecast_makespan_s": round(span, 1),
-        "forecast": "plan of record" if forecast_error is None else "reactive",
+        "forecast": "plan of record" if record is not None and forecast_error is None
+        else "reactive",
         "forecast_error": forecast_error,
         "makespan_over_forecast": round(s["makespan_s"] / span, 3),
         "optimised_model_s": None if optimised is None else round(optimised.makespan, 1),

@@ -14,6 +14,8 @@ from groundstation.fleet.scheduling.forecast import (
     FleetUav,
     ScheduleSettings,
     check_dependencies,
+    fleet_from_mission,
+    settings_from_mission,
     simulate,
 )
 from groundstation.fleet.scheduling.optimised_plan import optimise
@@ -171,3 +173,59 @@ def test_when_no_forecast_flies_the_model_schedule_is_still_written(
     with pytest.raises(FleetError, match="no expected schedule.*the reactive one too"):
         forecast_output.forecast_schedule(plan, m, tmp_path)
     assert (tmp_path / "optimised.csv").is_file() and (tmp_path / "optimised.png").is_file()
+
+
+def _floor_chunks(mission):
+    return [box_chunk(mission, 0, (-2.0, 0.0), 0.0, 0.15),
+            box_chunk(mission, 1, (2.0, 0.0), 0.0, 0.15),
+            box_chunk(mission, 2, (-2.0, 0.0), 0.15, 0.3, (0,)),
+            box_chunk(mission, 3, (2.0, 0.0), 0.15, 0.3, (1,))]
+
+
+def test_best_keeps_the_plan_of_record_only_when_its_forecast_pays(mission):
+    from groundstation.fleet.scheduling.optimised_plan import choose
+
+    chunks = _floor_chunks(mission)
+    fleet = [FleetUav(f"u{i}", (x, -3.0, 0.0), 0.05, 1500.0) for i, x in enumerate((-4.0, 4.0))]
+    st = ScheduleSettings(step=0.5, service_time=30.0, max_time=4000.0)
+    result, _, _ = optimise(chunks, fleet, st, time_limit=5)
+    good = choose(chunks, fleet, st, result)
+    reactive = simulate(chunks, fleet, st)
+    assert good.record == result.plan_of_record() and good.note is None
+    assert good.forecast is not None and good.forecast.makespan <= reactive.makespan
+    # a plan that gives every chunk to u0, one after the other, forecasts far longer than the
+    # reactive policy with both UAVs: it is shown, not followed
+    serial = dataclasses.replace(result, sorties=[
+        dataclasses.replace(s, uav="u0", start=200.0 * i, end=200.0 * i + 1.0)
+        for i, s in enumerate(sorted(result.sorties, key=lambda s: s.chunk_id))])
+    bad = choose(chunks, fleet, st, serial)
+    assert bad.record is None and bad.optimised is serial
+    assert bad.forecast is not None and bad.forecast.makespan == pytest.approx(reactive.makespan)
+    assert bad.note is not None and "not followed" in bad.note and "reactive policy" in bad.note
+
+
+def test_best_through_the_mission_forecasts_beside_the_solver(tmp_path: Path):
+    # the reactive forecast runs in a worker process while the solver works; the choice and
+    # the forecast written come out the same as choose() in this process
+    from groundstation.fleet.scheduling.forecast import chunks_from_slices
+    from groundstation.fleet.scheduling.forecast_output import forecast_schedule
+    from groundstation.fleet.scheduling.optimised_plan import plan_of_record
+    from groundstation.planning import plan_mission, write_plan_outputs
+    from groundstation.slicing import slice_plan
+
+    m = load_mission(ROOT / "missions" / "quick_demo.toml")
+    m = dataclasses.replace(m, run=dataclasses.replace(m.run, allocation="parallel",
+                                                       schedule="best", optimiser_time=2))
+    plan = write_plan_outputs(plan_mission(m), tmp_path)
+    s = forecast_schedule(plan, m, tmp_path)
+    assert s.optimised is not None
+    followed = {x.chunk_id: x.uav for x in s.sorties} == s.optimised.assignment()
+    assert followed or (s.note is not None and "not followed" in s.note)
+    chunks = chunks_from_slices(plan, slice_plan(plan, m))
+    choice = plan_of_record(m, chunks)
+    assert choice.forecast is not None and choice.optimised is not None
+    assert (choice.record is None) == (choice.note is not None)
+    if choice.record is None:
+        planned = simulate(chunks, fleet_from_mission(m), settings_from_mission(m),
+                           plan=choice.optimised.plan_of_record())
+        assert planned.makespan > choice.forecast.makespan

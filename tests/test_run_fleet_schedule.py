@@ -75,7 +75,7 @@ def test_a_uav_lost_mid_chunk_is_replanned_without_reprinting(tmp_path: Path) ->
     # the drop is placed from the plan of record
     mission = load_mission(three_rings_mission(tmp_path))
     prepared = prepare(mission, tmp_path / "runs")
-    _, planned = plan_of_record(mission, chunks_from_slices(prepared.plan, prepared.slices))
+    planned = plan_of_record(mission, chunks_from_slices(prepared.plan, prepared.slices)).optimised
     assert planned is not None
     drop = min(p.start for p in planned.sorties if p.uav == "uav2") + 25.0
     path = three_rings_mission(

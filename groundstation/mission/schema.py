@@ -279,9 +279,9 @@ class RunSettings(Section):
 
     allocation: Literal["sequential", "parallel"] = setting("sequential",
                                                             doc="paper's rule or parallel")
-    schedule: Literal["reactive", "optimised"] = setting("reactive", doc="parallel: "
-                                                         "\"optimised\" follows the CP-SAT "
-                                                         "schedule as plan of record")
+    schedule: Literal["reactive", "optimised", "best"] = setting(
+        "reactive", doc="parallel: \"optimised\" follows the CP-SAT schedule as plan of "
+        "record; \"best\" only when its forecast ends no later than the reactive policy's")
     optimiser_time: float = setting(20.0, gt=0, le=600, doc="solver time for the optimised "
                                     "schedule (s)")
     separation: float = setting(1.0, gt=0, doc="minimum distance between UAVs, bodies and "

@@ -210,7 +210,11 @@ class MissionRunner:
             self.allocator.eta = self._eta
         # run.schedule = "optimised" (parallel): the CP-SAT schedule is the plan of record;
         # the allocator falls back on the reactive rules for a chunk whose UAV drops out
-        self.allocator.plan, self.optimised = plan_of_record(mission, chunks)
+        choice = plan_of_record(mission, chunks)
+        self.allocator.plan = choice.record
+        # not followed ("best" found the reactive forecast shorter): nothing to re-plan either
+        self.optimised = choice.optimised if choice.record is not None else None
+        self._plan_note = choice.note
         self.replans: list[dict] = []  # re-optimisations of the plan of record (replanning.py)
         self._replan_task: asyncio.Future | None = None
         self._replan_key = replanning.BROKEN_NONE
@@ -256,6 +260,8 @@ class MissionRunner:
     # -- main ------------------------------------------------------------------------------------
     async def run(self) -> dict:
         """Fly the whole mission; returns the summary (also written to summary.json)."""
+        if self._plan_note is not None:
+            self._event("info", self._plan_note)
         try:
             self.state.phase = "connecting"
             await self._connect()

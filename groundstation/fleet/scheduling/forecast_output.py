@@ -94,14 +94,16 @@ def plot_gantt(schedule: Schedule, path: Path, title: str = "expected schedule")
 def forecast_schedule(plan: object, mission: object, out_dir: Path | str) -> Schedule:
     """Slice the plan, simulate the print, write ``schedule.csv`` and ``schedule.png`` (and the
     optimised schedule's ``optimised.csv`` and ``optimised.png`` when the mission asks for it:
-    then ``schedule.optimised`` holds it and the simulation follows it)."""
+    then ``schedule.optimised`` holds it and the simulation follows it, unless
+    ``run.schedule = "best"`` found the reactive policy's forecast shorter)."""
     from ...slicing import slice_plan
     from .optimised_plan import geometry_schedule, plan_of_record
 
     out = Path(out_dir)
     slices = slice_plan(plan, mission)
     chunks = chunks_from_slices(plan, slices)
-    record, result = plan_of_record(mission, chunks)
+    choice = plan_of_record(mission, chunks)
+    record, result = choice.record, choice.optimised
     settings = settings_from_mission(mission)
     fleet = fleet_from_mission(mission)
     try:
@@ -112,7 +114,9 @@ def forecast_schedule(plan: object, mission: object, out_dir: Path | str) -> Sch
             plot_gantt(model, out / OPTIMISED_PNG, f"optimised schedule, bound "
                        f"{result.lower_bound:.0f} s")
         try:
-            schedule = simulate(chunks, fleet, settings, plan=record)
+            schedule = choice.forecast or simulate(chunks, fleet, settings, plan=record)
+            if choice.note is not None:
+                schedule.note = choice.note
         except FleetError as exc:
             if record is None:
                 raise

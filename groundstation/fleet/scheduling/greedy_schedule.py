@@ -135,7 +135,7 @@ def greedy(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None = None
     while len(placed) < len(tasks):
         ready = [c for c in tasks if c not in placed
                  and all(d in placed or d not in tasks for d in tasks[c].depends_on)]
-        best: tuple[tuple[int, int, int], int, tuple[int, str | None, int | None]] | None = None
+        best: tuple[tuple[int, float, int], int, tuple[int, str | None, int | None]] | None = None
         for c in ready:
             option = earliest(c)
             # the chunk that can start soonest; among near ties, the longest chain

@@ -21,16 +21,17 @@ measurement are the forecast's own.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
-from typing import Protocol, cast
+from typing import Generic, Protocol, TypeVar, cast
 
 import numpy as np
 
+from ...errors import FleetError
 from ...slicing.timed_path import TimedPath
 from ..flight.legs import PolylinePath
 from .deconfliction import WorkingVolume, resample_polyline, uav_distance, volume_clearance
-from .forecast import ChunkWork, FleetUav, Schedule, ScheduleSettings, SortieRecord
+from .forecast import ChunkWork, FleetUav, Schedule, ScheduleSettings, SortieRecord, simulate
 from .optimiser import (
     DEFAULT_TIME_LIMIT,
     OptimisedSchedule,
@@ -40,6 +41,8 @@ from .optimiser import (
     solve,
 )
 from .sortie_space import ChunkPaths, SortieSpace
+
+_T = TypeVar("_T")
 
 
 class _Leg(Protocol):
@@ -262,7 +265,7 @@ MAX_ROUNDS = 8  # solves with transit pairs added before giving up on a clean sc
 
 def optimise(chunks: Sequence[ChunkWork], fleet: Sequence[FleetUav], settings: ScheduleSettings,
              time_limit: float = DEFAULT_TIME_LIMIT, workers: int = 2,
-             rounds: int = MAX_ROUNDS) -> tuple[OptimisedSchedule, Schedule, Problem]:
+             rounds: int = 1) -> tuple[OptimisedSchedule, Schedule, Problem]:
     """Solve the model for the plan; return the solver's result, the same as a forecast
     schedule, and the model.
 
@@ -272,6 +275,12 @@ def optimise(chunks: Sequence[ChunkWork], fleet: Sequence[FleetUav], settings: S
     last schedule, up to ``rounds`` times (the first round gets ``time_limit``, later
     ones a quarter of it). The lower bound is the first round's: the later constraints forbid more
     than safety needs, so their bounds would not be proven for the real problem.
+
+    One round is the default, and what the runner and the forecast use: a pair that met is
+    kept apart for the whole of both sorties, which costs far more than the live rule's waits
+    (two chunks and three UAVs in ``tests/test_plan_of_record.py``: 182 s after one round,
+    flown in 179 s, against 322 s after four, flown in 218-252 s; the pavilion with eight
+    UAVs: 2887 s against 3801 s), and the flight keeps transits apart by the live rule anyway.
     """
     problem, geometry = build_problem(chunks, fleet, settings)
     bound: float | None = None
@@ -323,23 +332,118 @@ class _PlanChunk(Protocol):
     def material_m3(self) -> float: ...
 
 
-def plan_of_record(mission: _MissionLike, chunks: Sequence[_PlanChunk]
-                   ) -> tuple[dict[int, tuple[str, float]] | None, OptimisedSchedule | None]:
-    """The plan of record the runner and the forecast follow: the optimised schedule's
-    chunk -> (UAV, planned start) when the mission asks for it (``run.schedule =
-    "optimised"`` with parallel allocation), else (None, None). ``chunks``: anything with
+@dataclass
+class PlanChoice:
+    """What the allocator follows, and why (:func:`plan_of_record`)."""
+
+    record: dict[int, tuple[str, float]] | None  # chunk -> (UAV, planned start); None: reactive
+    optimised: OptimisedSchedule | None  # the solver's schedule, also when it is not followed
+    forecast: Schedule | None = None  # the forecast of the rule chosen (``"best"`` makes one)
+    note: str | None = None  # for the operator: why the optimised schedule is not followed
+
+
+def plan_of_record(mission: _MissionLike, chunks: Sequence[_PlanChunk]) -> PlanChoice:
+    """The plan of record the runner and the forecast follow (``run.schedule``, parallel
+    allocation): ``"optimised"``: the optimised schedule's chunk -> (UAV, planned start);
+    ``"best"``: the same only when its forecast ends no later than the reactive policy's
+    (:func:`choose`); ``"reactive"`` or sequential allocation: none. ``chunks``: anything with
     ``chunk_id``, ``order``, ``depends_on``, ``path`` and ``material_m3`` (the runner's
     prepared chunks or the forecast's)."""
     from .forecast import fleet_from_mission, settings_from_mission
 
     run = mission.run
-    if run.allocation != "parallel" or run.schedule != "optimised" or not chunks:
-        return None, None
+    if run.allocation != "parallel" or run.schedule == "reactive" or not chunks:
+        return PlanChoice(None, None)
     work = [ChunkWork(c.chunk_id, c.order, tuple(c.depends_on), c.path, c.material_m3)
             for c in chunks]
-    result, _, _ = optimise(work, fleet_from_mission(mission), settings_from_mission(mission),
-                            time_limit=run.optimiser_time, rounds=1)
-    return result.plan_of_record(), result
+    fleet, settings = fleet_from_mission(mission), settings_from_mission(mission)
+    if run.schedule != "best":
+        result, _, _ = optimise(work, fleet, settings, time_limit=run.optimiser_time, rounds=1)
+        return PlanChoice(result.plan_of_record(), result)
+    # the reactive forecast does not need the schedule: it runs beside the solver
+    reactive = _Background(reactive_forecast, work, fleet, settings)
+    try:
+        result, _, _ = optimise(work, fleet, settings, time_limit=run.optimiser_time, rounds=1)
+        return choose(work, fleet, settings, result, reactive.result)
+    finally:
+        reactive.close()
+
+
+def choose(chunks: Sequence[ChunkWork], fleet: Sequence[FleetUav], settings: ScheduleSettings,
+           result: OptimisedSchedule,
+           reactive: Callable[[], tuple[Schedule | None, str | None]] | None = None
+           ) -> PlanChoice:
+    """Follow the optimised schedule only if that pays: forecast the print both ways and
+    keep the plan of record when its forecast ends no later than the reactive policy's.
+
+    The model keeps chunks apart by static working volumes, the flight by a check in space
+    and time on the transits too, so a schedule that is short in the model can make UAVs wait
+    for each other in flight (the pavilion with eight UAVs: 2887 s in the model, 3817 s
+    forecast as the plan of record, 3001 s reactive). A forecast that fails (a deadlock of
+    the live rule) counts as the longest; if both fail the plan of record stands.
+    ``reactive``: gives the reactive forecast (:func:`reactive_forecast`) if it is already
+    under way."""
+    record = result.plan_of_record()
+    planned, failed = None, []
+    try:
+        planned = simulate(chunks, fleet, settings, plan=record)
+    except FleetError as exc:
+        failed.append(f"the forecast following it failed ({exc.message})")
+    other, error = reactive() if reactive is not None else \
+        reactive_forecast(chunks, fleet, settings)
+    if other is None:
+        failed.append(f"the reactive forecast failed ({error})")
+        return PlanChoice(record, result, planned, "; ".join(failed))
+    if planned is not None and planned.makespan <= other.makespan:
+        return PlanChoice(record, result, planned)
+    why = (f"the forecast following it ends at {planned.makespan:.0f} s, the reactive "
+           f"policy's at {other.makespan:.0f} s" if planned is not None else failed[0])
+    return PlanChoice(None, result, other,
+                      f"the optimised schedule is not followed: {why}; the reactive policy "
+                      "flies (run.schedule = \"best\")")
+
+
+def reactive_forecast(chunks: Sequence[ChunkWork], fleet: Sequence[FleetUav],
+                      settings: ScheduleSettings) -> tuple[Schedule | None, str | None]:
+    """The reactive policy's forecast, or None and the reason it failed (as text: it may
+    come back from a worker process)."""
+    try:
+        return simulate(chunks, fleet, settings), None
+    except FleetError as exc:
+        return None, exc.message
+
+
+class _Background(Generic[_T]):
+    """``fn(*args)`` computed in a worker process (spawned: numba's threads do not survive a
+    fork) while this one goes on; where no process can be started, or the worker dies, the
+    call runs here when its result is asked for."""
+
+    def __init__(self, fn: Callable[..., _T], *args: object) -> None:
+        import multiprocessing
+
+        self._fn, self._args = fn, args
+        self._pool = None
+        try:
+            self._pool = multiprocessing.get_context("spawn").Pool(1)
+            self._job = self._pool.apply_async(fn, args)
+        except (OSError, RuntimeError):
+            self.close()
+
+    def result(self) -> _T:
+        try:
+            if self._pool is not None:
+                return self._job.get()
+        except (OSError, RuntimeError, EOFError):  # the worker died
+            pass
+        finally:
+            self.close()
+        return self._fn(*self._args)
+
+    def close(self) -> None:
+        """Stop the worker (a result not asked for is dropped)."""
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool = None
 
 
 def geometry_schedule(result: OptimisedSchedule, chunks: Sequence[ChunkWork],

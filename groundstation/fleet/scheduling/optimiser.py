@@ -271,8 +271,7 @@ def _hint(m: cp_model.CpModel, plan: Mapping[int, Placement], problem: Problem,
         m.add_hint(lands[key], int(on and plan[key[1]].lands))
         m.add_hint(first[key], int(on and seq[key[0]][0] == key[1]))
         m.add_hint(lasts[key], int(on and seq[key[0]][-1] == key[1]))
-    for key, arc in arcs_of.items():
-        name, a, b = key
+    for (name, a, b), arc in arcs_of.items():
         mine = seq[name]
         m.add_hint(arc, int(a in mine and mine.index(a) + 1 < len(mine)
                             and mine[mine.index(a) + 1] == b))
