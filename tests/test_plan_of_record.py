@@ -25,6 +25,14 @@ from groundstation.mission import load_mission
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _quick_demo(schedule: str):
+    """The quick demo flown in parallel on the optimised schedule (``schedule``), 2 s of
+    solver time."""
+    m = load_mission(ROOT / "missions" / "quick_demo.toml")
+    return dataclasses.replace(m, run=dataclasses.replace(m.run, allocation="parallel",
+                                                          schedule=schedule, optimiser_time=2))
+
+
 def _jobs() -> dict[int, Job]:
     return {0: Job(0, 0, (), 0.01, 100.0, 5), 1: Job(1, 1, (), 0.01, 50.0, 5),
             2: Job(2, 2, (0,), 0.01, 80.0, 5)}
@@ -93,9 +101,7 @@ def test_plan_writes_the_optimised_schedule_and_follows_it(tmp_path: Path):
     from groundstation.fleet.scheduling.forecast_output import forecast_schedule, optimised_text
     from groundstation.planning import plan_mission, write_plan_outputs
 
-    m = load_mission(ROOT / "missions" / "quick_demo.toml")
-    m = dataclasses.replace(m, run=dataclasses.replace(m.run, allocation="parallel",
-                                                       schedule="optimised", optimiser_time=2))
+    m = _quick_demo("optimised")
     plan = write_plan_outputs(plan_mission(m), tmp_path)
     s = forecast_schedule(plan, m, tmp_path)
     assert s.optimised is not None and s.optimised.lower_bound <= s.optimised.makespan
@@ -146,9 +152,7 @@ def test_a_plan_of_record_the_forecast_cannot_fly_falls_back_on_the_reactive_for
         return real(chunks, fleet, settings)
 
     monkeypatch.setattr(forecast_output, "simulate", deadlocks_with_a_plan)
-    m = load_mission(ROOT / "missions" / "quick_demo.toml")
-    m = dataclasses.replace(m, run=dataclasses.replace(m.run, allocation="parallel",
-                                                       schedule="optimised", optimiser_time=2))
+    m = _quick_demo("optimised")
     plan = write_plan_outputs(plan_mission(m), tmp_path)
     s = forecast_output.forecast_schedule(plan, m, tmp_path)
     assert s.optimised is not None and s.note is not None and "deadlock" in s.note
@@ -166,9 +170,7 @@ def test_when_no_forecast_flies_the_model_schedule_is_still_written(
         raise FleetError("deconfliction deadlock: no UAV moved for 600 s at t = 1 s")
 
     monkeypatch.setattr(forecast_output, "simulate", always_deadlocks)
-    m = load_mission(ROOT / "missions" / "quick_demo.toml")
-    m = dataclasses.replace(m, run=dataclasses.replace(m.run, allocation="parallel",
-                                                       schedule="optimised", optimiser_time=2))
+    m = _quick_demo("optimised")
     plan = write_plan_outputs(plan_mission(m), tmp_path)
     with pytest.raises(FleetError, match="no expected schedule.*the reactive one too"):
         forecast_output.forecast_schedule(plan, m, tmp_path)
@@ -213,9 +215,7 @@ def test_best_through_the_mission_forecasts_beside_the_solver(tmp_path: Path):
     from groundstation.planning import plan_mission, write_plan_outputs
     from groundstation.slicing import slice_plan
 
-    m = load_mission(ROOT / "missions" / "quick_demo.toml")
-    m = dataclasses.replace(m, run=dataclasses.replace(m.run, allocation="parallel",
-                                                       schedule="best", optimiser_time=2))
+    m = _quick_demo("best")
     plan = write_plan_outputs(plan_mission(m), tmp_path)
     s = forecast_schedule(plan, m, tmp_path)
     assert s.optimised is not None

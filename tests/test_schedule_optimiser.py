@@ -132,15 +132,21 @@ def test_straight_on_between_chunks_when_load_and_battery_allow():
     assert solve(tired, time_limit=10).makespan == pytest.approx(170.0)
 
 
-def test_greedy_first_solution_keeps_the_rules():
-    tasks = [Task(i, 40 + 7 * (i % 3), 0.02) for i in range(6)]
-    tasks += [Task(6 + i, 30, 0.02, (i, (i + 1) % 6)) for i in range(6)]
-    conflicts = frozenset(frozenset((i, (i + 1) % 6)) for i in range(6))
+def _ring(n: int, step_s: float = 0.0) -> tuple[list[Task], Problem]:
+    """A ring of ``n`` chunks, neighbours in conflict, with ``n`` on top each resting on two
+    below; three UAVs flying straight on (3 s) where load and battery allow."""
+    tasks = [Task(i, 40 + 7 * (i % 3), 0.02) for i in range(n)]
+    tasks += [Task(n + i, 30 + step_s * (i % 2), 0.02, (i, (i + 1) % n)) for i in range(n)]
+    conflicts = frozenset(frozenset((i, (i + 1) % n)) for i in range(n))
     fleet = _uavs(3, load=0.05, usable=400.0)
     hops = {(v.name, a.chunk_id, b.chunk_id): 3.0 for v in fleet for a in tasks for b in tasks
             if a is not b}
-    p = _problem(tasks, fleet, service_time=30.0, conflicts=conflicts, approach=2.0,
-                 transfer_s=hops)
+    return tasks, _problem(tasks, fleet, service_time=30.0, conflicts=conflicts, approach=2.0,
+                           transfer_s=hops)
+
+
+def test_greedy_first_solution_keeps_the_rules():
+    tasks, p = _ring(6)
     plan = greedy(p)
     assert set(plan) == {t.chunk_id for t in tasks}
     s = solve(p, time_limit=5)
@@ -178,14 +184,7 @@ def test_lower_bound_counts_the_way_home_and_the_service_of_every_sortie():
 
 
 def test_best_greedy_is_repeatable_and_never_longer_than_one_pass():
-    tasks = [Task(i, 40 + 7 * (i % 3), 0.02) for i in range(8)]
-    tasks += [Task(8 + i, 30 + 4 * (i % 2), 0.02, (i, (i + 1) % 8)) for i in range(8)]
-    conflicts = frozenset(frozenset((i, (i + 1) % 8)) for i in range(8))
-    fleet = _uavs(3, load=0.05, usable=400.0)
-    hops = {(v.name, a.chunk_id, b.chunk_id): 3.0 for v in fleet for a in tasks for b in tasks
-            if a is not b}
-    p = _problem(tasks, fleet, service_time=30.0, conflicts=conflicts, approach=2.0,
-                 transfer_s=hops)
+    tasks, p = _ring(8, step_s=4.0)
     dur = {t.chunk_id: round(10 * t.print_s) for t in tasks}
     back = {k: round(10 * x) for k, x in p.back_s.items()}
     best = best_greedy(p, seed=3)
