@@ -304,8 +304,9 @@ def min_separation(tracks: Mapping[str, tuple[np.ndarray, np.ndarray]],
     return best
 
 
-def _resampled(t: np.ndarray, p: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """A track at evenly spaced times ``dt`` apart from its first (positions interpolated)."""
+def evenly_resampled(t: np.ndarray, p: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """A track ``(t, p)`` at evenly spaced times ``dt`` apart from its first (positions
+    interpolated): the form :func:`tracks_clearance` wants for its first track."""
     grid = np.arange(t[0], t[-1] + 1e-9, dt)
     return grid, np.column_stack([np.interp(grid, t, p[:, k]) for k in range(3)])
 
@@ -336,7 +337,7 @@ def tracks_clearance(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.n
         return limit
     dt = float(ta[1] - ta[0]) if len(ta) > 1 else max(slack, 1.0)
     if not evenly_spaced(np.ascontiguousarray(ta, dtype=float)):
-        ta, pa = _resampled(ta, pa, dt)
+        ta, pa = evenly_resampled(ta, pa, dt)
     shifts = np.arange(-slack, slack + 1e-9, dt) if slack > 0 else np.zeros(1)
     best = shifted_clearance(pa, float(ta[0] + shifts[0]), dt, len(shifts), tb, pb, reach,
                              shape.body_radius, shape.rod_radius, shape.extruder_length,

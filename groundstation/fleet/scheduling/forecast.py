@@ -46,7 +46,7 @@ import numpy as np
 from ...errors import FleetError
 from ..flight.legs import PolylinePath
 from .allocation import Allocator, Assignment, Job, Sortie, UavRecord, UavState
-from .deconfliction import LiveUav, UavShape, min_separation
+from .deconfliction import LiveUav, UavShape, evenly_resampled, min_separation
 from .policy import (
     FORECAST_STEP,
     LANDING_OVERHEAD,
@@ -477,9 +477,7 @@ class ScheduleSimulation:
         t_all, keep = np.unique(np.concatenate(ts), return_index=True)
         p_all = np.vstack(ps)[keep]
         if uniform:
-            grid = np.arange(t_all[0], t_all[-1] + 1e-9, dt)
-            p_all = np.column_stack([np.interp(grid, t_all, p_all[:, k]) for k in range(3)])
-            t_all = grid
+            return evenly_resampled(t_all, p_all, dt)
         return t_all, p_all
 
     def _finishing_within(self, horizon: float) -> set[int]:

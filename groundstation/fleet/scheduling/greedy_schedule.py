@@ -167,18 +167,26 @@ def greedy(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None = None
 
 def best_greedy(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None = None,
                 tries: int = TRIES, seed: int = 0) -> dict[int, Placement]:
-    """The shortest of ``tries`` greedy schedules: the plain rule first, then other tie
+    """The shortest of up to ``tries`` greedy schedules: the plain rule first, then other tie
     windows, every other pass with each chain length scaled by a random factor within
-    :data:`JITTER` (``seed``: repeatable)."""
+    :data:`JITTER` (``seed``: repeatable). An unperturbed pass is the same every time, so
+    each tie window is tried so only once."""
     dur = {t.chunk_id: units(t.print_s) for t in problem.tasks}
     back = {k: units(x) for k, x in problem.back_s.items()}
     rng = random.Random(seed)
     best = greedy(problem, able)
     best_end = makespan_of(best, dur, back)
+    plain = {TIES_S}
     for i in range(1, tries):
-        weights = ({t.chunk_id: rng.uniform(1 - JITTER, 1 + JITTER) for t in problem.tasks}
-                   if i % 2 else None)
-        plan = greedy(problem, able, TIE_WINDOWS[i % len(TIE_WINDOWS)], weights)
+        window = TIE_WINDOWS[i % len(TIE_WINDOWS)]
+        weights = None
+        if i % 2:
+            weights = {t.chunk_id: rng.uniform(1 - JITTER, 1 + JITTER) for t in problem.tasks}
+        elif window in plain:
+            continue
+        else:
+            plain.add(window)
+        plan = greedy(problem, able, window, weights)
         end = makespan_of(plan, dur, back)
         if end < best_end:
             best, best_end = plan, end

@@ -278,7 +278,7 @@ def optimise(chunks: Sequence[ChunkWork], fleet: Sequence[FleetUav], settings: S
 
     One round is the default, and what the runner and the forecast use: a pair that met is
     kept apart for the whole of both sorties, which costs far more than the live rule's waits
-    (two chunks and three UAVs in ``tests/test_plan_of_record.py``: 182 s after one round,
+    (five chunks and three UAVs in ``tests/test_plan_of_record.py``: 182 s after one round,
     flown in 179 s, against 322 s after four, flown in 218-252 s; the pavilion with eight
     UAVs: 2887 s against 3801 s), and the flight keeps transits apart by the live rule anyway.
     """
@@ -357,16 +357,17 @@ def plan_of_record(mission: _MissionLike, chunks: Sequence[_PlanChunk]) -> PlanC
     work = [ChunkWork(c.chunk_id, c.order, tuple(c.depends_on), c.path, c.material_m3)
             for c in chunks]
     fleet, settings = fleet_from_mission(mission), settings_from_mission(mission)
-    if run.schedule != "best":
-        result, _, _ = optimise(work, fleet, settings, time_limit=run.optimiser_time, rounds=1)
-        return PlanChoice(result.plan_of_record(), result)
-    # the reactive forecast does not need the schedule: it runs beside the solver
-    reactive = _Background(reactive_forecast, work, fleet, settings)
+    # "best": the reactive forecast does not need the schedule, so it runs beside the solver
+    reactive = (_Background(reactive_forecast, work, fleet, settings)
+                if run.schedule == "best" else None)
     try:
-        result, _, _ = optimise(work, fleet, settings, time_limit=run.optimiser_time, rounds=1)
+        result, _, _ = optimise(work, fleet, settings, time_limit=run.optimiser_time)
+        if reactive is None:
+            return PlanChoice(result.plan_of_record(), result)
         return choose(work, fleet, settings, result, reactive.result)
     finally:
-        reactive.close()
+        if reactive is not None:
+            reactive.close()
 
 
 def choose(chunks: Sequence[ChunkWork], fleet: Sequence[FleetUav], settings: ScheduleSettings,

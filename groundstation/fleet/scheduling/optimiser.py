@@ -271,10 +271,9 @@ def _hint(m: cp_model.CpModel, plan: Mapping[int, Placement], problem: Problem,
         m.add_hint(lands[key], int(on and plan[key[1]].lands))
         m.add_hint(first[key], int(on and seq[key[0]][0] == key[1]))
         m.add_hint(lasts[key], int(on and seq[key[0]][-1] == key[1]))
+    following = {(name, a): b for name, mine in seq.items() for a, b in zip(mine, mine[1:])}
     for (name, a, b), arc in arcs_of.items():
-        mine = seq[name]
-        m.add_hint(arc, int(a in mine and mine.index(a) + 1 < len(mine)
-                            and mine[mine.index(a) + 1] == b))
+        m.add_hint(arc, int(following.get((name, a)) == b))
     for name, mine in seq.items():
         if name in idle:
             m.add_hint(idle[name], int(not mine))
@@ -289,8 +288,7 @@ def _hint(m: cp_model.CpModel, plan: Mapping[int, Placement], problem: Problem,
                 air += g.start - plan[p].start - dur[p] + dur[c]
             m.add_hint(loads[(name, c)], load)
             m.add_hint(airs[(name, c)], air)
-        for c in mine:
-            m.add_hint(start[c], plan[c].start)
+            m.add_hint(start[c], g.start)
 
 
 def _successors(problem: Problem, name: str, mine: Sequence[int], by_id: Mapping[int, Task],

@@ -31,7 +31,14 @@ from typing import Any
 import numpy as np
 
 from .allocation import Allocator, UavRecord
-from .deconfliction import LiveUav, UavShape, live_actions, tracks_clearance, uav_distance
+from .deconfliction import (
+    LiveUav,
+    UavShape,
+    evenly_resampled,
+    live_actions,
+    tracks_clearance,
+    uav_distance,
+)
 
 HOVER_POWER_W = 250.0  # the emulator's default hover power: endurance = energy / power
 TRANSIT_SPEED = 0.6  # m/s: take-off, transit and return legs
@@ -385,9 +392,7 @@ def sample_track(pieces: Sequence[tuple[Any, float, float]], dt: float = FORECAS
     if not ts:
         return np.zeros(0), np.zeros((0, 3))
     t_all, keep = np.unique(np.concatenate(ts), return_index=True)
-    p_all = np.vstack(ps)[keep]
-    grid = np.arange(0.0, t_all[-1] + 1e-9, dt)
-    return grid, np.column_stack([np.interp(grid, t_all, p_all[:, k]) for k in range(3)])
+    return evenly_resampled(t_all, np.vstack(ps)[keep], dt)  # from t = 0
 
 
 def print_top(paths: Sequence[Any]) -> float:
