@@ -32,8 +32,11 @@ paper: setup
 plan: setup
 	$(BIN)/groundstation plan missions/paper_rectangle.toml --out out/paper_rectangle
 
+# two workers (pytest-xdist), one test file each at a time: a file's module fixtures (one
+# shared demo flight) run once. Strict lockstep lets two flights share the two cores; the
+# flight tests are flown again under CPU burners by .ci/run.
 test: setup lint
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n 2 --dist loadfile
 
 lint: setup
 	$(BIN)/ruff check .

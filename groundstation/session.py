@@ -121,6 +121,7 @@ class RunSession:
         from .fleet.link.emulator_process import EmulatorProcess
         from .fleet.run.resume import resume_point
         from .fleet.run.runner import MissionRunner, PreparedChunk, write_summary
+        from .fleet.scheduling.plan_record_store import STORE_FILE, stored_plan_of_record
 
         mission = self.mission
         resume = None
@@ -144,6 +145,15 @@ class RunSession:
                          chunk_size=mission.logging.chunk_size,
                          compression=mission.logging.compression, live=self.live)
         self._record_static(run_log, chunks)
+        # the plan of record (parallel, run.schedule optimised or best) before the emulator
+        # starts: its vehicles wait at most sitl's start timeout for us, and solving takes up
+        # to a minute (read back from the plan's folder when this plan was flown before)
+        if mission.run.allocation == "parallel" and mission.run.schedule != "reactive":
+            self.on_phase("scheduling: the plan of record")
+        stored = self.prepared.plan_dir / STORE_FILE
+        choice = await loop.run_in_executor(None, stored_plan_of_record, mission, chunks, stored)
+        if stored.is_file():  # the run folder keeps the plan of record it flew
+            shutil.copy2(stored, self.run_dir / "plan" / STORE_FILE)
         emulator = None
         try:
             addresses = [u.address for u in mission.fleet.uavs]
@@ -157,7 +167,8 @@ class RunSession:
                 raise FleetError("sitl.enabled is false but not every UAV has an address")
             nmpc = _nmpc_settings(mission)
             self.runner = MissionRunner(mission, chunks, self.run_dir, run_log, addresses,
-                                        lambda: NmpcController(nmpc), top, resume=resume)
+                                        lambda: NmpcController(nmpc), top, resume=resume,
+                                        plan_choice=choice)
             if self._stop_requested:
                 self.runner.request_stop("stop requested before take-off")
             self.on_phase("flying")

@@ -14,30 +14,21 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from demo_mission import write_demo
 from test_attack_support import odometry_datagram, send_udp
 
 from groundstation.mission import load_mission
 from groundstation.recording import read_log
 from groundstation.session import RunSession
 
-ROOT = Path(__file__).resolve().parents[1]
-DEMO = ROOT / "missions" / "quick_demo.toml"
-
 pytestmark = pytest.mark.slow
 
 
 def _mission(tmp_path: Path) -> Path:
-    """The quick demo with uav1 alone at 10x. Strict lockstep (the default) keeps the
+    """The quick demo with uav1 alone at the test pace. Strict lockstep (the default) keeps the
     controller on time in vehicle time whatever the load, so the speed only sets the pace: at
     4x the flight alone took 114 s of wall time, and no lockstep wait was ever given up."""
-    text = DEMO.read_text().replace("meshes/small_ring.stl",
-                                    str(DEMO.parent / "meshes" / "small_ring.stl"))
-    head, uav2 = text.split('[[fleet.uavs]]\nname = "uav2"')
-    text = head + uav2[uav2.index("[search]"):]
-    text = text.replace("speed = 5.0", "speed = 10.0")
-    path = tmp_path / "mission.toml"
-    path.write_text(text)
-    return path
+    return write_demo(tmp_path, one_uav=True)
 
 
 async def _attack(session: RunSession, sent: list[str]) -> None:

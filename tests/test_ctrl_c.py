@@ -16,22 +16,17 @@ import time
 from pathlib import Path
 
 import pytest
+from demo_mission import write_demo
 from test_attack_support import odometry_datagram, send_udp
 
 from groundstation.recording import read_log
 from groundstation.session import RunSession
 
 ROOT = Path(__file__).resolve().parents[1]
-DEMO = ROOT / "missions" / "quick_demo.toml"
 
 
 def _mission(tmp_path: Path) -> Path:
-    text = DEMO.read_text().replace("meshes/small_ring.stl",
-                                    str(DEMO.parent / "meshes" / "small_ring.stl"))
-    head, uav2 = text.split('[[fleet.uavs]]\nname = "uav2"')
-    path = tmp_path / "mission.toml"
-    path.write_text((head + uav2[uav2.index("[search]"):]).replace("speed = 5.0", "speed = 4.0"))
-    return path
+    return write_demo(tmp_path, one_uav=True, speed=4.0)
 
 
 @pytest.mark.slow

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from demo_mission import write_demo
 
 from groundstation.fleet.run.outcome import exit_code
 from groundstation.mission import load_mission
@@ -38,12 +39,9 @@ from burners import burners  # noqa: E402
 
 
 def _fast_demo(folder: Path) -> Path:
-    """The quick demo at 10x instead of 5x: in strict lockstep the speed only sets the pace
-    (the print is the same), and CI's time is short."""
-    path = folder / "quick_demo.toml"
-    path.write_text(DEMO.read_text().replace("speed = 5.0", "speed = 10.0").replace(
-        "meshes/small_ring.stl", str(DEMO.parent / "meshes" / "small_ring.stl")))
-    return path
+    """The quick demo at the tests' pace (tests/demo_mission.py): in strict lockstep the speed
+    only sets the pace (the print is the same), and CI's time is short."""
+    return write_demo(folder, name="quick_demo.toml")
 
 
 @pytest.fixture(scope="module")

@@ -4,6 +4,8 @@ rules when a UAV drops out, and the forecast flown with it keeps the plan and th
 from __future__ import annotations
 
 import dataclasses
+import multiprocessing
+import os
 from pathlib import Path
 
 import pytest
@@ -229,3 +231,17 @@ def test_best_through_the_mission_forecasts_beside_the_solver(tmp_path: Path):
         planned = simulate(chunks, fleet_from_mission(m), settings_from_mission(m),
                            plan=choice.optimised.plan_of_record())
         assert planned.makespan > choice.forecast.makespan
+
+
+def _dies_in_a_worker(x: int) -> int:
+    if multiprocessing.parent_process() is not None:
+        os._exit(1)  # a worker that crashes before it answers
+    return x + 1
+
+
+def test_a_background_worker_that_dies_is_replaced_by_the_call_here():
+    # a multiprocessing.Pool re-spawned such a worker for ever (a script on stdin hung so)
+    from groundstation.fleet.scheduling.optimised_plan import _Background
+
+    assert _Background(_dies_in_a_worker, 1).result() == 2
+    assert _Background(divmod, 7, 2).result() == (3, 1)  # and a worker that answers is heard

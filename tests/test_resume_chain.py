@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from demo_mission import write_demo
 
 from groundstation.errors import MissionError
 from groundstation.fleet.link.estop_marker import write_live
@@ -25,17 +26,12 @@ from groundstation.recording import read_log
 from groundstation.recording.run_log import RunLog
 from groundstation.session import RunSession, prepare
 
-ROOT = Path(__file__).resolve().parents[1]
-DEMO = ROOT / "missions" / "quick_demo.toml"
-
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[PreparedChunk], Path]:
     """The quick demo planned and sliced once (mission file, chunks, runs folder)."""
     folder = tmp_path_factory.mktemp("resume_chain")
-    path = folder / "demo.toml"
-    path.write_text(DEMO.read_text().replace(
-        "meshes/small_ring.stl", str(DEMO.parent / "meshes" / "small_ring.stl")))
+    path = write_demo(folder, name="demo.toml")
     out = folder / "runs"
     session = RunSession(load_mission(path), out_root=out)
     session.prepared = prepare(session.mission, out)

@@ -1,7 +1,7 @@
 """The runner's reactions to faults, against the real emulator: a lost link, a geofence breach.
 
 Each test flies a variant of the quick-demo mission with a fault from the mission's ``[faults]``
-section or a tight ``[run]`` geofence (slow tests, about a minute each).
+section or a tight ``[run]`` geofence (slow tests, half a minute to a minute each).
 """
 
 from __future__ import annotations
@@ -12,26 +12,14 @@ import secrets
 from pathlib import Path
 
 import pytest
+from demo_mission import write_demo
 
 from groundstation.fleet.run.outcome import exit_code
 from groundstation.mission import load_mission
 from groundstation.recording import read_log
 from groundstation.session import RunSession
 
-ROOT = Path(__file__).resolve().parents[1]
-DEMO = ROOT / "missions" / "quick_demo.toml"
-
 pytestmark = pytest.mark.slow
-
-
-def _mission(tmp_path: Path, extra: str, run_extra: str = "") -> Path:
-    text = DEMO.read_text().replace("meshes/small_ring.stl",
-                                    str(DEMO.parent / "meshes" / "small_ring.stl"))
-    if run_extra:
-        text += "\n[run]\n" + run_extra
-    path = tmp_path / "mission.toml"
-    path.write_text(text + "\n" + extra)
-    return path
 
 
 def _events(summary: dict) -> list[str]:
@@ -40,10 +28,10 @@ def _events(summary: dict) -> list[str]:
 
 
 def test_a_lost_link_pauses_the_chunk_and_the_print_resumes_at_that_layer(tmp_path: Path) -> None:
-    # uav1 is printing the first chunk at t = 35 s; its link drops for 8 s (1.6 s of wall time)
-    path = _mission(tmp_path, '[[faults.vehicle]]\nuav = "uav1"\nlink_drop_at = 35.0\n'
-                              "link_drop_duration = 8.0\n",
-                    run_extra="handover_after = 20.0\n")
+    # uav1 is printing the first chunk at t = 35 s; its link drops for 8 s (0.8 s of wall time)
+    path = write_demo(tmp_path, '[[faults.vehicle]]\nuav = "uav1"\nlink_drop_at = 35.0\n'
+                                 "link_drop_duration = 8.0\n",
+                      run_extra="handover_after = 20.0\n")
     session = RunSession(load_mission(path), out_root=tmp_path / "runs")
     s = asyncio.run(session.run())
     assert s["completed"], s["errors"]
@@ -78,9 +66,9 @@ def test_leaving_the_geofence_holds_then_returns_the_uav_to_its_base(tmp_path: P
     key_file = tmp_path / "mission.key"
     key_file.write_text(key + "\n")
     key_file.chmod(0o600)
-    path = _mission(tmp_path, '[security]\nsigning_key_file = "mission.key"\n',
-                    run_extra="geofence_min = [-4.0, -4.0, -1.0]\n"
-                              "geofence_max = [4.0, 4.0, 1.6]\n")
+    path = write_demo(tmp_path, '[security]\nsigning_key_file = "mission.key"\n',
+                      run_extra="geofence_min = [-4.0, -4.0, -1.0]\n"
+                                "geofence_max = [4.0, 4.0, 1.6]\n")
     mission = load_mission(path)
     assert mission.security.signing_key() == bytes.fromhex(key)
     session = RunSession(mission, out_root=tmp_path / "runs")
@@ -111,8 +99,8 @@ def test_a_lossy_jittery_network_in_strict_lockstep_never_stalls_the_clock(
     # never waits for an answer the network holds back, so no lockstep wait gives up (before,
     # the run stalled at t = 0). A sortie may still fail and be recovered (a setpoint late on
     # a busy machine trips the pilot's watchdog, as it should): every chunk gets printed.
-    path = _mission(tmp_path, "[faults]\nloss_to_vehicle_percent = 5.0\n"
-                              "loss_from_vehicle_percent = 5.0\njitter = 0.05\n")
+    path = write_demo(tmp_path, "[faults]\nloss_to_vehicle_percent = 5.0\n"
+                                 "loss_from_vehicle_percent = 5.0\njitter = 0.05\n")
     session = RunSession(load_mission(path), out_root=tmp_path / "runs")
     s = asyncio.run(session.run())
     sitl_log = (Path(s["run_dir"]) / "sitl.log").read_text()

@@ -13,22 +13,17 @@ import asyncio
 from pathlib import Path
 
 import pytest
+from demo_mission import write_demo
 
 from groundstation.mission import load_mission
 from groundstation.session import RunSession
-
-ROOT = Path(__file__).resolve().parents[1]
-DEMO = ROOT / "missions" / "quick_demo.toml"
 
 pytestmark = pytest.mark.slow
 
 
 def test_parallel_print_respects_supports_and_separation(tmp_path: Path) -> None:
-    text = DEMO.read_text().replace("meshes/small_ring.stl",
-                                    str(DEMO.parent / "meshes" / "small_ring.stl"))
-    text = text.replace("speed = 5.0", "speed = 10.0")  # lockstep: the pace, not the print
-    path = tmp_path / "parallel.toml"
-    path.write_text(text + '\n[run]\nallocation = "parallel"\nseparation = 0.8\n')
+    path = write_demo(tmp_path, run_extra='allocation = "parallel"\nseparation = 0.8\n',
+                      name="parallel.toml")
     session = RunSession(load_mission(path), out_root=tmp_path / "runs")
     s = asyncio.run(session.run())
     assert s["completed"], s["errors"]

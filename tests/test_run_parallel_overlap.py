@@ -13,12 +13,10 @@ from pathlib import Path
 
 import pytest
 import trimesh
+from demo_mission import demo_text
 
 from groundstation.mission import load_mission
 from groundstation.session import RunSession
-
-ROOT = Path(__file__).resolve().parents[1]
-DEMO = ROOT / "missions" / "quick_demo.toml"
 
 pytestmark = pytest.mark.slow
 
@@ -30,7 +28,7 @@ def _mission(tmp_path: Path) -> Path:
     right.apply_translation((3.0, 0.0, 0.05))
     mesh = tmp_path / "two_rings.stl"
     trimesh.util.concatenate([left, right]).export(mesh)
-    text = (DEMO.read_text().replace("meshes/small_ring.stl", str(mesh))
+    text = (demo_text(mesh=mesh)
             .replace("base = [-1.5, -1.5, 0.0]", "base = [-4.5, 0.0, 0.0]")
             .replace("base = [1.5, -1.5, 0.0]", "base = [4.5, 0.0, 0.0]"))
     path = tmp_path / "two_rings.toml"

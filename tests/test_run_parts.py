@@ -14,7 +14,7 @@ from runner_fakes import FakePath, airborne, fake_runner, flying_leg
 
 from groundstation.fleet.run.allocation_loop import fleet_stuck, measured_drain
 from groundstation.fleet.run.connect import preflight_verdicts
-from groundstation.fleet.run.monitor import stall_excused_from
+from groundstation.fleet.run.monitor import behind_the_clock, stall_excused_from
 from groundstation.fleet.run.recovery import may_fly_again, resumes_at_layer_in_progress
 from groundstation.fleet.run.runtime import EMULATOR_STALL_MAX, MAX_SORTIE_FAILURES
 from groundstation.fleet.scheduling.allocation import UavState
@@ -66,6 +66,12 @@ def test_silence_of_every_emulated_vehicle_at_once_is_excused_for_a_while() -> N
     assert stall_excused_from(now, [97.0, 98.0], 0.75) == now
     late = 98.0 + EMULATOR_STALL_MAX + 1.0
     assert stall_excused_from(late, [97.0, 98.0], 0.75) == 98.0 + EMULATOR_STALL_MAX
+
+
+def test_in_lockstep_a_silent_vehicle_is_measured_behind_the_others_clock() -> None:
+    assert behind_the_clock(40.0, []) is None  # alone: no shared clock to read, the wall rule
+    assert behind_the_clock(40.0, [40.02, 39.99]) == pytest.approx(0.02)  # streaming together
+    assert behind_the_clock(35.0, [43.0, 36.0]) == pytest.approx(8.0)  # 8 s behind the newest
 
 
 # -- allocation loop ---------------------------------------------------------------------------

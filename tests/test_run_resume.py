@@ -1,7 +1,7 @@
 """``kill -9`` of the ground station mid-print, then ``groundstation run --resume RUN_DIR``.
 
 The killed run's log must open with everything that was flushed, and the resumed run must
-finish the print without printing a finished chunk again (slow test, about two minutes).
+finish the print without printing a finished chunk again (slow test, about a minute).
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
+from demo_mission import write_demo
 
 from groundstation.errors import MissionError
 from groundstation.mission import load_mission
@@ -23,7 +24,6 @@ from groundstation.recording.replay import open_replay
 from groundstation.session import RunSession
 
 ROOT = Path(__file__).resolve().parents[1]
-DEMO = ROOT / "missions" / "quick_demo.toml"
 
 pytestmark = pytest.mark.slow
 
@@ -45,9 +45,7 @@ def _running(pattern: str) -> bool:
 
 
 def test_a_killed_run_keeps_its_log_and_resumes_without_reprinting(tmp_path: Path) -> None:
-    mission_path = tmp_path / "demo.toml"
-    mission_path.write_text(DEMO.read_text().replace(
-        "meshes/small_ring.stl", str(DEMO.parent / "meshes" / "small_ring.stl")))
+    mission_path = write_demo(tmp_path, name="demo.toml")
     out = tmp_path / "runs"
     proc = subprocess.Popen([sys.executable, "-m", "groundstation", "run", str(mission_path),
                              "--out", str(out), "--quiet"], cwd=ROOT, start_new_session=True,

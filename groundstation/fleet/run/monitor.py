@@ -1,9 +1,10 @@
 """Link health and the geofence, watched all run long.
 
-A link is declared lost after ``run.link_timeout`` of vehicle time without accepted odometry
-(with a wall-time floor for a sped-up emulator), and a stall of every emulated vehicle at once
-is excused as the emulator starved, not every link lost. A UAV outside the geofence box stops
-its leg and is recovered.
+A link is declared lost after ``run.link_timeout`` of vehicle time without accepted odometry:
+on the emulator's shared clock in strict lockstep (measured against the other vehicles), else
+on the wall clock (with a floor for a sped-up emulator), where a stall of every emulated
+vehicle at once is excused as the emulator starved, not every link lost. A UAV outside the
+geofence box stops its leg and is recovered.
 """
 
 from __future__ import annotations
@@ -53,10 +54,12 @@ def _geofence_box(self: MissionRunner, chunks: list[PreparedChunk]
 async def _monitor(self: MissionRunner) -> None:
     """Link health and geofence, every ``MONITOR_PERIOD`` of wall time.
 
-    A link is lost after ``run.link_timeout`` of vehicle time without odometry (at least
-    ``LINK_LOST_FLOOR`` of wall time: a sped-up emulator pauses while it waits for our
-    setpoints). A stall of this process is not blamed on the links: the silence is
-    counted only from when this loop has been running smoothly again.
+    A link is lost after ``run.link_timeout`` of vehicle time without odometry: in strict
+    lockstep behind the other vehicles on the emulator's one clock (:func:`_behind_the_fleet`);
+    otherwise, or when every vehicle is silent, on the wall clock (at least ``LINK_LOST_FLOOR``:
+    a sped-up emulator pauses while it waits for our setpoints). A stall of this process is not
+    blamed on the links: wall-clock silence is counted only from when this loop has been
+    running smoothly again.
     """
     last = time.monotonic()
     smooth_since = last
@@ -72,18 +75,43 @@ async def _monitor(self: MissionRunner) -> None:
             smooth_since = now
         last = now
         silent_since = self._emulator_stall(now)
+        shared_clock = self.mission.sitl.enabled and self.mission.sitl.lockstep
         for u in self.uavs.values():
             # the last *accepted* sample: a stream of implausible ones is no link
             rx = u.link.last_accepted_rx_wall
             if rx <= 0.0:
                 continue
-            if not u.link_lost and now - max(rx, smooth_since,
-                                             silent_since) > self.link_timeout_wall:
+            behind = self._behind_the_fleet(u) if shared_clock else None
+            if behind is not None and not silent_since:
+                lost = behind > self.mission.run.link_timeout
+            else:
+                lost = now - max(rx, smooth_since, silent_since) > self.link_timeout_wall
+            if not u.link_lost and lost:
                 self._on_link_lost(u, now - rx)
             elif u.link_lost and rx > (u.lost_wall or 0.0):
                 self._on_link_back(u, now)
             if not u.link_lost and u.airborne and not u.breach:
                 self._check_geofence(u)
+
+
+def _behind_the_fleet(self: MissionRunner, u: UavRuntime) -> float | None:
+    """How far (s of vehicle time) ``u``'s newest accepted sample lies behind the newest of the
+    other live links, or None without another live link.
+
+    In strict lockstep one emulator clock drives every vehicle, and it cannot run ahead of the
+    samples this ground station has answered. So a vehicle's silence is measured on that clock
+    (``run.link_timeout`` of it, exactly, at any speed and load) instead of guessed from the
+    wall clock: a starved ground station stops the clock with it and loses no link, and a
+    short drop on a sped-up emulator is still seen (before, an 8 s drop at 10x lasted 0.8 s of
+    wall time, at the wall-time floor, and went unnoticed on a busy machine)."""
+    others = [o.link.latest.t for o in self.uavs.values()
+              if o is not u and not o.link_lost and o.link.latest is not None]
+    return behind_the_clock(self._t(u), others)
+
+
+def behind_the_clock(t_uav: float, t_others: list[float]) -> float | None:
+    """``t_uav``'s lag behind the newest of ``t_others`` (s), None when there are none."""
+    return max(t_others) - t_uav if t_others else None
 
 
 def _emulator_stall(self: MissionRunner, now: float) -> float:

@@ -41,7 +41,7 @@ from ...run_state import ChunkView, RunState
 from ..flight.deposit_check import DepositCheck
 from ..flight.deposition import MarkerStore
 from ..scheduling.allocation import Allocator, Job
-from ..scheduling.optimised_plan import plan_of_record
+from ..scheduling.optimised_plan import PlanChoice, plan_of_record
 from ..scheduling.policy import FleetPolicy, print_top
 from . import (
     allocation_loop,
@@ -138,6 +138,7 @@ class MissionRunner:
     _geofence_box = monitor._geofence_box
     _monitor = monitor._monitor
     _emulator_stall = monitor._emulator_stall
+    _behind_the_fleet = monitor._behind_the_fleet
     _on_link_lost = monitor._on_link_lost
     _on_odometry_rejected = monitor._on_odometry_rejected
     _on_link_back = monitor._on_link_back
@@ -163,7 +164,8 @@ class MissionRunner:
     def __init__(self, mission: Mission, chunks: list[PreparedChunk], run_dir: Path,
                  run_log: RunLog, addresses: list[str],
                  controller_factory: Callable[[], NmpcController],
-                 structure_top: float, resume: ResumePoint | None = None) -> None:
+                 structure_top: float, resume: ResumePoint | None = None,
+                 plan_choice: PlanChoice | None = None) -> None:
         self.mission = mission
         self.chunks = {c.chunk_id: c for c in chunks}
         # every chunk's world-grid layers, once (the views ask several times a second)
@@ -210,11 +212,13 @@ class MissionRunner:
             self.allocator.eta = self._eta
         # run.schedule = "optimised" (parallel): the CP-SAT schedule is the plan of record;
         # the allocator falls back on the reactive rules for a chunk whose UAV drops out
-        choice = plan_of_record(mission, chunks)
+        # made before the emulator starts (session.py, from the plan record store) or now
+        choice = plan_choice if plan_choice is not None else plan_of_record(mission, chunks)
         self.allocator.plan = choice.record
         # not followed ("best" found the reactive forecast shorter): nothing to re-plan either
         self.optimised = choice.optimised if choice.record is not None else None
         self._plan_note = choice.note
+        self._plan_source = choice.source
         self.replans: list[dict] = []  # re-optimisations of the plan of record (replanning.py)
         self._replan_task: asyncio.Future | None = None
         self._replan_key = replanning.BROKEN_NONE
@@ -260,8 +264,9 @@ class MissionRunner:
     # -- main ------------------------------------------------------------------------------------
     async def run(self) -> dict:
         """Fly the whole mission; returns the summary (also written to summary.json)."""
-        if self._plan_note is not None:
-            self._event("info", self._plan_note)
+        for line in (self._plan_source, self._plan_note):
+            if line is not None:
+                self._event("info", line)
         try:
             self.state.phase = "connecting"
             await self._connect()

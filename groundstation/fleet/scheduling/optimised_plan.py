@@ -21,9 +21,10 @@ measurement are the forecast's own.
 from __future__ import annotations
 
 import dataclasses
+import pickle
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
-from typing import Generic, Protocol, TypeVar, cast
+from typing import Any, Generic, Protocol, TypeVar, cast
 
 import numpy as np
 
@@ -340,6 +341,7 @@ class PlanChoice:
     optimised: OptimisedSchedule | None  # the solver's schedule, also when it is not followed
     forecast: Schedule | None = None  # the forecast of the rule chosen (``"best"`` makes one)
     note: str | None = None  # for the operator: why the optimised schedule is not followed
+    source: str | None = None  # for the log: solved now, or read from the plan record store
 
 
 def plan_of_record(mission: _MissionLike, chunks: Sequence[_PlanChunk]) -> PlanChoice:
@@ -416,25 +418,37 @@ def reactive_forecast(chunks: Sequence[ChunkWork], fleet: Sequence[FleetUav],
 
 class _Background(Generic[_T]):
     """``fn(*args)`` computed in a worker process (spawned: numba's threads do not survive a
-    fork) while this one goes on; where no process can be started, or the worker dies, the
-    call runs here when its result is asked for."""
+    fork) while this one goes on; where no process can be started, or the worker dies before
+    it answers (a crash, or a main module a spawned process cannot import, such as a script
+    on stdin), the call runs here when its result is asked for.
+
+    One process and a pipe rather than a ``multiprocessing.Pool``: a pool replaces a worker
+    that dies at start-up with another for ever, and the result never comes."""
 
     def __init__(self, fn: Callable[..., _T], *args: object) -> None:
         import multiprocessing
 
         self._fn, self._args = fn, args
-        self._pool = None
+        self._proc: Any = None
+        ctx = multiprocessing.get_context("spawn")
+        self._recv, send = ctx.Pipe(duplex=False)
         try:
-            self._pool = multiprocessing.get_context("spawn").Pool(1)
-            self._job = self._pool.apply_async(fn, args)
+            proc = ctx.Process(target=_deliver, args=(send, fn, args), daemon=True)
+            proc.start()
+            self._proc = proc
         except (OSError, RuntimeError):
-            self.close()
+            self._recv.close()
+        finally:
+            send.close()
 
     def result(self) -> _T:
         try:
-            if self._pool is not None:
-                return self._job.get()
-        except (OSError, RuntimeError, EOFError):  # the worker died
+            while self._proc is not None:
+                if self._recv.poll(0.1):
+                    return cast(_T, self._recv.recv())
+                if not self._proc.is_alive() and not self._recv.poll(0):
+                    break  # ended without an answer
+        except (OSError, EOFError, pickle.UnpicklingError):  # the worker died mid-answer
             pass
         finally:
             self.close()
@@ -442,9 +456,18 @@ class _Background(Generic[_T]):
 
     def close(self) -> None:
         """Stop the worker (a result not asked for is dropped)."""
-        if self._pool is not None:
-            self._pool.terminate()
-            self._pool = None
+        if self._proc is not None:
+            if self._proc.is_alive():
+                self._proc.terminate()
+            self._proc.join(timeout=5)
+            self._proc = None
+            self._recv.close()
+
+
+def _deliver(conn: Any, fn: Callable[..., object], args: tuple[object, ...]) -> None:
+    """The worker process's body: compute and send the result back."""
+    conn.send(fn(*args))
+    conn.close()
 
 
 def geometry_schedule(result: OptimisedSchedule, chunks: Sequence[ChunkWork],
