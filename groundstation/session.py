@@ -57,17 +57,57 @@ def prepare(mission: Mission, out_root: Path, on_phase: Phase | None = None,
     beam search after every iteration (the console's status line)."""
     say = on_phase or (lambda _msg: None)
     digest = plan_settings_hash(mission)
-    plan_dir = out_root / "plans" / digest[:16]
+    plan_dir = plan_cache_dir(mission, out_root, digest)
     plan = load_cached_plan(plan_dir, digest)
+    if plan is not None:
+        say(f"planning: reusing the cached plan {plan_dir}")
+    elif adopt_planned(mission, plan_dir, digest):
+        plan = load_cached_plan(plan_dir, digest)
+        say(f"planning: taking the plan groundstation plan wrote in {planned_dir(mission)}")
     cached = plan is not None
     if plan is None:
         say("planning: beam search for the cuts")
         plan = write_plan_outputs(plan_mission(mission, progress=search_progress), plan_dir)
-    else:
-        say(f"planning: reusing the cached plan {plan_dir}")
     say(f"slicing {len(plan.chunks)} chunks")
     slices = slice_plan(plan, mission)
     return Prepared(plan, slices, plan_dir, cached)
+
+
+def plan_cache_dir(mission: Mission, out_root: Path | None = None,
+                   digest: str | None = None) -> Path:
+    """Where runs keep this mission's plan and its plan of record: ``<out_root>/plans/<hash>``
+    (``out_root``: ``run.out_dir`` by default, as ``groundstation run`` without ``--out``)."""
+    digest = digest or plan_settings_hash(mission)
+    return Path(out_root or mission.run.out_dir) / "plans" / digest[:16]
+
+
+def planned_dir(mission: Mission) -> Path:
+    """Where ``groundstation plan`` writes this mission's plan without ``--out``."""
+    return Path("out") / mission.name
+
+
+PLAN_OUTPUTS = ("plan.json", "chunks", "chunks.png", "bsp_tree.png", "plan_of_record.json")
+
+
+def adopt_planned(mission: Mission, plan_dir: Path, digest: str) -> bool:
+    """Take the plan ``groundstation plan`` wrote into :func:`planned_dir` into the runs' cache
+    ``plan_dir`` when it was made from the mission's own settings (not ``--mesh``, ``--seed``
+    or ``--units``), with the plan of record stored beside it: the run then flies the very plan
+    and schedule the operator reviewed, without searching and solving again. False when there
+    is none to take (or it cannot be copied: the run plans as before)."""
+    source = planned_dir(mission)
+    if source.resolve() == plan_dir.resolve() or load_cached_plan(source, digest) is None:
+        return False
+    try:
+        plan_dir.mkdir(parents=True, exist_ok=True)
+        for name in PLAN_OUTPUTS:
+            if (source / name).is_dir():
+                shutil.copytree(source / name, plan_dir / name, dirs_exist_ok=True)
+            elif (source / name).is_file():
+                shutil.copy2(source / name, plan_dir / name)
+    except OSError:
+        return False
+    return load_cached_plan(plan_dir, digest) is not None
 
 
 class RunSession:

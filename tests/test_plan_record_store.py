@@ -105,3 +105,34 @@ def test_the_second_run_reads_the_choice_instead_of_solving(mission, chunks, tmp
     reactive = dataclasses.replace(mission, run=dataclasses.replace(mission.run,
                                                                     schedule="reactive"))
     assert stored_plan_of_record(reactive, chunks, path).source is None  # nothing to solve
+
+
+def test_a_run_flies_the_plan_and_schedule_groundstation_plan_wrote(tmp_path: Path,
+                                                                    monkeypatch) -> None:
+    from demo_mission import write_demo
+
+    from groundstation.cli import main
+    from groundstation.fleet.scheduling.forecast import chunks_from_slices
+    from groundstation.fleet.scheduling.plan_record_store import STORE_FILE
+    from groundstation.session import planned_dir, prepare
+
+    monkeypatch.chdir(tmp_path)  # groundstation plan writes out/<mission name> here
+    path = write_demo(tmp_path, run_extra='allocation = "parallel"\nschedule = "best"\n'
+                                          "optimiser_time = 2\n")
+    assert main(["plan", str(path), "--quiet"]) == 0
+    m = load_mission(path)
+    written = planned_dir(m)
+    assert (written / "plan.json").is_file() and (written / STORE_FILE).is_file()
+    prepared = prepare(m, tmp_path / "runs")
+    assert prepared.cached  # no beam search: the plan written by groundstation plan
+    assert (prepared.plan_dir / STORE_FILE).read_bytes() == (written / STORE_FILE).read_bytes()
+    chunks = chunks_from_slices(prepared.plan, prepared.slices)
+    choice = stored_plan_of_record(m, chunks, prepared.plan_dir / STORE_FILE)
+    assert "read from" in (choice.source or "")  # and no solve: the schedule that was shown
+    # planned with another seed (--seed): not the mission's plan, so a run plans its own
+    other = tmp_path / "elsewhere"
+    assert main(["plan", str(path), "--quiet", "--seed", "7", "--out", str(other)]) == 0
+    (written / "plan.json").unlink()
+    (other / "plan.json").rename(written / "plan.json")
+    fresh = prepare(m, tmp_path / "runs2")
+    assert not fresh.cached

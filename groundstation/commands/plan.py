@@ -9,8 +9,10 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from ..fleet.scheduling.forecast_output import forecast_schedule, optimised_text, schedule_text
+from ..fleet.scheduling.plan_record_store import STORE_FILE
 from ..mission import load_mission
 from ..planning import SearchProgress, plan_mission, write_plan_outputs
+from ..session import planned_dir
 
 NAME = "plan"
 HELP = "cut the mission's mesh into printable chunks (beam search) and write the plan"
@@ -40,7 +42,7 @@ def _seed(text: str) -> int:
 
 def run(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
-    out_dir = args.out or Path("out") / mission.name
+    out_dir = args.out or planned_dir(mission)
     console = Console(stderr=True)
     with Progress(TextColumn("[bold]search[/]"), BarColumn(), MofNCompleteColumn(),
                   TextColumn("cuts  {task.fields[info]}"), TimeElapsedColumn(),
@@ -60,12 +62,16 @@ def run(args: argparse.Namespace) -> int:
     print(f"  wrote {out_dir / 'plan.json'}, {len(result.plan.chunks)} chunk STLs, "
           f"chunks.png, bsp_tree.png")
     if not args.no_schedule:
-        schedule = forecast_schedule(plan, mission, out_dir)
+        # the plan of record beside the plan: a run of this plan flies it (session.prepare)
+        store = out_dir / STORE_FILE
+        schedule = forecast_schedule(plan, mission, out_dir, store)
         if schedule.optimised is not None:
             print(optimised_text(schedule.optimised))
         if schedule.note is not None:
             print(f"  note: {schedule.note}")
         print(schedule_text(schedule))
+        if schedule.record_source is not None:
+            print(f"  {schedule.record_source}")
         print(f"  wrote {out_dir / 'schedule.csv'}, schedule.png"
               + (", optimised.csv, optimised.png" if schedule.optimised is not None else ""))
     return 0

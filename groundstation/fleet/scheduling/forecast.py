@@ -164,6 +164,7 @@ class Schedule:
     stage_waits: dict[str, float] = field(default_factory=dict)  # s above a chunk, per UAV
     optimised: object | None = None  # the optimised schedule it followed (optimiser.py), if any
     note: str | None = None  # what the forecast could not do as asked (forecast_output.py)
+    record_source: str | None = None  # where its plan of record came from (plan_record_store)
     step_asides: list[tuple[str, float, int]] = field(default_factory=list)  # uav, t, chunk
 
     def table(self) -> list[dict]:

@@ -91,18 +91,21 @@ def plot_gantt(schedule: Schedule, path: Path, title: str = "expected schedule")
     return path
 
 
-def forecast_schedule(plan: object, mission: object, out_dir: Path | str) -> Schedule:
+def forecast_schedule(plan: object, mission: object, out_dir: Path | str,
+                      store: Path | None = None) -> Schedule:
     """Slice the plan, simulate the print, write ``schedule.csv`` and ``schedule.png`` (and the
     optimised schedule's ``optimised.csv`` and ``optimised.png`` when the mission asks for it:
     then ``schedule.optimised`` holds it and the simulation follows it, unless
-    ``run.schedule = "best"`` found the reactive policy's forecast shorter)."""
+    ``run.schedule = "best"`` found the reactive policy's forecast shorter). ``store``: the
+    plan record store the runs of this plan read (:mod:`.plan_record_store`), or None."""
     from ...slicing import slice_plan
-    from .optimised_plan import geometry_schedule, plan_of_record
+    from .optimised_plan import geometry_schedule
+    from .plan_record_store import stored_plan_of_record
 
     out = Path(out_dir)
     slices = slice_plan(plan, mission)
     chunks = chunks_from_slices(plan, slices)
-    choice = plan_of_record(mission, chunks)
+    choice = stored_plan_of_record(mission, chunks, store)
     record, result = choice.record, choice.optimised
     settings = settings_from_mission(mission)
     fleet = fleet_from_mission(mission)
@@ -133,6 +136,7 @@ def forecast_schedule(plan: object, mission: object, out_dir: Path | str) -> Sch
             schedule.note = (f"the forecast following the optimised schedule failed "
                              f"({exc.message}); schedule.csv is the reactive forecast")
         schedule.optimised = result
+        schedule.record_source = choice.source
         write_schedule_csv(schedule, out / SCHEDULE_CSV)
         plot_gantt(schedule, out / SCHEDULE_PNG)
     except OSError as exc:
