@@ -313,12 +313,14 @@ class _RunLike(Protocol):
     def optimiser_time(self) -> float: ...
 
 
-class _MissionLike(Protocol):
+class MissionLike(Protocol):
+    """What the plan of record reads of a mission (its run section)."""
+
     @property
     def run(self) -> _RunLike: ...
 
 
-class _PlanChunk(Protocol):
+class SchedulableChunk(Protocol):
     """A chunk the plan of record schedules (the runner's prepared one or the forecast's)."""
 
     @property
@@ -344,7 +346,7 @@ class PlanChoice:
     source: str | None = None  # for the log: solved now, or read from the plan record store
 
 
-def plan_of_record(mission: _MissionLike, chunks: Sequence[_PlanChunk]) -> PlanChoice:
+def plan_of_record(mission: MissionLike, chunks: Sequence[SchedulableChunk]) -> PlanChoice:
     """The plan of record the runner and the forecast follow (``run.schedule``, parallel
     allocation): ``"optimised"``: the optimised schedule's chunk -> (UAV, planned start);
     ``"best"``: the same only when its forecast ends no later than the reactive policy's

@@ -16,13 +16,13 @@ import dataclasses
 import hashlib
 import json
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
-from .optimised_plan import PlanChoice
+from .optimised_plan import MissionLike, PlanChoice, SchedulableChunk
 from .schedule_model import OptimisedSchedule, PlannedSortie
 
 STORE_FORMAT = 1  # bump when the stored fields or their meaning change
@@ -31,20 +31,7 @@ STORE_FILE = "plan_of_record.json"
 _IGNORED = ("name", "description", "logging", "security", "faults")
 
 
-class _KeyChunk(Protocol):
-    @property
-    def chunk_id(self) -> int: ...
-    @property
-    def order(self) -> int: ...
-    @property
-    def depends_on(self) -> Iterable[int]: ...
-    @property
-    def path(self) -> object: ...
-    @property
-    def material_m3(self) -> float: ...
-
-
-def choice_key(mission: object, chunks: Iterable[_KeyChunk]) -> str:
+def choice_key(mission: object, chunks: Iterable[SchedulableChunk]) -> str:
     """A digest of what :func:`.optimised_plan.plan_of_record` decides from."""
     digest = hashlib.sha256()
     settings = (dataclasses.asdict(mission) if dataclasses.is_dataclass(mission)
@@ -97,7 +84,8 @@ def load_choice(path: Path, key: str) -> PlanChoice | None:
         return None
 
 
-def stored_plan_of_record(mission: Any, chunks: list[Any], path: Path | None) -> PlanChoice:
+def stored_plan_of_record(mission: MissionLike, chunks: Sequence[SchedulableChunk],
+                          path: Path | None) -> PlanChoice:
     """:func:`.optimised_plan.plan_of_record`, read from ``path`` when a choice for the same
     mission and chunks is stored there, else made and stored; ``source`` says which, for the
     log (None when there was nothing to solve)."""
