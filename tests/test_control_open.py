@@ -270,3 +270,39 @@ def test_a_short_emulated_flight_with_the_open_backend(tmp_path):
                           for m in log.on("/uav/uav1/setpoint")])
     box = np.array(mission.nmpc.u_max[1:])
     assert np.all(np.abs(setpoints) <= box + 1e-9)
+
+
+class PanicException(BaseException):
+    """Stands in for pyo3's: Rust panics reach Python as a BaseException of this name."""
+
+
+@needs_cargo
+def test_a_panic_of_the_rust_solver_is_a_failed_step_not_a_crash(open_solver):
+    # OpEn 0.12's ALM panics when the budget runs out before its first inner residual (seen
+    # with a 1 us budget on a loaded machine): the step must come back as out of time, with
+    # feasible inputs, and the solver must go on working
+    from groundstation.control.open_rust import OpenRustSolver
+
+    tight = OpenRustSolver(dataclasses.replace(SETTINGS, time_budget=1e-6))
+
+    class Panicking:
+        def run(self, *args):
+            raise PanicException("last_problem_norm_fpr should not be negative")
+
+    tight._solver = Panicking()
+    x0 = np.array([0.0, 0.0, 0.5, 0, 0, 0, 0, 0])
+    u_prev = np.array([9.81, 0.1, -0.1])
+    x_ref = np.zeros((N, 8))
+    sol = tight.solve(x0, u_prev, x_ref, PROBLEM.hover_input, u_init=np.tile([12.0, 0.2, 0.2], N))
+    assert sol.stats.exit_status == ExitStatus.NOT_CONVERGED_OUT_OF_TIME
+    assert sol.stats.iterations == 0 and not sol.stats.converged
+    assert_feasible(sol.inputs, u_prev)
+    assert not isinstance(tight._solver, Panicking)  # a fresh instance of the real solver
+    again = tight.solve(x0, u_prev, x_ref, PROBLEM.hover_input)
+    assert again.stats.exit_status in (ExitStatus.NOT_CONVERGED_OUT_OF_TIME, ExitStatus.CONVERGED)
+    with pytest.raises(KeyboardInterrupt):  # anything else still goes through
+        class Interrupted:
+            def run(self, *args):
+                raise KeyboardInterrupt
+        tight._solver = Interrupted()
+        tight.solve(x0, u_prev, x_ref, PROBLEM.hover_input)

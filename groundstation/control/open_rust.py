@@ -92,8 +92,13 @@ class OpenRustSolver:
         params = p.pack_parameters(x0, u_prev, x_ref, u_ref, self._model[9:12]).tolist()
 
         start, cpu_start = time.perf_counter(), time.thread_time()
-        response = self._solver.run(params, guess.tolist(), y0, max(c0, 1.0),
-                                    self._budget_micros)
+        try:
+            response = self._solver.run(params, guess.tolist(), y0, max(c0, 1.0),
+                                        self._budget_micros)
+        except BaseException as exc:  # pyo3's PanicException is not an Exception
+            if type(exc).__name__ != "PanicException":
+                raise
+            return self._after_panic(guess, x0, u_prev, x_ref, u_ref, start, cpu_start)
         result = response.get()
         if not response.is_ok():
             raise RuntimeError(f"OpEn solver error {result.code}: {result.message}")
@@ -125,3 +130,29 @@ class OpenRustSolver:
         )
         return NmpcSolution(inputs=u.reshape(n, 3).copy(), states=self._xs.copy(),
                             multipliers=y, stats=stats)
+
+    def _after_panic(self, guess: np.ndarray, x0: np.ndarray,
+                     u_prev: np.ndarray, x_ref: np.ndarray, u_ref: np.ndarray, start: float,
+                     cpu_start: float) -> NmpcSolution:
+        """A solve OpEn gave up on with a Rust panic: the initial guess, made feasible, and a
+        failed (or out-of-time) status, so the pilot's safety monitor counts it like any other
+        failed step instead of the panic ending the flight.
+
+        OpEn 0.12's ALM panics ("last_problem_norm_fpr should not be negative") when the time
+        budget runs out before its first inner problem has a residual: with a 1 us budget on a
+        busy machine (tests/test_control_open.py). A new solver instance replaces the one the
+        panic unwound through, so no state of a half-finished solve is reused."""
+        p = self.problem
+        self._solver = load_bindings(self.library).solver()
+        elapsed, cpu = time.perf_counter() - start, time.thread_time() - cpu_start
+        status = (ExitStatus.NOT_CONVERGED_OUT_OF_TIME if elapsed >= self.settings.time_budget
+                  else ExitStatus.SOLVER_FAILED)
+        u, cost = finish(p, self._model, guess.copy(), guess, False, x0, u_prev, x_ref, u_ref,
+                         self._xs)
+        stats = SolverStats(exit_status=status, iterations=0, outer_iterations=0,
+                            fpr=float("inf"), delta_y=float("inf"),
+                            rate_violation=float(max(rate_violation(u, u_prev, p.rate_max), 0.0)),
+                            penalty=float(self.settings.initial_penalty), solve_time=elapsed,
+                            cost=cost, cpu_time=cpu, time_budget=self.settings.time_budget)
+        return NmpcSolution(inputs=u.reshape(p.horizon, 3).copy(), states=self._xs.copy(),
+                            multipliers=np.zeros(p.n_rate_constraints), stats=stats)
