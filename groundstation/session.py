@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .errors import FleetError
+from .fleet.scheduling.plan_record_store import STORE_FILE
 from .mission import Mission, NmpcSettings
 from .planning import (
     SearchProgress,
@@ -32,7 +33,8 @@ from .planning import (
     plan_settings_hash,
     write_plan_outputs,
 )
-from .planning.plan_file import Plan
+from .planning.plan_file import PLAN_FILE_NAME, Plan
+from .planning.planner import CHUNK_DIR
 from .recording.run_log import RunLog
 from .slicing.plan_slicing import ChunkSlice, PlanSlices, slice_plan, write_slices
 
@@ -61,8 +63,7 @@ def prepare(mission: Mission, out_root: Path, on_phase: Phase | None = None,
     plan = load_cached_plan(plan_dir, digest)
     if plan is not None:
         say(f"planning: reusing the cached plan {plan_dir}")
-    elif adopt_planned(mission, plan_dir, digest):
-        plan = load_cached_plan(plan_dir, digest)
+    elif (plan := adopt_planned(mission, plan_dir, digest)) is not None:
         say(f"planning: taking the plan groundstation plan wrote in {planned_dir(mission)}")
     cached = plan is not None
     if plan is None:
@@ -86,18 +87,20 @@ def planned_dir(mission: Mission) -> Path:
     return Path("out") / mission.name
 
 
-PLAN_OUTPUTS = ("plan.json", "chunks", "chunks.png", "bsp_tree.png", "plan_of_record.json")
+# what adopt_planned takes: the plan, its chunk meshes and pictures, and the plan of record
+PLAN_OUTPUTS = (PLAN_FILE_NAME, CHUNK_DIR, "chunks.png", "bsp_tree.png", STORE_FILE)
 
 
-def adopt_planned(mission: Mission, plan_dir: Path, digest: str) -> bool:
+def adopt_planned(mission: Mission, plan_dir: Path, digest: str) -> Plan | None:
     """Take the plan ``groundstation plan`` wrote into :func:`planned_dir` into the runs' cache
     ``plan_dir`` when it was made from the mission's own settings (not ``--mesh``, ``--seed``
     or ``--units``), with the plan of record stored beside it: the run then flies the very plan
-    and schedule the operator reviewed, without searching and solving again. False when there
-    is none to take (or it cannot be copied: the run plans as before)."""
+    and schedule the operator reviewed, without searching and solving again. Returns the plan
+    as the cache now holds it, or None when there is none to take (or it cannot be copied: the
+    run plans as before)."""
     source = planned_dir(mission)
     if source.resolve() == plan_dir.resolve() or load_cached_plan(source, digest) is None:
-        return False
+        return None
     try:
         plan_dir.mkdir(parents=True, exist_ok=True)
         for name in PLAN_OUTPUTS:
@@ -106,8 +109,8 @@ def adopt_planned(mission: Mission, plan_dir: Path, digest: str) -> bool:
             elif (source / name).is_file():
                 shutil.copy2(source / name, plan_dir / name)
     except OSError:
-        return False
-    return load_cached_plan(plan_dir, digest) is not None
+        return None
+    return load_cached_plan(plan_dir, digest)
 
 
 class RunSession:
@@ -161,7 +164,8 @@ class RunSession:
         from .fleet.link.emulator_process import EmulatorProcess
         from .fleet.run.resume import resume_point
         from .fleet.run.runner import MissionRunner, PreparedChunk, write_summary
-        from .fleet.scheduling.plan_record_store import STORE_FILE, stored_plan_of_record
+        from .fleet.scheduling.optimised_plan import solves_a_plan
+        from .fleet.scheduling.plan_record_store import stored_plan_of_record
 
         mission = self.mission
         resume = None
@@ -188,7 +192,7 @@ class RunSession:
         # the plan of record (parallel, run.schedule optimised or best) before the emulator
         # starts: its vehicles wait at most sitl's start timeout for us, and solving takes up
         # to a minute (read back from the plan's folder when this plan was flown before)
-        if mission.run.allocation == "parallel" and mission.run.schedule != "reactive":
+        if solves_a_plan(mission.run):
             self.on_phase("scheduling: the plan of record")
         stored = self.prepared.plan_dir / STORE_FILE
         choice = await loop.run_in_executor(None, stored_plan_of_record, mission, chunks, stored)

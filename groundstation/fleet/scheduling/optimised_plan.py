@@ -346,6 +346,11 @@ class PlanChoice:
     source: str | None = None  # for the log: solved now, or read from the plan record store
 
 
+def solves_a_plan(run: _RunLike) -> bool:
+    """Whether the run section asks for a plan of record (parallel, optimised or best)."""
+    return run.allocation == "parallel" and run.schedule != "reactive"
+
+
 def plan_of_record(mission: MissionLike, chunks: Sequence[SchedulableChunk]) -> PlanChoice:
     """The plan of record the runner and the forecast follow (``run.schedule``, parallel
     allocation): ``"optimised"``: the optimised schedule's chunk -> (UAV, planned start);
@@ -356,7 +361,7 @@ def plan_of_record(mission: MissionLike, chunks: Sequence[SchedulableChunk]) -> 
     from .forecast import fleet_from_mission, settings_from_mission
 
     run = mission.run
-    if run.allocation != "parallel" or run.schedule == "reactive" or not chunks:
+    if not solves_a_plan(run) or not chunks:
         return PlanChoice(None, None)
     work = [ChunkWork(c.chunk_id, c.order, tuple(c.depends_on), c.path, c.material_m3)
             for c in chunks]

@@ -89,10 +89,9 @@ def stored_plan_of_record(mission: MissionLike, chunks: Sequence[SchedulableChun
     """:func:`.optimised_plan.plan_of_record`, read from ``path`` when a choice for the same
     mission and chunks is stored there, else made and stored; ``source`` says which, for the
     log (None when there was nothing to solve)."""
-    from .optimised_plan import plan_of_record
+    from .optimised_plan import plan_of_record, solves_a_plan
 
-    run = mission.run
-    if path is None or run.allocation != "parallel" or run.schedule == "reactive" or not chunks:
+    if path is None or not solves_a_plan(mission.run) or not chunks:
         return plan_of_record(mission, chunks)
     key = choice_key(mission, chunks)
     stored = load_choice(path, key)
