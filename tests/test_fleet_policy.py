@@ -269,3 +269,42 @@ def test_a_print_still_coming_down_to_its_first_bead_ranks_as_a_descent() -> Non
     climbing_aside = live_priority("transit", 10.0, False, 0.0, "up")
     assert coming_down < climbing_aside < live_priority("print", 10.0, False, 0.0, "down")
     assert coming_down == live_priority("transit", 500.0, False, 0.0, "down")
+
+
+def test_a_printer_stepping_aside_beside_a_higher_way_is_let_climb_out() -> None:
+    # the pavilion's plan of record with four UAVs: uav3 printing along a wall towards uav2,
+    # which has stepped aside and climbs straight up 1.8 m away. uav2 stands in uav3's way
+    # (uav3 holds), and uav3's way rises 5 cm above uav2's body, so uav2's climb passes a
+    # millimetre closer to it on its way out. Counted as coming deeper into the way, that held
+    # uav2 for 420 s, and no other printer may step aside while one is on its way up; the
+    # deadlock rule of the whole fleet never came: the other two printed on elsewhere.
+    far = LiveUav("uav1", np.array([20.0, 0, 0.9]), line([20, 0, 0.9], [20, 0.2, 0.9]), 3.5)
+    printer = LiveUav("uav3", np.array([0.0, 0.0, 0.9]),
+                      line([0.0, 0.0, 0.9], [0.01, 0.27, 0.97], 10)[1:], 3.0)
+    aside = LiveUav("uav2", np.array([-0.02, 1.8, 0.92]),
+                    line([-0.02, 1.8, 0.92], [-0.02, 1.8, 1.67], 16)[1:], 2.0,
+                    stepping_aside=True)
+    top = np.array([[-0.02, 1.8, 1.67]])
+    way_end = np.array([[0.01, 0.27, 0.97]])
+    here = float(uav_distance(aside.position, way_end[0], POLICY.shape)[0])
+    assert float(uav_distance(top, way_end, POLICY.shape)[0]) > here  # out of it at the top
+    # the live rule itself lets it out (the group deadlock rule below would too, a step later)
+    acts = live_actions([far, printer, aside], POLICY.separation, POLICY.shape,
+                        POLICY.live_margin, back_off="in_way")
+    assert acts == {"uav1": "go", "uav3": "hold", "uav2": "go"}
+    assert POLICY.decide_live([far, printer, aside]) == acts
+
+
+def test_a_pair_that_holds_each_other_up_is_let_go_while_others_fly_on() -> None:
+    # the side-by-side pair of the test above, with a third UAV printing 20 m away: the fleet
+    # as a whole never holds, but the pair does, and the deadlock rule is the pair's
+    a = LiveUav("a", np.array([0.0, 0, 3]), line([0, 0, 3], [0, 1, 3]), 5.0)
+    b = LiveUav("b", np.array([1.62, 0, 3]), line([1.62, 0, 3], [1.62, 1, 3]), 1.0)
+    far = LiveUav("c", np.array([20.0, 0, 3]), line([20, 0, 3], [20, 1, 3]), 9.0)
+    assert [sorted(u.name for u in g) for g in POLICY.held_groups(
+        [a, b, far], {"a": "hold", "b": "hold", "c": "go"})] == [["a", "b"]]
+    assert POLICY.decide_live([a, b, far]) == {"a": "go", "b": "hold", "c": "go"}
+    # a UAV that could reach the pair this step belongs to its group: one that goes keeps
+    # the pair from counting as stuck (the live rule already moves one of them)
+    near = LiveUav("c", np.array([3.5, 0, 3]), line([3.5, 0, 3], [3.5, 1, 3]), 9.0)
+    assert POLICY.held_groups([a, b, near], {"a": "hold", "b": "hold", "c": "go"}) == []

@@ -15,6 +15,8 @@ from groundstation.fleet.scheduling.optimiser import (
     critical_chain,
     greedy,
     lower_bound,
+    per_uav_bound,
+    shared_fleet_bound,
     solve,
     sorties_needed,
 )
@@ -192,3 +194,37 @@ def test_best_greedy_is_repeatable_and_never_longer_than_one_pass():
     assert makespan_of(best, dur, back) <= makespan_of(greedy(p), dur, back)
     s = solve(p, time_limit=5)
     assert check(s, p) == []
+
+
+def test_polishing_the_greedy_start_never_lengthens_it_and_stops_when_told():
+    tasks, p = _ring(8, step_s=4.0)
+    dur = {t.chunk_id: round(10 * t.print_s) for t in tasks}
+    back = {k: round(10 * x) for k, x in p.back_s.items()}
+    plain = best_greedy(p, seed=3)
+    polished = best_greedy(p, seed=3, polish=40)
+    assert polished == best_greedy(p, seed=3, polish=40)  # no stop: repeatable
+    assert makespan_of(polished, dur, back) <= makespan_of(plain, dur, back)
+    calls = []
+    stopped = best_greedy(p, seed=3, polish=40, stop=lambda: calls.append(1) or True)
+    assert stopped == plain and calls == [1]  # asked once, before its first pass
+
+
+def test_per_uav_bound_counts_each_uavs_own_way_out():
+    # two chunks of 100 s; uav u0's pad is 5 s from both, u1's 60 s (a far pad, a high transit
+    # altitude), no hops, no service. Without UAV identities both chunks come from the near pad
+    # side by side: 110 s. Each UAV's own work says otherwise: u0 flies both (2 x 110 s) or u1
+    # flies one (60 + 100 + 60 s): 220 s, the optimum.
+    tasks = (Task(0, 100, 0.1), Task(1, 100, 0.1))
+    fleet = tuple(_uavs(2))
+    way = {("u0", c): 5.0 for c in (0, 1)} | {("u1", c): 60.0 for c in (0, 1)}
+    p = Problem(tasks, fleet, way, dict(way), service_time=0.0)
+    assert shared_fleet_bound(p, time_limit=5) == pytest.approx(110.0)
+    assert per_uav_bound(p, time_limit=5) == pytest.approx(220.0)
+    assert lower_bound(p, time_limit=5) == pytest.approx(220.0)
+    s = solve(p, time_limit=5)
+    assert s.makespan == pytest.approx(220.0) and s.lower_bound == pytest.approx(220.0)
+    # the hop between the chunks counts as the second one's way in when u0 flies straight on
+    hops = {("u0", 0, 1): 2.0, ("u0", 1, 0): 2.0, ("u1", 0, 1): 2.0, ("u1", 1, 0): 2.0}
+    on = Problem(tasks, fleet, way, dict(way), service_time=0.0, transfer_s=hops)
+    assert per_uav_bound(on, time_limit=5) == pytest.approx(5 + 100 + 2 + 100 + 5)
+    assert solve(on, time_limit=5).makespan == pytest.approx(212.0)

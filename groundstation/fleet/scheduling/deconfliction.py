@@ -34,6 +34,11 @@ from .clearance_kernel import evenly_spaced, horizontal_gap, shifted_clearance
 
 Sortie = tuple[int, int, str]  # chunk_id, start_layer, uav name
 SWEEP_STEP = 0.05  # m between the samples of a swept volume (its error is at most half of it)
+# m a UAV standing in a higher one's way may come closer to that way while moving out of it (a
+# liveness rule only: the separation from every decided UAV is checked in full). Climbing
+# straight up beside a UAV whose way lies a few cm higher passes a millimetre closer to it on
+# its way out; without this slack a printer stepping aside on the pavilion was held there 420 s.
+WAY_SLACK = 0.02
 
 
 @dataclass(frozen=True)
@@ -229,7 +234,7 @@ def live_actions(uavs: Sequence[LiveUav], separation: float, shape: UavShape = U
             in_way = volume_clearance(here, w, need) if here is not None else need
             # the stretch's sampling tolerance is a safety margin, and safety is the decided
             # UAVs' check: here it would make even a move straight away look deeper in
-            if volume_clearance(stretch, w, need) + stretch.tolerance < in_way - 1e-9:
+            if volume_clearance(stretch, w, need) + stretch.tolerance + WAY_SLACK < in_way:
                 return False, set()
         return True, {o.name for o in lower
                       if volume_clearance(stretch, standing[o.name], need) < need}

@@ -9,13 +9,16 @@ take-off; never sooner than a conflicting chunk placed before lets it.
 
 One pass of such a rule can be led astray by a single early choice, so :func:`best_greedy`
 runs it several times with other tie windows and randomly perturbed chain lengths (seeded:
-the same problem gives the same schedule) and keeps the shortest.
+the same problem gives the same schedule), keeps the shortest and can polish it with a local
+search on the same priorities. CP-SAT seldom improves on this start on the larger plans (not
+at all on the pavilion's 90 chunks in 120 s on eight workers), so this is where the
+schedule's quality comes from there.
 """
 
 from __future__ import annotations
 
 import random
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 from .schedule_model import HOVER_MAX, RESOLUTION, PlannedSortie, Problem, Vehicle, units
@@ -44,6 +47,8 @@ TIES_S = 10.0  # s: chunks that can start this close together count as a tie
 TRIES = 48  # passes of best_greedy
 TIE_WINDOWS = (5.0, 10.0, 20.0, 30.0, 45.0, 60.0)  # s, tried by best_greedy
 JITTER = 0.3  # relative perturbation of the chain lengths in best_greedy
+POLISH_MOVES = (1, 2, 3, 5, 8)  # chunks whose weight one polish pass changes
+POLISH_SCALE = 0.5  # relative change of a weight in one polish pass
 
 
 def greedy(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None = None,
@@ -166,16 +171,22 @@ def greedy(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None = None
 
 
 def best_greedy(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None = None,
-                tries: int = TRIES, seed: int = 0) -> dict[int, Placement]:
+                tries: int = TRIES, seed: int = 0, polish: int = 0,
+                stop: Callable[[], bool] | None = None) -> dict[int, Placement]:
     """The shortest of up to ``tries`` greedy schedules: the plain rule first, then other tie
     windows, every other pass with each chain length scaled by a random factor within
     :data:`JITTER` (``seed``: repeatable). An unperturbed pass is the same every time, so
-    each tie window is tried so only once."""
+    each tie window is tried so only once.
+
+    Then up to ``polish`` passes of a local search from the best pass (:func:`_polish`),
+    ended early when ``stop()`` says so (the caller's time budget; without it, or when it
+    never fires, the result is repeatable)."""
     dur = {t.chunk_id: units(t.print_s) for t in problem.tasks}
     back = {k: units(x) for k, x in problem.back_s.items()}
     rng = random.Random(seed)
     best = greedy(problem, able)
     best_end = makespan_of(best, dur, back)
+    best_rule: tuple[float, dict[int, float] | None] = (TIES_S, None)
     plain = {TIES_S}
     for i in range(1, tries):
         window = TIE_WINDOWS[i % len(TIE_WINDOWS)]
@@ -189,8 +200,40 @@ def best_greedy(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None =
         plan = greedy(problem, able, window, weights)
         end = makespan_of(plan, dur, back)
         if end < best_end:
-            best, best_end = plan, end
+            best, best_end, best_rule = plan, end, (window, weights)
+    if polish > 0:
+        best = _polish(problem, able, best, best_rule, polish, rng, stop)
     return best
+
+
+def _polish(problem: Problem, able: Mapping[int, Sequence[Vehicle]] | None,
+            plan: dict[int, Placement], rule: tuple[float, dict[int, float] | None],
+            passes: int, rng: random.Random, stop: Callable[[], bool] | None
+            ) -> dict[int, Placement]:
+    """A (1+1) local search on the list scheduler's priorities: each pass scales the chain
+    weights of a few chunks (:data:`POLISH_MOVES`) by a factor within :data:`POLISH_SCALE`,
+    now and then tries another tie window, and keeps the change when the schedule ends no
+    later (an equal end is kept too, so the search walks across plateaus). On the pavilion
+    with four UAVs the best of the 48 passes ends at 3945 s, 200 passes more at 3920 s; with
+    eight, 2887 and 2823 s."""
+    dur = {t.chunk_id: units(t.print_s) for t in problem.tasks}
+    back = {k: units(x) for k, x in problem.back_s.items()}
+    ids = sorted(dur)
+    window, given = rule
+    weights = dict(given) if given else dict.fromkeys(ids, 1.0)
+    end = makespan_of(plan, dur, back)
+    for _ in range(passes):
+        if stop is not None and stop():
+            break
+        trial = dict(weights)
+        for c in rng.sample(ids, min(len(ids), rng.choice(POLISH_MOVES))):
+            trial[c] *= rng.uniform(1 - POLISH_SCALE, 1 + POLISH_SCALE)
+        ties = window if rng.random() < 0.8 else rng.choice(TIE_WINDOWS)
+        candidate = greedy(problem, able, ties, trial)
+        value = makespan_of(candidate, dur, back)
+        if value <= end:
+            plan, end, weights, window = candidate, value, trial, ties
+    return plan
 
 
 def makespan_of(plan: Mapping[int, Placement], dur: Mapping[int, int],

@@ -23,18 +23,20 @@ flyable as is):
   (added lazily by the caller where the transits of a solution came too close);
 * the objective is the makespan: the last UAV back on its pad.
 
-The proven lower bound comes from a relaxation of this model without UAV identities
-(:func:`lower_bound`), which CP-SAT closes where it cannot close the full model: at most as
-many chunks under way at once as there are UAVs, each holding one for its print and its
-shortest way in, and the chunks that end a sortie for the way home and a service too, with at
-least as many sorties as the material needs (:func:`sorties_needed`).
+The proven lower bound is the larger of two relaxations of this model that CP-SAT closes
+where it cannot close the full model (:func:`lower_bound`): one without UAV identities
+(:func:`shared_fleet_bound`: at most as many chunks under way at once as there are UAVs, each
+holding one for its print and its shortest way in, and the chunks that end a sortie for the
+way home and a service too, with at least as many sorties as the material needs,
+:func:`sorties_needed`), one without time (:func:`per_uav_bound`: each UAV's own prints,
+hops, ways out and home and services fit before the makespan).
 
 CP-SAT starts from a complete solution built by a greedy list scheduler (:func:`greedy`:
 longest dependency chain first, each chunk to the UAV that can start it soonest, straight on
 from its last chunk when load and battery allow; the best of several perturbed passes,
 :func:`.greedy_schedule.best_greedy`), so the optimised schedule is never worse
-than the greedy one, even when the time limit cuts the search short. Pure: no clock
-(except the solver's own time limit), no I/O.
+than the greedy one, even when the time limit cuts the search short (the polish of that start
+and CP-SAT share the time limit). Pure: no clock but the time limit's, no I/O.
 """
 
 from __future__ import annotations
@@ -63,18 +65,23 @@ if TYPE_CHECKING:  # ortools is imported where it is used (it is slow to import)
     from ortools.sat.python import cp_model
 
 __all__ = ["OptimisedSchedule", "PlannedSortie", "Problem", "Task", "Vehicle", "check",
-           "critical_chain", "greedy", "lower_bound", "solve", "sorties_needed"]
+           "critical_chain", "greedy", "lower_bound", "per_uav_bound", "shared_fleet_bound",
+           "solve", "sorties_needed"]
 
 SUCCESSORS = 8  # arcs kept per chunk and UAV (nearest next chunks), besides the greedy one
 BOUND_TIME = 5.0  # s of solver time for the lower bound
 DEFAULT_TIME_LIMIT = 20.0  # s of solver time
 DEFAULT_WORKERS = 2  # solver threads (the ground station's machine is shared)
+POLISH_PASSES = 200  # local-search passes on the greedy start (greedy_schedule._polish)
+POLISH_SHARE = 1 / 3  # of the time limit, at most, for them; CP-SAT has the rest
 
 
 def solve(problem: Problem, time_limit: float = DEFAULT_TIME_LIMIT, workers: int = DEFAULT_WORKERS,
-          seed: int = 0, successors: int = SUCCESSORS, bound_time: float = BOUND_TIME
-          ) -> OptimisedSchedule:
-    """The best schedule CP-SAT finds within ``time_limit`` s and its proven lower bound.
+          seed: int = 0, successors: int = SUCCESSORS, bound_time: float = BOUND_TIME,
+          polish: int = POLISH_PASSES) -> OptimisedSchedule:
+    """The best schedule found within ``time_limit`` s and its proven lower bound: the greedy
+    start, polished by local search (``polish`` passes, pure Python: it holds the GIL) for at
+    most a third of the time, then CP-SAT for the rest.
 
     Each UAV's chunks form one circuit through its pad (AddCircuit): an arc from chunk a to
     chunk b says b is its next chunk, either straight on (``transfer_s``) or after landing,
@@ -111,7 +118,10 @@ def solve(problem: Problem, time_limit: float = DEFAULT_TIME_LIMIT, workers: int
     approach = units(problem.approach)
     near = {c: m.new_interval_var(start[c] - approach, dur[c] + 2 * approach,
                                 start[c] + dur[c] + approach, f"near{c}") for c in dur}
-    plan = best_greedy(problem, able, seed=seed)
+    began, budget = time.perf_counter(), POLISH_SHARE * float(time_limit)
+    plan = best_greedy(problem, able, seed=seed, polish=polish,
+                       stop=lambda: time.perf_counter() - began > budget)
+    polished = time.perf_counter() - began  # the greedy start's share of the time limit
     hover_max = units(HOVER_MAX)
     pruned = 0  # arcs left out of the model (its own bound is proven only without any)
     uses: dict[tuple[str, int], cp_model.IntVar] = {}
@@ -209,7 +219,8 @@ def solve(problem: Problem, time_limit: float = DEFAULT_TIME_LIMIT, workers: int
           arcs_of)
     m.add_hint(makespan, makespan_of(plan, dur, back))
     solver = cp_model.CpSolver()
-    solver.parameters.max_time_in_seconds = float(time_limit)
+    solver.parameters.max_time_in_seconds = max(float(time_limit) - polished,
+                                                (1 - POLISH_SHARE) * float(time_limit))
     solver.parameters.num_workers = max(1, int(workers))
     solver.parameters.random_seed = int(seed)
     begin = time.perf_counter()
@@ -322,8 +333,20 @@ def _successors(problem: Problem, name: str, mine: Sequence[int], by_id: Mapping
 
 def lower_bound(problem: Problem, time_limit: float = BOUND_TIME,
                 workers: int = DEFAULT_WORKERS) -> float:
-    """A proven lower bound on the makespan (s): a relaxation of the model without UAV
-    identities, so that CP-SAT can close it where the full model's search cannot.
+    """A proven lower bound on the makespan (s): the larger of two relaxations of the model
+    that CP-SAT closes, or nearly, where it cannot close the full model. Each keeps what the
+    other drops: :func:`shared_fleet_bound` keeps time (dependencies, separation, at most as
+    many chunks under way as UAVs) but not who flies what; :func:`per_uav_bound` keeps who
+    flies what (each UAV's own pad, altitude and hops) but not when. Half of ``time_limit``
+    goes to each."""
+    half = float(time_limit) / 2
+    return max(shared_fleet_bound(problem, half, workers), per_uav_bound(problem, half, workers))
+
+
+def shared_fleet_bound(problem: Problem, time_limit: float = BOUND_TIME,
+                       workers: int = DEFAULT_WORKERS) -> float:
+    """A lower bound on the makespan (s) from a relaxation of the model without UAV
+    identities.
 
     Every chunk keeps its print, dependencies and conflicts, and occupies one of the fleet's
     UAVs (at most as many chunks under way at once as there are UAVs) from the end of its
@@ -384,6 +407,77 @@ def lower_bound(problem: Problem, time_limit: float = BOUND_TIME,
     m.add_cumulative(busy, [1] * len(busy), len(problem.vehicles))
     # the same, summed: every UAV's windows lie between 0 and a service after the makespan
     m.add(sum(sizes) <= len(problem.vehicles) * (makespan + service))
+    m.minimize(makespan)
+    solver = cp_model.CpSolver()
+    solver.parameters.max_time_in_seconds = float(time_limit)
+    solver.parameters.num_workers = max(1, int(workers))
+    solver.solve(m)
+    return max(0.0, solver.best_objective_bound * RESOLUTION)
+
+
+def per_uav_bound(problem: Problem, time_limit: float = BOUND_TIME,
+                  workers: int = DEFAULT_WORKERS) -> float:
+    """A lower bound on the makespan (s) from each UAV's work, without time: every chunk goes
+    to one UAV that can carry it, and each UAV's chunks, sorties and services fit between its
+    ``ready_s`` and the makespan.
+
+    A chunk costs its UAV its print and its way in (that UAV's shortest hop from any chunk,
+    or from its pad); each of the UAV's ``k`` sorties has one first chunk, which comes from the
+    pad instead (its way out, less the hop already counted), and one last chunk, which pays
+    the way home and a service (the last service ends after the makespan, hence ``+ service``
+    on the right). The ``k`` sorties carry the UAV's material within its load and its flight
+    time within its usable time. On a fleet whose pads lie round the structure this is what
+    binds: the shared relaxation lets every chunk come from its nearest pad at the lowest
+    transit altitude (on the pavilion with four UAVs: 3538 s against 3318 s)."""
+    from ortools.sat.python import cp_model
+
+    tasks = {t.chunk_id: t for t in problem.tasks}
+    dur = {c: units(t.print_s) for c, t in tasks.items()}
+    service = units(problem.service_time)
+    horizon = (sum(dur.values()) + max(units(v.ready_s) for v in problem.vehicles)
+               + sum(units(max(problem.out_s[(v.name, c)] + problem.back_s[(v.name, c)]
+                               for v in problem.vehicles)) + service for c in tasks))
+    m = cp_model.CpModel()
+    makespan = m.new_int_var(0, horizon, "makespan")
+    flies: dict[int, list[cp_model.IntVar]] = {c: [] for c in tasks}
+    for v in problem.vehicles:
+        mine = [c for c, t in tasks.items() if problem.can_fly(v, t)]
+        if not mine:
+            continue
+        out = {c: units(problem.out_s[(v.name, c)]) for c in mine}
+        hop = dict(out)
+        enters: set[int] = set()  # chunks this UAV can reach straight on from another
+        leaves: set[int] = set()  # and leave straight on for another
+        for (name, a, b), x in problem.transfer_s.items():
+            if name == v.name and b in hop and a in tasks:
+                hop[b] = min(hop[b], units(x))
+                enters.add(b)
+                leaves.add(a)
+        back = {c: units(problem.back_s[(v.name, c)]) for c in mine}
+        y = {c: m.new_bool_var(f"y{c}_{v.name}") for c in mine}
+        first = {c: m.new_bool_var(f"f{c}_{v.name}") for c in mine}
+        last = {c: m.new_bool_var(f"l{c}_{v.name}") for c in mine}
+        for c in mine:
+            m.add_implication(first[c], y[c])
+            m.add_implication(last[c], y[c])
+            if c not in enters:  # no way in but from the pad: it opens a sortie
+                m.add(first[c] == y[c])
+            if c not in leaves:  # no way on but home: it closes one
+                m.add(last[c] == y[c])
+            flies[c].append(y[c])
+        k = m.new_int_var(0, len(mine), f"k_{v.name}")
+        m.add(sum(first.values()) == k)
+        m.add(sum(last.values()) == k)
+        for c in mine:
+            m.add(k >= 1).only_enforce_if(y[c])
+        m.add(sum(y[c] * cm3(tasks[c].material_m3) for c in mine)
+              <= k * cm3(v.material_m3, up=False))
+        flight = sum(y[c] * (dur[c] + hop[c]) + first[c] * (out[c] - hop[c])
+                     + last[c] * back[c] for c in mine)
+        m.add(flight <= k * units(v.usable_s))
+        m.add(flight + k * service <= makespan + service - units(v.ready_s))
+    for ys in flies.values():
+        m.add_exactly_one(ys)
     m.minimize(makespan)
     solver = cp_model.CpSolver()
     solver.parameters.max_time_in_seconds = float(time_limit)

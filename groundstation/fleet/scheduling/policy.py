@@ -24,7 +24,7 @@ Pure: numpy only, no clock, no I/O.
 from __future__ import annotations
 
 import math
-from collections.abc import Collection, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -215,15 +215,53 @@ class FleetPolicy:
         The rule (:func:`deconfliction.live_actions`, ``back_off="in_way"``): in priority order a
         UAV goes on if its next stretch keeps ``separation + live_margin`` from the others; a
         UAV standing in a higher one's way backs off along its way back (``behind``) if that is
-        clear. If nobody moves at all, the deadlock rule (:meth:`break_deadlock`) picks one.
+        clear. If nobody of a group that could meet moves (:meth:`held_groups`), the deadlock
+        rule (:meth:`break_deadlock`) picks one of it.
         Then the step-aside rule (:meth:`step_aside`) may send one stalled printer up.
         """
         acts = live_actions(uavs, self.separation, self.shape, self.live_margin,
                             back_off="in_way")
-        if uavs and all(a == "hold" for a in acts.values()):
-            self.break_deadlock(uavs, acts)
+        for group in self.held_groups(uavs, acts):
+            self.break_deadlock(group, acts)
         self.step_aside(uavs, acts)
         return acts
+
+    def held_groups(self, uavs: Sequence[LiveUav], acts: Mapping[str, str]
+                    ) -> list[list[LiveUav]]:
+        """The groups of UAVs that hold each other up while the rest of the fleet may move on.
+
+        Two UAVs are in one group when they could meet this step: their clearance now is less
+        than ``separation + live_margin`` plus how far each could move (its longest stretch,
+        ahead or back). A group all of whose members hold is a deadlock even if UAVs elsewhere
+        move (the pavilion: two printers on one wall held each other 420 s while the other two
+        printed on, so "every UAV holds" never came). Any UAV outside a group stays beyond
+        every member's reach, so the move the deadlock rule picks inside it cannot come near
+        them."""
+        need = self.separation + self.live_margin
+        reach = [max([0.0] + [float(np.linalg.norm(np.asarray(p, float).reshape(-1, 3)
+                                                   - np.asarray(u.position, float), axis=1).max())
+                              for p in (u.ahead, u.behind) if p is not None and len(p)])
+                 for u in uavs]
+        group = list(range(len(uavs)))  # union-find over the "could meet" pairs
+
+        def root(i: int) -> int:
+            while group[i] != i:
+                group[i] = group[group[i]]
+                i = group[i]
+            return i
+
+        for i, a in enumerate(uavs):
+            for j in range(i + 1, len(uavs)):
+                b = uavs[j]
+                gap = float(uav_distance(np.asarray(a.position, float),
+                                         np.asarray(b.position, float), self.shape)[0])
+                if gap < need + reach[i] + reach[j]:
+                    group[root(i)] = root(j)
+        members: dict[int, list[LiveUav]] = {}
+        for i, u in enumerate(uavs):
+            members.setdefault(root(i), []).append(u)
+        return [g for g in members.values()
+                if len(g) > 1 and all(acts.get(u.name) == "hold" for u in g)]
 
     def step_aside(self, uavs: Sequence[LiveUav], acts: dict[str, str]) -> None:
         """Two printers can block each other where neither can leave the other's way along
@@ -245,7 +283,8 @@ class FleetPolicy:
             acts[min(stalled, key=lambda u: (u.priority, u.name)).name] = "aside"
 
     def break_deadlock(self, uavs: Sequence[LiveUav], acts: dict[str, str]) -> None:
-        """Every UAV holds: none would ever move again. Documented rule, in two steps.
+        """Every UAV of ``uavs`` (a group of :meth:`held_groups`) holds: none of them would
+        ever move again. Documented rule, in two steps.
 
         1. The first UAV by priority whose next stretch keeps at least the clearance it has now
            from where the others stand (or the separation, if it has more) goes: moving it

@@ -65,5 +65,6 @@ def replan(chunks: Sequence[RemainingChunk], fleet: Sequence[AvailableUav],
         problem,
         tasks=tuple(dataclasses.replace(t, release_s=release[t.chunk_id]) for t in problem.tasks),
         vehicles=tuple(dataclasses.replace(v, ready_s=ready[v.name]) for v in problem.vehicles))
+    # no polish: it is pure Python, and this solve runs in a thread beside the pilots
     return solve(problem, time_limit=time_limit, workers=workers,
-                 bound_time=min(1.0, time_limit / 4))
+                 bound_time=min(1.0, time_limit / 4), polish=0)
