@@ -100,6 +100,11 @@ class FakePilot:
     async def wait_until(self, t: float, timeout: float | None = None) -> None:
         """As the pilot's: returns once the vehicle clock reached ``t`` (a test sets it)."""
 
+    async def wait_vehicle_time(self, seconds: float, timeout: float | None = None) -> None:
+        """As the pilot's: a poll interval; the test moves the clock, so this only yields
+        (briefly, so that a polling loop does not spin)."""
+        await asyncio.sleep(0.01)
+
     def abort_leg(self, reason: str, error: type = Exception) -> bool:
         """As the pilot's: ends the leg being flown (a test flies none), False if none."""
         self.aborted = reason

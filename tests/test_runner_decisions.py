@@ -16,6 +16,7 @@ import pytest
 from runner_fakes import FakePath, airborne, fake_runner, flying_leg
 
 from groundstation.fleet.flight.legs import Leg
+from groundstation.fleet.run.live_deconfliction import VERDICT_KEPT
 from groundstation.fleet.run.runner import MissionRunner
 from groundstation.fleet.run.runtime import HELD_REPORT_AFTER
 from groundstation.fleet.scheduling.allocation import Assignment, UavState
@@ -206,6 +207,24 @@ def test_a_sortie_over_a_chunk_being_printed_is_refused_one_far_away_is_not(make
     airborne(far, "uav1", flying_leg("print", far.chunks[0].path), 0)
     far.uavs["uav2"].base = np.array([30.0, -1.5, 0.0])
     assert not far._conflicts((1, 0, "uav2"), [(0, 0, "uav1")])
+
+
+def test_a_refused_sortie_is_asked_again_after_half_a_dispatch_period_of_vehicle_time(
+        make_runner) -> None:
+    # the verdict cache counts vehicle time: a sortie refused a moment ago goes out as soon
+    # as the next dispatch round finds the way clear, at any emulator speed (a cache of one
+    # second of wall time held it 20 s of vehicle time at 20x)
+    r = make_runner([[0, 0, 1.0], [1.5, -1.5, 0.0]], spacing=0.0)
+    airborne(r, "uav1", flying_leg("print", r.chunks[0].path), 0)
+    assert r._conflicts((1, 0, "uav2"), [])
+    gone = FakePath([30.0, 0, 5.0], [31.0, 0, 5.0])
+    airborne(r, "uav1", flying_leg("transit", gone, t0=0.0), None)  # uav1 far away now
+    for u in r.uavs.values():
+        u.link.move(dt=0.5 * VERDICT_KEPT)
+    assert r._conflicts((1, 0, "uav2"), [])  # the same round: the verdict stands
+    for u in r.uavs.values():
+        u.link.move(dt=0.5 * VERDICT_KEPT + 0.01)
+    assert not r._conflicts((1, 0, "uav2"), [])  # the next round asks again
 
 
 def test_a_uav_given_a_chunk_in_the_same_round_counts_before_it_flies(make_runner) -> None:

@@ -16,6 +16,7 @@ import numpy as np
 
 from ...errors import FleetError
 from ..scheduling.allocation import UavState
+from ..scheduling.policy import DISPATCH_PERIOD
 from .runtime import (
     WALL_BOUND,
     UavRuntime,
@@ -64,32 +65,46 @@ async def _print_all(self: MissionRunner) -> None:
         else:
             told_paused = False
         self._changed.clear()
-        await self._wait_changed(0.2)
+        await self._wait_changed(DISPATCH_PERIOD)
     for u in self.uavs.values():  # let sorties end their legs cleanly
         if u.task is not None:
             with contextlib.suppress(Exception):
                 await u.task
 
 
-async def _wait_changed(self: MissionRunner, wall: float) -> None:
-    """Until something changed or ``wall`` s have passed, counted on the vehicle clock
-    (``wall`` times the speed): in strict lockstep the allocation then runs at the same
-    vehicle times on any machine."""
-    clock = next((u for u in self.uavs.values() if u.link.latest is not None), None)
-    waits: list[asyncio.Future[object]] = [asyncio.ensure_future(self._changed.wait())]
-    if clock is not None:  # on a fixed grid of that clock, whatever woke the loop before
-        period = wall * self.speed
-        tick = (math.floor(self._t(clock) / period + 1e-6) + 1) * period
-        waits.append(asyncio.ensure_future(clock.pilot.wait_until(tick, timeout=WALL_BOUND)))
-    _, pending = await asyncio.wait(waits, timeout=WALL_BOUND if clock else wall,
+async def _wait_changed(self: MissionRunner, period: float) -> None:
+    """Until something changed or the vehicle clock reaches its next multiple of ``period``
+    s (:meth:`_clock_tick`)."""
+    waits: list[asyncio.Future[object]] = [asyncio.ensure_future(self._changed.wait()),
+                                           asyncio.ensure_future(self._clock_tick(period))]
+    _, pending = await asyncio.wait(waits, timeout=WALL_BOUND,
                                     return_when=asyncio.FIRST_COMPLETED)
     for w in pending:
         w.cancel()
 
 
-async def _pause(self: MissionRunner, u: UavRuntime, wall: float) -> None:
-    """A poll interval of ``wall`` s counted on ``u``'s clock (see :meth:`_wait_changed`)."""
-    await u.pilot.wait_vehicle_time(wall * self.speed, timeout=WALL_BOUND)
+async def _clock_tick(self: MissionRunner, period: float, wall_max: float = WALL_BOUND
+                      ) -> None:
+    """Until the vehicle clock (the first UAV with odometry; the emulator's vehicles share
+    one) reaches its next multiple of ``period`` s, at most ``wall_max`` s of wall time;
+    ``period / speed`` of wall time before any odometry.
+
+    Why a grid of vehicle time, not a wall-time poll scaled by the speed: in strict lockstep
+    the decisions then come at the same vehicle times at any emulator speed and on any
+    machine (a 0.2 s wall poll was 1 s of vehicle time at 5x and 4 s at 20x, and the quick
+    demo's second chunk started 8 s later at 20x)."""
+    clock = next((u for u in self.uavs.values()
+                  if u.link.latest is not None and not u.link_lost), None)
+    if clock is None:
+        await asyncio.sleep(min(wall_max, period / self.speed))
+        return
+    tick = (math.floor(self._t(clock) / period + 1e-6) + 1) * period
+    await clock.pilot.wait_until(tick, timeout=wall_max)
+
+
+async def _pause(self: MissionRunner, u: UavRuntime, seconds: float) -> None:
+    """A poll interval of ``seconds`` of ``u``'s clock (see :meth:`_clock_tick`)."""
+    await u.pilot.wait_vehicle_time(seconds, timeout=WALL_BOUND)
 
 
 def _stuck(self: MissionRunner) -> bool:

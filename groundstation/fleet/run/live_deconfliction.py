@@ -8,9 +8,7 @@ live view of each UAV).
 
 from __future__ import annotations
 
-import asyncio
 import math
-import time
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
@@ -20,6 +18,8 @@ from ..flight.legs import ChunkPath, PolylinePath, ReferencePath
 from ..scheduling.allocation import Job, UavRecord
 from ..scheduling.deconfliction import LiveUav, uav_distance
 from ..scheduling.policy import (
+    DISPATCH_PERIOD,
+    LIVE_PERIOD,
     live_priority,
     print_started,
     sample_track,
@@ -28,10 +28,12 @@ from ..scheduling.policy import (
 )
 from .runtime import (
     BASE_HOVER,
-    DECONFLICT_PERIOD,
+    DECONFLICT_WALL_MAX,
     HELD_REPORT_AFTER,
     UavRuntime,
 )
+
+VERDICT_KEPT = DISPATCH_PERIOD / 2  # s of vehicle time a pre-dispatch verdict is reused
 
 if TYPE_CHECKING:
     from .runner import MissionRunner
@@ -95,15 +97,17 @@ def _conflicts(self: MissionRunner, candidate: tuple[int, int, str],
     """The policy's pre-dispatch check (:meth:`FleetPolicy.tracks_conflict`, the same the
     forecast asks): the candidate sortie flown from now at the planned pace against every
     other UAV in the air (the rest of its legs) or just given a chunk (its planned sortie),
-    either allowed to drift ``PLAN_SLACK`` s. Verdicts are kept for one second of wall
-    time: the allocation loop asks far more often than the situation changes."""
+    either allowed to drift ``PLAN_SLACK`` s. Verdicts are kept for half the dispatch period
+    of vehicle time (the loop also asks after every event, more often than the situation
+    changes). Until 2026-12-25 they were kept for a second of wall time: 20 s of vehicle time
+    at 20x, so a sortie refused once waited that long however soon the way cleared."""
     chunk_id, start_layer, name = candidate
     key = (candidate, tuple(sorted(busy)))
-    now = time.monotonic()
-    cached = self._verdicts.get(key)
-    if cached is not None and now - cached[0] < 1.0:
-        return cached[1]
     me = self.uavs[name]
+    now = self._t(me)
+    cached = self._verdicts.get(key)
+    if cached is not None and 0.0 <= now - cached[0] < VERDICT_KEPT:
+        return cached[1]
     mine = sample_track(self._planned_pieces(me, chunk_id, start_layer))
     given = {o: (c, k) for c, k, o in busy}
     verdict = False
@@ -155,8 +159,8 @@ async def _deconflict(self: MissionRunner) -> None:
     is (its leg clock stops, extruder off), one in a higher UAV's way backs off along its
     leg (the clock runs backwards), and the policy's deadlock rule lets one UAV move when
     all hold. Also measures the clearance flown."""
-    while True:
-        await asyncio.sleep(DECONFLICT_PERIOD)
+    while True:  # on the vehicle clock (LIVE_PERIOD), as the allocation (_clock_tick)
+        await self._clock_tick(LIVE_PERIOD, DECONFLICT_WALL_MAX)
         self.deconflict_step()
 
 
@@ -218,7 +222,7 @@ def _live_view(self: MissionRunner, u: UavRuntime) -> LiveUav:
                        live_priority(kind, chain, at_altitude, held_s))
     t_rel = min(max(0.0, od.t - leg.t0), leg.path.duration)
     ahead, behind = stretch(leg.path, t_rel, leg.path.duration, self.policy.lookahead,
-                            DECONFLICT_PERIOD * self.speed)
+                            LIVE_PERIOD)
     priority = live_priority(kind, chain, at_altitude, held_s, vertical_motion(here, ahead),
                              kind != "print" or print_started(leg.path, t_rel))
     return LiveUav(u.name, here, ahead, priority, behind,

@@ -62,7 +62,7 @@ async def _land(self: MissionRunner, u: UavRuntime) -> None:
         await u.link.land()
     deadline = time.monotonic() + 60.0
     while u.link.status.armed and time.monotonic() < deadline:
-        await self._pause(u, 0.05)
+        await self._pause(u, 0.25)
     u.airborne = False
     self.log.event(self._t(u), "info", u.name, "landed")
     u.pilot.log_status()  # the log ends with the vehicle's state on the ground

@@ -108,7 +108,7 @@ async def _service(self: MissionRunner, u: UavRuntime) -> None:
             self._event("info", f"{u.name}: serviced, ready")
             self._changed.set()
             return
-        await self._pause(u, 0.1)
+        await self._pause(u, 0.5)
     u.record.state = UavState.INACTIVE
     self._event("warning", f"{u.name}: not serviced, out of the print")
     self._changed.set()

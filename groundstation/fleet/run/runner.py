@@ -95,6 +95,7 @@ class MissionRunner:
     _print_all = allocation_loop._print_all
     _wait_changed = allocation_loop._wait_changed
     _pause = allocation_loop._pause
+    _clock_tick = allocation_loop._clock_tick
     _stuck = allocation_loop._stuck
     _refresh_records = allocation_loop._refresh_records
     # replanning

@@ -23,7 +23,9 @@ BASE_HOVER = 1.0  # m above the pad while idle in the air
 MAX_SORTIE_FAILURES = 3  # a UAV whose sorties keep failing leaves the print
 SERVICED = 0.95  # battery and material fractions of a serviced UAV (the crew's threshold)
 MONITOR_PERIOD = 0.02  # s of wall time between link and geofence checks
-DECONFLICT_PERIOD = 0.05  # s of wall time between two live deconfliction checks
+# s of wall time the live rule waits at most for the clock's next step: a stalled clock
+# (no odometry) must not stop the checks of the UAVs still flying
+DECONFLICT_WALL_MAX = 0.1
 HELD_REPORT_AFTER = 60.0  # s of vehicle time held by the live rule before the operator is told
 INHERITED = "earlier run"  # the "uav" of a chunk event a resumed run inherited
 REJECTIONS_LOGGED = 10  # implausible odometry samples logged one by one per UAV

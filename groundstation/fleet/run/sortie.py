@@ -17,7 +17,7 @@ from .runtime import (
     UavRuntime,
 )
 
-REJOIN_POLL = 0.2  # s of wall time between two rejoin checks of a printer waiting aside
+REJOIN_POLL = 1.0  # s of vehicle time between two rejoin checks of a printer waiting aside
 
 if TYPE_CHECKING:
     from .runner import MissionRunner
@@ -158,7 +158,7 @@ async def _wait_to_rejoin(self: MissionRunner, u: UavRuntime, leg: Leg,
         while not self._rejoin_clear(u, rest):
             if self._stop_reason(u) is not None or leg.stop_at_layer_end:
                 break
-            await asyncio.sleep(REJOIN_POLL)
+            await self._pause(u, REJOIN_POLL)
     finally:
         u.rejoin_wait = None
     return self._t(u) - t0

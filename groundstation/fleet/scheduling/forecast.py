@@ -48,6 +48,7 @@ from ..flight.legs import PolylinePath
 from .allocation import Allocator, Assignment, Job, Sortie, UavRecord, UavState
 from .deconfliction import LiveUav, UavShape, evenly_resampled, min_separation
 from .policy import (
+    DISPATCH_PERIOD,
     FORECAST_STEP,
     LANDING_OVERHEAD,
     LIVE_MARGIN,
@@ -112,7 +113,7 @@ class ScheduleSettings:
     stall_limit: float = 600.0  # no UAV moved for this long: a deadlock, reported (s)
     plan_slack: float = PLAN_SLACK  # the forecast check allows this much drift either way (s)
     forecast_step: float = FORECAST_STEP  # time between forecast samples (s)
-    dispatch_period: float = 2.0  # the allocator is asked at least this often (s)
+    dispatch_period: float = DISPATCH_PERIOD  # the allocator is asked at least this often (s)
     takeoff_overhead: float = TAKEOFF_OVERHEAD  # s a sortie from the pad takes beyond transit
     landing_overhead: float = LANDING_OVERHEAD  # s on the pad before a landed UAV is ready
 

@@ -49,6 +49,12 @@ LOOKAHEAD = 2.0  # s of each UAV's reference the live rule checks ahead
 SERVICED = 0.95  # battery and material fractions above which a service would add nothing
 IDLE_HOVER_MAX = 15.0  # s an idle UAV hovers above its pad for the next chunk before it lands
 PLAN_SLACK = 5.0  # s either way the pre-dispatch check allows a sortie to drift
+# s of vehicle time between two allocation rounds when nothing changed (a refused sortie is
+# tried again so often); forecast and runner alike
+DISPATCH_PERIOD = 2.0
+# s of vehicle time between two decisions of the live rule in flight (the forecast decides at
+# each of its steps)
+LIVE_PERIOD = 0.25
 # What a sortie spends beyond its transit profiles, as the runner flies it and the emulator
 # answers (measured on the three-rings flight of tests/test_run_fleet_schedule.py, where every
 # land-service-take-off cycle came out 6.8 s longer than planned without them):
