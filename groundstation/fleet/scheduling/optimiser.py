@@ -407,12 +407,7 @@ def shared_fleet_bound(problem: Problem, time_limit: float = BOUND_TIME,
     m.add_cumulative(busy, [1] * len(busy), len(problem.vehicles))
     # the same, summed: every UAV's windows lie between 0 and a service after the makespan
     m.add(sum(sizes) <= len(problem.vehicles) * (makespan + service))
-    m.minimize(makespan)
-    solver = cp_model.CpSolver()
-    solver.parameters.max_time_in_seconds = float(time_limit)
-    solver.parameters.num_workers = max(1, int(workers))
-    solver.solve(m)
-    return max(0.0, solver.best_objective_bound * RESOLUTION)
+    return _proven_minimum(m, makespan, time_limit, workers)
 
 
 def per_uav_bound(problem: Problem, time_limit: float = BOUND_TIME,
@@ -478,6 +473,15 @@ def per_uav_bound(problem: Problem, time_limit: float = BOUND_TIME,
         m.add(flight + k * service <= makespan + service - units(v.ready_s))
     for ys in flies.values():
         m.add_exactly_one(ys)
+    return _proven_minimum(m, makespan, time_limit, workers)
+
+
+def _proven_minimum(m: cp_model.CpModel, makespan: cp_model.IntVar, time_limit: float,
+                    workers: int) -> float:
+    """The best bound CP-SAT proves on a relaxation's makespan within ``time_limit`` (s):
+    a bound, not a solution, so a search cut short still gives a valid one."""
+    from ortools.sat.python import cp_model
+
     m.minimize(makespan)
     solver = cp_model.CpSolver()
     solver.parameters.max_time_in_seconds = float(time_limit)
