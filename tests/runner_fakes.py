@@ -98,7 +98,19 @@ class FakePilot:
         self._printing: asyncio.Event | None = None
 
     async def wait_until(self, t: float, timeout: float | None = None) -> None:
-        """As the pilot's: returns once the vehicle clock reached ``t`` (a test sets it)."""
+        """As the pilot's: returns once the vehicle clock reached ``t``. A test moves the clock
+        where the time matters; a wait it does not move the clock for passes at once, so this
+        vehicle's clock stands at ``t`` afterwards (what the fleet's checks then read)."""
+        await asyncio.sleep(0)
+        if self.link.latest is not None and self.link.latest.t < t:
+            self.link.latest.t = t
+
+    def release_clock(self) -> None:
+        """As the pilot's: the fake clock is never held."""
+
+    def control_instant(self, t: float) -> float:
+        """As the pilot's: a control instant at every time (a test moves the clock)."""
+        return t
 
     async def wait_vehicle_time(self, seconds: float, timeout: float | None = None) -> None:
         """As the pilot's: a poll interval; the test moves the clock, so this only yields

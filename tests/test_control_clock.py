@@ -65,3 +65,15 @@ def test_the_gate_never_waits_for_a_sample_the_pilot_skips() -> None:
                                capture_us * 1e-6 + clock.next_in(capture_us), None)
                 answered += 1
     assert answered == pytest.approx(2800.0 * 20, rel=0.01)
+
+
+def test_the_fleet_decides_on_the_control_instants_the_gate_waits_for() -> None:
+    # steps at 0.01, 0.06, ...: the instant at or after any time is one of those, never a
+    # round multiple of the period (0.05 s is not a sample the emulator waits for)
+    clock = ControlClock(0.05)
+    assert clock.instant_from(to_us(0.3)) == to_us(0.3)  # before the first step: as given
+    clock.advance(to_us(0.01))
+    assert clock.instant_from(to_us(69.30)) == to_us(69.31)
+    assert clock.instant_from(to_us(69.31)) == to_us(69.31)
+    assert clock.instant_from(to_us(0.0)) == to_us(0.01)
+    assert clock.instant_from(to_us(2.0)) == to_us(2.01)

@@ -222,6 +222,23 @@ def test_a_printer_stalled_in_another_printers_way_steps_aside_the_lower_first()
     assert "aside" not in POLICY.decide_live([*views(100.0), climbing]).values()
 
 
+def test_a_printer_beside_a_held_climb_out_steps_aside_itself() -> None:
+    # the pavilion, 4 UAVs: uav3 stepped aside and climbs straight up from 0.7 m, and uav4
+    # prints 1.4 m beside it at 1.93 m. The live rule holds the climb and backs uav4 off and
+    # holds it by turns, so neither gains ground; with uav3 "on its way up" uav4 could not
+    # step aside either, and the two waited for each other 1100 s
+    up = LiveUav("uav3", np.array([1.28, -2.95, 0.7]),
+                 line([1.28, -2.95, 0.7], [1.28, -2.95, 1.2])[1:],
+                 live_priority("transit", 10.0, False, 0.0, "up"), stepping_aside=True)
+    printer = LiveUav("uav4", np.array([-0.09, -2.94, 1.93]),
+                      line([-0.09, -2.94, 1.93], [0.1, -2.94, 1.93])[1:],
+                      live_priority("print", 90.0, False, 0.0),
+                      line([-0.09, -2.94, 1.93], [-0.3, -2.94, 1.93], 4)[1:],
+                      may_step_aside=True, stalled_s=STEP_ASIDE_AFTER)
+    acts = POLICY.decide_live([up, printer])
+    assert acts == {"uav3": "hold", "uav4": "aside"}
+
+
 def test_the_way_aside_goes_up_over_its_pad_then_back_over_and_down_to_the_run_up() -> None:
     up, back = POLICY.step_aside_points([1.0, 2.0, 1.5], [1.2, 2.0, 1.5], 6.0, [4.0, 5.0])
     assert np.allclose(up[0], [1.0, 2.0, 1.5]) and np.allclose(up[1], [1.0, 2.0, 6.0])

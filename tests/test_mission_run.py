@@ -100,11 +100,10 @@ def test_a_second_run_on_a_loaded_machine_prints_the_same_chunks_with_the_same_u
     assert c["same_assignment"], (c["sorties_a"], c["sorties_b"])
 
 
-@pytest.mark.xfail(reason="issue 14, left: samples of different vehicles are not yet handed on "
-                          "in one time order, so a decision on one vehicle's clock can fall a "
-                          "sample apart on another's (docs/sitl.md)", strict=False)
 def test_a_second_run_on_a_loaded_machine_flies_the_same_print(
         demo_run: RunSession, loaded_run: RunSession) -> None:
+    """Bit for bit: every fleet decision is taken with the whole fleet at one control
+    instant, and the start is held at the preflight (docs/sitl.md)."""
     c = compare_runs(Path(demo_run.summary["run_dir"]), Path(loaded_run.summary["run_dir"]))
     assert c["max_start_diff_s"] is not None and c["max_start_diff_s"] < 1e-6, c["sorties_b"]
     for uav, tip in c["tips"].items():

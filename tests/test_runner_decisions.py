@@ -191,6 +191,66 @@ async def test_a_printer_waiting_aside_hands_the_layer_back_when_recalled(make_r
     assert [f.meta["aside"] for f in u.pilot.flown] == ["up"]  # it never came back
 
 
+async def test_a_uav_given_a_chunk_on_its_way_home_flies_there_from_where_it_is(
+        make_runner) -> None:
+    """As the forecast's UAV sent straight on: the way home ends where the UAV is, no
+    landing and no detour over its pad (each such hop took 40 s longer on the pavilion)."""
+    r = make_runner([[0.2, 0.0, 1.5], [3.0, -1.5, 0.0]])
+    u = r.uavs["uav1"]
+    u.airborne, u.record.state = True, UavState.IDLE  # its chunk printed, free for the next
+    flown = u.pilot.fly
+    home = asyncio.Event()
+
+    async def fly(leg: Leg) -> Leg:  # the way home lasts until the UAV is called away
+        if leg.kind == "transit" and leg.chunk_id is None:
+            u.pilot.leg, leg.t0 = leg, u.link.latest.t
+            await home.wait()
+            return leg
+        return await flown(leg)
+
+    def suspend_leg() -> bool:
+        home.set()
+        return True
+
+    u.pilot.fly, u.pilot.suspend_leg = fly, suspend_leg
+    homing = asyncio.create_task(r._after_sortie(u))
+    await asyncio.sleep(0.05)
+    assert not homing.done()
+    [a] = r.allocator.assign([u.record])
+    assert a.chunk_id == 0 and u.record.state is UavState.PRINTING
+    # what the others' checks see of it: the way out from here, not the rest of the way home
+    way, _, end = r._flying_pieces(u)[0]
+    start = r.chunks[0].path.sample(np.array([0.0]))[0][0]
+    np.testing.assert_allclose(way.sample(np.array([end]))[0][0], start)
+    sortie = asyncio.create_task(r._sortie(u, a, homing))
+    await asyncio.sleep(0.05)
+    assert homing.done() and homing.exception() is None
+    assert "land" not in u.link.commands
+    out = next(leg for leg in u.pilot.flown if leg.kind == "transit")
+    assert out.chunk_id == 0  # the way out to the chunk, from where the way home ended
+    np.testing.assert_allclose(out.path.sample(np.array([0.0]))[0][0], [0.2, 0.0, 1.5])
+    u.pilot.finish()
+    await asyncio.wait_for(sortie, 5.0)
+
+
+def test_the_checks_see_a_uav_between_two_legs(make_runner) -> None:
+    """Between the end of a print and the first sample of its way home, and before the first
+    sample of any leg, a UAV is still somewhere: the checks see it, whichever task the event
+    loop runs first (two runs of the quick demo gave a chunk out 14 s apart)."""
+    r = make_runner([[1.0, 0.0, 1.0], [3.0, -1.5, 0.0]])
+    u = r.uavs["uav1"]
+    u.airborne, u.record.state = True, UavState.IDLE
+    u.pilot.leg = flying_leg("print", FakePath([0, 0, 1.0], [1, 0, 1.0]), t0=-30.0)
+    done = r._flying_pieces(u)  # printed, its chunk no longer current: home from here
+    assert len(done) == 2 and done[0][1] == done[0][2]
+    way, _, end = done[1]
+    np.testing.assert_allclose(way.sample(np.array([0.0]))[0][0], [1.0, 0.0, 1.0])
+    np.testing.assert_allclose(way.sample(np.array([end]))[0][0][:2], u.base[:2])
+    u.pilot.leg = Leg("transit", way)  # handed to the pilot, not begun: flown from its start
+    [(path, start, _)] = r._flying_pieces(u)
+    assert path is way and start == 0.0
+
+
 def test_sequential_mode_holds_nobody(make_runner) -> None:
     r = make_runner([[0, 0, 1.0], [0.5, 0, 1.0]], allocation="sequential")
     airborne(r, "uav1", flying_leg("print", FakePath([0, 0, 1.0], [1, 0, 1.0])), 0)

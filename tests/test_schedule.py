@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import numpy as np
 import pytest
 import trimesh
 
@@ -171,3 +172,23 @@ def test_the_paper_mission_is_planned_with_its_schedule(tmp_path: Path) -> None:
     rows = (out / "schedule.csv").read_text().splitlines()[1:]
     plan_chunks = {int(r.split(",")[0]) for r in rows}
     assert plan_chunks == set(range(18))
+
+
+def test_the_check_sees_a_uav_given_a_chunk_earlier_in_the_same_round(mission) -> None:
+    """The pre-dispatch check of one sortie must not use another UAV's forecast from before
+    that UAV was given its chunk in the same round: its old legs (the way home) would let
+    through a neighbour's sortie that its new one meets (the pavilion: a printer stepped
+    aside for 290 s)."""
+    from groundstation.fleet.scheduling.forecast import ScheduleSimulation, _Leg
+
+    chunks = [*[box_chunk(mission, i, (x, 0.0), 0.0, 0.1) for i, x in ((0, -0.45), (1, 0.45))],
+              box_chunk(mission, 2, (6.0, 6.0), 0.0, 0.1)]
+    sim = ScheduleSimulation(chunks, uavs(3), FAST)
+    u0 = sim._by_name["u0"]  # on its way home from far away, free for the next chunk
+    home = sim.space.corridor("u0", np.array([-6.0, 3.0, 1.0]), u0.base)
+    u0.legs = [_Leg("home", home, home.duration, priority=-1.0)]
+    layer = {c.chunk_id: c.path.layers()[0] for c in chunks}
+    assert not sim._conflicts((2, layer[2], "u2"), [])  # u0's way home forecast on the way
+    given = [(0, layer[0], "u0")]  # then u0 is given chunk 0, beside chunk 1
+    assert sim._conflicts((1, layer[1], "u1"), given)
+    assert not ScheduleSimulation(chunks, uavs(3), FAST)._conflicts((1, layer[1], "u1"), [])

@@ -42,6 +42,14 @@ class ControlClock:
         base = stamp_us if self.next_us is None else self.next_us
         self.next_us = max(base + self.period_us, stamp_us + self.period_us // 2)
 
+    def instant_from(self, stamp_us: int) -> int:
+        """The first control instant of the current schedule at or after ``stamp_us`` (the
+        instants ``next_us`` plus or minus whole periods; ``stamp_us`` itself before the
+        first step)."""
+        if self.next_us is None:
+            return stamp_us
+        return self.next_us + -(-(stamp_us - self.next_us) // self.period_us) * self.period_us
+
     def next_in(self, stamp_us: int) -> float:
         """Seconds from ``stamp_us`` to the next due instant (what lockstep answers carry)."""
         if self.next_us is None:

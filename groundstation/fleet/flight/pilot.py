@@ -136,6 +136,7 @@ class Pilot:
         self._answer: tuple[int | None, int] | None = None  # (kind, stamp in us) pending
         self._answer_hops = 0
         self._time_waiters: list[tuple[float, asyncio.Future]] = []
+        self._hold_from_us: int | None = None  # strict lockstep: the clock stops there
         if self.lockstep:
             self.link.send_lockstep(LOCKSTEP_HELLO, 0.0, 0.0)
 
@@ -208,6 +209,31 @@ class Pilot:
     async def wait_until(self, t: float, timeout: float = 5.0) -> None:
         """Sleep until this vehicle's clock reads ``t`` (at most ``timeout`` of wall time)."""
         await self._wait_vehicle_time(t - self._now(), timeout)
+
+    def hold_clock_from(self, t: float, wall_max: float) -> None:
+        """Strict lockstep: leave the first due sample at or after vehicle time ``t``
+        unanswered, so the emulator's clock stands there, until :meth:`release_clock` (at
+        most ``wall_max`` s of wall time, below the emulator's lockstep timeout).
+
+        Why: the run's start waits on wall-time things (MAVSDK's telemetry, the preflight),
+        and meanwhile the clock ran on a few hundredths of a second more on one machine than
+        on another, so the first chunk took off a control step apart in two runs."""
+        self._hold_from_us = to_us(t)
+        asyncio.get_running_loop().call_later(wall_max, self.release_clock)
+
+    def release_clock(self) -> None:
+        """End :meth:`hold_clock_from`: the held sample is answered and the clock runs on."""
+        if self._hold_from_us is None:
+            return
+        self._hold_from_us = None
+        if self._answer is not None:
+            asyncio.get_running_loop().call_soon(self._send_answer)
+
+    def control_instant(self, t: float) -> float:
+        """The first of this pilot's control instants at or after vehicle time ``t``: in strict
+        lockstep the samples the emulator's clock waits for (the fleet's decisions are taken
+        there, allocation_loop._fleet_at)."""
+        return self._control_clock.instant_from(to_us(t)) / 1e6
 
     async def _wait_vehicle_time(self, seconds: float, timeout: float = 5.0) -> None:
         """Sleep until the vehicle clock has advanced by ``seconds`` (or ``timeout`` wall).
@@ -336,6 +362,9 @@ class Pilot:
         docstring), answer it if it was due, then take the next sample that waited."""
         if self._answer is None:
             return
+        if (self._hold_from_us is not None and self._answer[0] is not None
+                and self._answer[1] >= self._hold_from_us):
+            return  # the clock is held here: release_clock answers it
         if self.link.commands_in_flight > 0:
             self.link.on_idle = lambda: asyncio.get_running_loop().call_soon(self._send_answer)
             return

@@ -24,6 +24,8 @@ from ..scheduling.policy import (
 )
 from .runtime import (
     PREFLIGHT_AT,
+    START_HOLD_WALL,
+    WALL_BOUND,
     UavRuntime,
 )
 
@@ -41,6 +43,9 @@ async def _connect(self: MissionRunner) -> None:
         await link.read_hover_thrust()
         pilot = Pilot(link, self.controller_factory(), self.mission, self.log, i,
                       on_markers=self._on_markers)
+        # the clock stands at the preflight until the first round has given out its chunks
+        # (released in allocation_loop._print_all): the start on the same vehicle time
+        pilot.hold_clock_from(PREFLIGHT_AT, START_HOLD_WALL)
         record = UavRecord(s.name, material_m3=s.material_m3,
                            material_capacity_m3=s.material_m3,
                            battery_drain_per_s=battery_drain_per_s(s.battery_wh))
@@ -68,8 +73,9 @@ async def _preflight(self: MissionRunner) -> None:
             break
         await asyncio.sleep(0.05)
     # on the vehicle clock: in strict lockstep the checks pass at the same vehicle time on
-    # any machine
-    await asyncio.gather(*(u.pilot.wait_until(PREFLIGHT_AT) for u in self.uavs.values()))
+    # any machine, with the whole fleet at one control instant (allocation_loop._fleet_at)
+    first = next(iter(self.uavs.values()))
+    await self._fleet_at(first.pilot.control_instant(PREFLIGHT_AT), time.monotonic() + WALL_BOUND)
     problems = []
     for u in self.uavs.values():
         checks = self.preflight_checks(u)

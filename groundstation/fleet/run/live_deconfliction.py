@@ -75,20 +75,37 @@ def _corridor(self: MissionRunner, u: UavRuntime, a: np.ndarray, b: np.ndarray) 
 
 def _flying_pieces(self: MissionRunner, u: UavRuntime) -> list[tuple[ReferencePath, float, float]]:
     """The rest of what a flying UAV will fly at the planned pace: its current leg, then
-    the print of its chunk if it is on its way there, then home."""
+    the print of its chunk if it is on its way there, then home. A UAV given a chunk but
+    not on its way there yet flies the planned sortie: from the end of its take-off, or
+    from where it is when it was given the chunk on its way home (the way home ends there:
+    :func:`parking._fly_home`); the rest of its way home would miss the chunk it goes to.
+
+    A leg handed to the pilot but not begun yet (it begins on the next sample) is flown from
+    its start, and a UAV whose print has just ended flies home from there: ignoring either
+    made a check depend on which task the event loop ran first, so two runs of the quick
+    demo gave its third chunk out 14 s apart."""
     leg, od = u.pilot.leg, u.link.latest
-    if leg is None or leg.t0 is None or od is None:
+    if leg is None or od is None:
         return []
-    t_rel = min(max(0.0, od.t - leg.t0), leg.path.duration)
+    t_rel = 0.0 if leg.t0 is None else min(max(0.0, od.t - leg.t0), leg.path.duration)
     pieces: list[tuple[ReferencePath, float, float]] = [(leg.path, t_rel, leg.path.duration)]
     end = np.asarray(leg.path.sample(np.array([leg.path.duration]))[0][0])
     chunk = u.record.current_chunk
+    if chunk is not None and leg.chunk_id != chunk:
+        layer = self.allocator.jobs[chunk].next_layer
+        if leg.kind == "takeoff":
+            return pieces + self._planned_pieces(u, chunk, layer, end)
+        return self._planned_pieces(u, chunk, layer, np.asarray(od.position))
     if chunk is not None and leg.kind != "print":
         path = self._sortie_path(chunk, self.allocator.jobs[chunk].next_layer)
         pieces.append((path, 0.0, path.duration))
         end = np.asarray(path.sample(np.array([path.duration]))[0][0])
     if chunk is not None:
         pieces += self._home_piece(u, end)
+    elif leg.kind == "print" and not u.link_lost:  # done: home from here, as it will fly
+        # (not a lost UAV: its last sample is stale, its failsafe holds and lands it, and a
+        # way home forecast from that sample would start anew at every check)
+        pieces += self._home_piece(u, np.asarray(od.position))
     return pieces
 
 

@@ -7,11 +7,13 @@ The service rule is the fleet policy's, the same the forecast asks.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ...errors import FleetError
 from ..flight.legs import Leg
 from ..scheduling.allocation import UavState
 from ..scheduling.policy import (
@@ -54,9 +56,13 @@ async def _park(self: MissionRunner, u: UavRuntime) -> None:
 
 
 async def _after_sortie(self: MissionRunner, u: UavRuntime) -> None:
-    """Hover above the base while a chunk may come to this UAV (the allocator's
-    ``needs_service`` rule), otherwise land and be serviced."""
-    await u.pilot.fly(Leg("transit", self._transit(u, u.base + [0, 0, BASE_HOVER])))
+    """Fly home; hover above the base while a chunk may come to this UAV (the allocator's
+    ``needs_service`` rule), otherwise land and be serviced. Given a chunk on the way (state
+    PRINTING), the way home ends where the UAV is and the next sortie flies from there."""
+    await self._fly_home(u)
+    if u.record.state is UavState.PRINTING:
+        return
+    u.record.state = UavState.RETURNING  # not given a chunk while it decides or lands
     self._refresh_records()
     nxt = self.allocator.pending()
     service = self._needs_service(u)
@@ -73,6 +79,33 @@ async def _after_sortie(self: MissionRunner, u: UavRuntime) -> None:
         await self._service(u)
     else:
         u.record.state = UavState.IDLE
+
+
+async def _fly_home(self: MissionRunner, u: UavRuntime) -> None:
+    """The way home to above the pad, ended early where the UAV is when it is called away
+    to its next chunk (:func:`sortie._sortie` sets ``called_away``).
+
+    Why: the forecast and the optimised schedule send a UAV on its way home straight on to
+    its next chunk; flown via the pad, every such hop took 40 s longer on the pavilion (the
+    flight 4557 s against a forecast of 4018 s, 2026-12-25)."""
+    u.called_away.clear()
+    if u.record.state is not UavState.IDLE:  # not free for another chunk: all the way home
+        await u.pilot.fly(Leg("transit", self._transit(u, u.base + [0, 0, BASE_HOVER])))
+        return
+    fly = asyncio.ensure_future(
+        u.pilot.fly(Leg("transit", self._transit(u, u.base + [0, 0, BASE_HOVER]))))
+    called = asyncio.ensure_future(u.called_away.wait())
+    try:
+        await asyncio.wait({fly, called}, return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        called.cancel()
+    if fly.done():
+        fly.result()  # a failure on the way home (a lost link) is raised here
+        return
+    if not u.pilot.suspend_leg():  # the leg had not begun: nothing flown, end it at once
+        u.pilot.abort_leg("called away to its next chunk")
+    with contextlib.suppress(FleetError):
+        await fly
 
 
 def _needs_service(self: MissionRunner, u: UavRuntime) -> bool:

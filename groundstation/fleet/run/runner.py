@@ -96,6 +96,10 @@ class MissionRunner:
     _wait_changed = allocation_loop._wait_changed
     _pause = allocation_loop._pause
     _clock_tick = allocation_loop._clock_tick
+    _fleet_clocks = allocation_loop._fleet_clocks
+    _fleet_at = allocation_loop._fleet_at
+    _fleet_settled = allocation_loop._fleet_settled
+    _release_clocks = allocation_loop._release_clocks
     _stuck = allocation_loop._stuck
     _refresh_records = allocation_loop._refresh_records
     # replanning
@@ -148,6 +152,7 @@ class MissionRunner:
     _park_idle_hoverers = parking._park_idle_hoverers
     _park = parking._park
     _after_sortie = parking._after_sortie
+    _fly_home = parking._fly_home
     _needs_service = parking._needs_service
     _service_idle_on_pads = parking._service_idle_on_pads
     _service = parking._service
@@ -285,6 +290,7 @@ class MissionRunner:
             self.state.error = exc.message
             self._event("error", exc.message)
         finally:
+            self._release_clocks()  # a run that failed before its first round, too
             self.state.phase = "landing"
             await self._all_home()
             for u in self.uavs.values():  # the views end with the vehicles on the ground

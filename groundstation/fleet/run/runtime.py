@@ -34,6 +34,7 @@ LINK_LOST_FLOOR = 0.75  # s of wall time: a sped-up emulator may wait 0.5 s for 
 EMULATOR_STALL_MAX = 10.0  # s of wall time every emulated vehicle may be silent at once
 WALL_BOUND = 5.0  # s of wall time a poll on the vehicle clock waits at most (no odometry)
 PREFLIGHT_AT = 0.5  # s of vehicle time: preflight checks run from then (the same on any machine)
+START_HOLD_WALL = 2.0  # s of wall time the clock may stand at PREFLIGHT_AT for the start
 
 
 class LinkLost(FleetError):
@@ -90,6 +91,8 @@ class UavRuntime:
     hold_reported: bool = False  # the operator was told of its current long hold
     step_aside: bool = False  # the live rule asked this printer to step aside (policy.step_aside)
     rejoin_wait: tuple[float, str] | None = None  # (stepped aside at, name) while waiting aside
+    # set when it is given a chunk on its way home: the way home ends there (parking._fly_home)
+    called_away: asyncio.Event = field(default_factory=asyncio.Event)
 
     @property
     def odometry(self) -> Odometry:

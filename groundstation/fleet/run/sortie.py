@@ -23,19 +23,26 @@ if TYPE_CHECKING:
     from .runner import MissionRunner
 
 
-async def _sortie(self: MissionRunner, u: UavRuntime, a: Assignment) -> None:
+async def _sortie(self: MissionRunner, u: UavRuntime, a: Assignment,
+                  homing: asyncio.Task | None = None) -> None:
+    """Fly ``a``: out to the chunk, print it, then home. ``homing``: the task of the UAV's
+    previous sortie, still on its way home; it is called away (the way home ends where the
+    UAV is) and this sortie flies out from there, as the forecast's UAV sent straight on."""
     chunk = self.chunks[a.chunk_id]
     view = self.state.chunks[a.chunk_id]
     u.idle_since = None
     t = self._t(u)
     self._chunk_event(t, a.chunk_id, u.name, "assigned", a.start_layer)
     view.status, view.uav = "printing", u.name
+    if homing is not None:
+        u.called_away.set()
+        await homing  # its failure (a lost link on the way) is this sortie's
     u.pilot.layer = -1  # no layer of this chunk printed yet
     resume = a.start_layer > 0  # world layer index where a hand-over resumes
     path = chunk.path.from_layer(a.start_layer) if resume else chunk.path
     await self._ensure_airborne(u)
     start = np.asarray(path.sample(np.array([0.0]))[0][0])
-    await u.pilot.fly(Leg("transit", self._transit(u, start)))
+    await u.pilot.fly(Leg("transit", self._transit(u, start), chunk_id=a.chunk_id))
     t = self._t(u)
     if view.start is None:
         view.start = t
@@ -69,8 +76,14 @@ async def _sortie(self: MissionRunner, u: UavRuntime, a: Assignment) -> None:
         self.allocator.complete(a.chunk_id)
         view.status, view.end = "done", t
         self._chunk_event(t, a.chunk_id, u.name, "done")
-    u.record.state = UavState.RETURNING
     u.record.current_chunk = None
+    # done as planned: free for the next chunk on its way home (the forecast's rule: a UAV
+    # may be sent straight on from there, :func:`parking._fly_home`); otherwise it comes home
+    free = (leg.interrupted_at_layer is None and not leg.meta.get("safety_abort")
+            and self._stop_reason(u) is None)
+    u.record.state = UavState.IDLE if free else UavState.RETURNING
+    if free:
+        self._changed.set()
     await self._after_sortie(u)
     self._changed.set()
 

@@ -310,7 +310,8 @@ class ScheduleSimulation:
         self._by_name = {u.name: u for u in self.uavs}
         parallel = settings.policy == "parallel"
         self.checked = settings.deconflict and settings.volume_check
-        self._forecasts: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        # (UAV, chunk it was given this round and does not fly yet, or None) -> its forecast
+        self._forecasts: dict[tuple[str, int | None], tuple[np.ndarray, np.ndarray]] = {}
         self._tracks: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # _candidate_track's
         self._changed = True
         self._last_dispatch = -math.inf
@@ -348,16 +349,20 @@ class ScheduleSimulation:
         for other in self.uavs:
             if other.name == name:
                 continue
-            theirs = self._forecasts.get(other.name)
+            # keyed by what the UAV is going to fly: a UAV given a chunk earlier in this
+            # round is still on its old legs (its way home), and its forecast of those would
+            # let a neighbour's sortie through that its new one meets (the pavilion: a
+            # printer stepped aside for 290 s, 2026-12-25)
+            chunk = given.get(other.name, (None, 0))[0]
+            to_fly = (chunk if chunk is not None and not any(
+                leg.kind == "print" and leg.chunk_id == chunk for leg in other.legs) else None)
+            theirs = self._forecasts.get((other.name, to_fly))
             if theirs is None:
-                legs = other.legs
-                if other.name in given and not any(
-                        leg.kind == "print" and leg.chunk_id == given[other.name][0]
-                        for leg in legs):
-                    legs = self._planned_legs(*given[other.name], other.name)
+                legs = (other.legs if to_fly is None else
+                        self._planned_legs(*given[other.name], other.name))
                 if not legs:
                     continue
-                theirs = self._forecasts[other.name] = self._forecast(other, legs)
+                theirs = self._forecasts[(other.name, to_fly)] = self._forecast(other, legs)
             if self.policy.tracks_conflict(mine, theirs, st.plan_slack):
                 return True
         return False
@@ -415,9 +420,9 @@ class ScheduleSimulation:
         for o in self.uavs:
             if o is u or not o.legs or not self.policy.rejoin_yields_to(key, o.rejoin_key()):
                 continue
-            if o.name not in self._forecasts:
-                self._forecasts[o.name] = self._forecast(o, o.legs)
-            theirs.append(self._forecasts[o.name])
+            if (o.name, None) not in self._forecasts:
+                self._forecasts[(o.name, None)] = self._forecast(o, o.legs)
+            theirs.append(self._forecasts[(o.name, None)])
         return self.policy.rejoin_clear(mine, theirs)
 
     def _print_end(self, u: _Uav, chunk_id: int, depth: int = 0) -> float | None:
@@ -652,6 +657,9 @@ class ScheduleSimulation:
                 _Leg("descend", down, down.duration, chunk_id, assignment, priority),
                 _Leg("print", path, stop_time(path, end_layer), chunk_id, assignment, priority)]
 
+    def _forget_forecasts(self, name: str) -> None:
+        self._forecasts = {k: v for k, v in self._forecasts.items() if k[0] != name}
+
     def _start_sortie(self, u: _Uav, a: Assignment) -> None:
         if u.sortie is not None:  # called back on its way home: that trip ends here
             u.sortie.home = self.t
@@ -660,7 +668,7 @@ class ScheduleSimulation:
         u.came_by = None
         u.sortie = SortieRecord(a.chunk_id, u.name, 0.0, 0.0, a.start_layer,
                                 a.start_layer, [], takeoff=self.t)
-        self._forecasts.pop(u.name, None)
+        self._forget_forecasts(u.name)
         self._changed = True
 
     def _step_aside(self, u: _Uav, leg: _Leg) -> None:

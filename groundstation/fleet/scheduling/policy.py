@@ -279,9 +279,12 @@ class FleetPolicy:
         to above its own pad (:meth:`step_aside_points`), waits there until the rest of its
         sortie clears the others' (:meth:`rejoin_clear`), comes back down to where it stopped
         and prints on from there). One at a time, the lowest by
-        priority, and none while another is on its way up: the printer it blocked is let go
-        once it is out of the way, and both stepping aside would only lose time."""
-        if any(u.stepping_aside for u in uavs):
+        priority, and none while another is on its way up and moving: the printer it blocked
+        is let go once it is out of the way, and both stepping aside would only lose time.
+        One held on its way up (a printer beside its climb, which the live rule backs off and
+        holds by turns) keeps nobody from stepping aside: the two waited for each other for
+        1100 s on the pavilion, until the climber's battery ran out."""
+        if any(u.stepping_aside and acts.get(u.name) == "go" for u in uavs):
             return
         stalled = [u for u in uavs if u.may_step_aside and acts.get(u.name) != "go"
                    and u.stalled_s >= STEP_ASIDE_AFTER]
