@@ -89,11 +89,11 @@ async def _fly_home(self: MissionRunner, u: UavRuntime) -> None:
     its next chunk; flown via the pad, every such hop took 40 s longer on the pavilion (the
     flight 4557 s against a forecast of 4018 s, 2026-12-25)."""
     u.called_away.clear()
+    home = Leg("transit", self._transit(u, u.base + [0, 0, BASE_HOVER]))
     if u.record.state is not UavState.IDLE:  # not free for another chunk: all the way home
-        await u.pilot.fly(Leg("transit", self._transit(u, u.base + [0, 0, BASE_HOVER])))
+        await u.pilot.fly(home)
         return
-    fly = asyncio.ensure_future(
-        u.pilot.fly(Leg("transit", self._transit(u, u.base + [0, 0, BASE_HOVER]))))
+    fly = asyncio.ensure_future(u.pilot.fly(home))
     called = asyncio.ensure_future(u.called_away.wait())
     try:
         await asyncio.wait({fly, called}, return_when=asyncio.FIRST_COMPLETED)
