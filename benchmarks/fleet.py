@@ -116,7 +116,7 @@ def run_mission(name: str, counts: list[int], time_limit: float, partial: dict,
         start = time.perf_counter()
         try:
             flown = simulate(chunks, fleet, dataclasses.replace(parallel, max_time=cap),
-                             plan=result.plan_of_record())
+                             plan=result.plan_of_record(), plan_lands=result.landings())
         except FleetError as exc:  # a deadlock of the plan of record is a result too
             # with the plan itself: CP-SAT's search on two workers is not repeatable, and a
             # deadlock that cannot be replayed cannot be read

@@ -22,6 +22,7 @@ from groundstation.fleet.scheduling.forecast import (
 )
 from groundstation.fleet.scheduling.optimised_plan import optimise
 from groundstation.fleet.scheduling.optimiser import check
+from groundstation.fleet.scheduling.policy import FleetPolicy
 from groundstation.mission import load_mission
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -56,6 +57,42 @@ def test_each_uav_takes_only_its_planned_chunks_in_order():
     a.complete(0)
     fleet[1].state = UavState.IDLE
     assert [(x.chunk_id, x.uav) for x in a.assign(fleet)] == [(2, "u1")]
+
+
+def test_a_uav_takes_its_planned_run_unserviced_only_with_the_load_for_all_of_it():
+    # u0's plan: chunk 0, then 1 straight on, landing after 1 (0.03 + 0.015 m^3 of a 0.05 load),
+    # then 2 on a fresh load. With 0.04 m^3 left on its pad it could print chunk 0 but not the
+    # run 0 -> 1, so it is serviced first, as the plan's landing was; without the plan's
+    # landings it takes chunk 0 on the part-used load (and would land one chunk early)
+    def run_jobs() -> dict[int, Job]:
+        return {0: Job(0, 0, (), 0.03, 100.0, 5), 1: Job(1, 1, (), 0.015, 50.0, 5),
+                2: Job(2, 2, (), 0.02, 80.0, 5)}
+
+    plan = {0: ("u0", 0.0), 1: ("u0", 120.0), 2: ("u0", 300.0)}
+    part_used = UavRecord("u0", material_m3=0.04, material_capacity_m3=0.05)
+    blind = Allocator(run_jobs(), policy="parallel", plan=plan)
+    assert [(x.chunk_id, x.uav) for x in blind.assign([part_used])] == [(0, "u0")]
+    part_used.state = UavState.IDLE
+    jobs = run_jobs()
+    a = Allocator(jobs, policy="parallel", plan=plan, plan_lands=frozenset({1, 2}))
+    assert [j.chunk_id for j in a.planned_run("u0", jobs[0])] == [0, 1]
+    assert a.assign([part_used]) == []
+    assert a.needs_service(part_used, [part_used])
+    enough = UavRecord("u0", material_m3=0.046, material_capacity_m3=0.05)
+    assert [(x.chunk_id, x.uav) for x in a.assign([enough])] == [(0, "u0")]
+    # a run that starts on a fresh sortie after the landing: chunk 2 alone
+    a.complete(0)
+    a.complete(1)
+    assert [j.chunk_id for j in a.planned_run("u0", jobs[2])] == [2]
+    # a UAV the crew would not service (above SERVICED, here 96 % of its load) takes its chunk
+    # even when its run needs more: refused, it would wait on its pad for ever
+    heavy = Allocator({0: Job(0, 0, (), 0.04, 100.0, 5), 1: Job(1, 1, (), 0.009, 50.0, 5)},
+                      policy="parallel", plan={0: ("u0", 0.0), 1: ("u0", 120.0)},
+                      plan_lands=frozenset({1}))
+    fresh = UavRecord("u0", material_m3=0.048, material_capacity_m3=0.05)
+    assert not heavy.carries_planned_run(fresh, heavy.jobs[0])
+    assert not FleetPolicy().needs_service(heavy, fresh, [fresh])
+    assert [(x.chunk_id, x.uav) for x in heavy.assign([fresh])] == [(0, "u0")]
 
 
 def test_a_chunk_of_a_uav_out_of_the_print_goes_to_another():
@@ -148,7 +185,7 @@ def test_a_plan_of_record_the_forecast_cannot_fly_falls_back_on_the_reactive_for
 
     real = forecast_output.simulate
 
-    def deadlocks_with_a_plan(chunks, fleet, settings, plan=None):
+    def deadlocks_with_a_plan(chunks, fleet, settings, plan=None, plan_lands=None):
         if plan is not None:
             raise FleetError("deconfliction deadlock: no UAV moved for 600 s at t = 1 s")
         return real(chunks, fleet, settings)
@@ -168,7 +205,7 @@ def test_when_no_forecast_flies_the_model_schedule_is_still_written(
     from groundstation.fleet.scheduling import forecast_output
     from groundstation.planning import plan_mission, write_plan_outputs
 
-    def always_deadlocks(chunks, fleet, settings, plan=None):
+    def always_deadlocks(chunks, fleet, settings, plan=None, plan_lands=None):
         raise FleetError("deconfliction deadlock: no UAV moved for 600 s at t = 1 s")
 
     monkeypatch.setattr(forecast_output, "simulate", always_deadlocks)

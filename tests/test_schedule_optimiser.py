@@ -13,6 +13,7 @@ from groundstation.fleet.scheduling.optimiser import (
     Vehicle,
     check,
     critical_chain,
+    flow_bound,
     greedy,
     lower_bound,
     per_uav_bound,
@@ -228,3 +229,25 @@ def test_per_uav_bound_counts_each_uavs_own_way_out():
     on = Problem(tasks, fleet, way, dict(way), service_time=0.0, transfer_s=hops)
     assert per_uav_bound(on, time_limit=5) == pytest.approx(5 + 100 + 2 + 100 + 5)
     assert solve(on, time_limit=5).makespan == pytest.approx(212.0)
+
+
+def test_flow_bound_counts_each_sortie_as_a_path_of_hops():
+    # one UAV, three chunks of 100 s that fit one load; chunk 0 is 2 s from both others, which
+    # are 50 s from each other and from 0 the other way. Counting each chunk's shortest way in
+    # (2 s into 1 and into 2) proves 5 + 300 + 2 + 2 + 5 = 314 s, but one sortie is a path: it
+    # hops 0 -> 1 and then 50 s on to 2 (362 s), or lands after 1 and flies 2 alone, 20 s of
+    # service later (5 + 100 + 2 + 100 + 5 + 20 + 5 + 100 + 5 = 342 s), the optimum.
+    tasks = [Task(i, 100, 0.3) for i in range(3)]
+    hops = {("u0", a, b): 50.0 for a in range(3) for b in range(3) if a != b}
+    hops[("u0", 0, 1)] = hops[("u0", 0, 2)] = 2.0
+    p = _problem(tasks, _uavs(1), service_time=20.0, transfer_s=hops)
+    assert per_uav_bound(p, time_limit=5) == pytest.approx(314.0)
+    assert flow_bound(p, time_limit=5) == pytest.approx(342.0)
+    s = solve(p, time_limit=10)
+    assert s.makespan == pytest.approx(342.0) and s.lower_bound == pytest.approx(342.0)
+    # a hop back to a chunk the first one rests on is never flown: 2 rests on 1, so 1's only
+    # cheap way on is to 2 and nothing cheap enters 1 but from the pad
+    stacked = _problem([Task(0, 100, 0.3), Task(1, 100, 0.3), Task(2, 100, 0.3, (1,))],
+                       _uavs(1), service_time=20.0,
+                       transfer_s=hops | {("u0", 2, 1): 2.0, ("u0", 1, 2): 2.0})
+    assert flow_bound(stacked, time_limit=5) <= solve(stacked, time_limit=10).makespan + 1e-9

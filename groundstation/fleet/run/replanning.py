@@ -127,6 +127,7 @@ def _adopt(self: MissionRunner, task: asyncio.Future) -> None:
     plan = {c: (uav, now + start) for c, (uav, start) in result.plan_of_record().items()
             if c in pending}
     self.allocator.plan = plan
+    self.allocator.plan_lands = result.landings()
     self._plan_end, self._drift_floor = now + result.makespan, 0.0
     # planned from the layer each chunk resumes at, part-printed or not
     self.allocator.planned_layer = {c: self.allocator.jobs[c].next_layer for c in plan}

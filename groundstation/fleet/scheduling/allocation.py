@@ -38,7 +38,10 @@ Optional extensions (all off by default):
   order, each once it is ready (and passes the conflict check); the queue runs in planned
   order. Reactive fallback: a chunk whose planned UAV is out of the print (inactive), or that
   was handed back part-printed, goes to whoever can take it, by the rules above, until a
-  re-plan (``planned_layer`` names the layer it planned a part-printed chunk from).
+  re-plan (``planned_layer`` names the layer it planned a part-printed chunk from). With
+  ``plan_lands`` (the chunks after which the plan lands) a UAV that a service would help
+  (below :data:`SERVICED`) takes its next planned chunk only with the load and battery for
+  its planned run from there, else it is serviced first, as the plan's own landing was.
 """
 
 from __future__ import annotations
@@ -102,6 +105,8 @@ class Assignment:
     waits_for: tuple[int, ...] = ()
 
 
+SERVICED = 0.95  # battery and material fractions above which a service would add nothing
+
 Sortie = tuple[int, int, str]  # chunk_id, start_layer, uav name
 ConflictPredicate = Callable[[Sortie, Sequence[Sortie]], bool]
 EtaEstimate = Callable[[UavRecord, Job], float]
@@ -124,6 +129,10 @@ class Allocator:
     # the layer a plan entry was made from, for chunks a re-plan took up part-printed (else
     # an entry plans the whole chunk, and a chunk handed back part-printed is anyone's)
     planned_layer: dict[int, int] = field(default_factory=dict)
+    # the chunks after which the plan of record lands (None: the plan does not say). With it
+    # a UAV below SERVICED takes its next planned chunk only with the material and battery
+    # for its planned run from there (:meth:`carries_planned_run`)
+    plan_lands: frozenset[int] | None = None
 
     def __post_init__(self) -> None:
         if self.policy not in ("sequential", "parallel"):
@@ -199,6 +208,12 @@ class Allocator:
         """Length (s) of the longest dependency chain starting at this chunk: its priority."""
         return self._chain[chunk_id]
 
+    @staticmethod
+    def as_good_as_fresh(uav: UavRecord) -> bool:
+        """Battery and material above :data:`SERVICED`: the crew would not touch it."""
+        return (uav.battery_fraction >= SERVICED
+                and uav.material_m3 >= SERVICED * uav.material_capacity_m3)
+
     def is_full(self, uav: UavRecord) -> bool:
         """Full load and full battery: a service would add nothing."""
         return uav.material_m3 >= uav.material_capacity_m3 - 1e-12 and uav.battery_fraction >= 1.0
@@ -244,7 +259,38 @@ class Allocator:
         if owner in out or all(u.name != owner for u in fleet):
             return True
         nxt = self.planned_next(owner)
-        return owner == uav.name and nxt is not None and nxt.chunk_id == job.chunk_id
+        # one the crew would not service takes its run as it is (else it would wait for ever)
+        return (owner == uav.name and nxt is not None and nxt.chunk_id == job.chunk_id
+                and (self.as_good_as_fresh(uav) or self.carries_planned_run(uav, job)))
+
+    def planned_run(self, uav: str, job: Job) -> list[Job]:
+        """The chunks the plan of record has ``uav`` print straight on from ``job``, ``job``
+        first, up to the one after which it lands (:attr:`plan_lands`); just ``job`` when
+        the plan does not say."""
+        if self.plan_lands is None:
+            return [job]
+        mine = sorted((j for j in self.pending() if self._planned(j)[0] == uav),
+                      key=lambda j: self._planned(j)[1])
+        run: list[Job] = []
+        for j in mine[next((i for i, j in enumerate(mine) if j is job), len(mine)):]:
+            run.append(j)
+            if j.chunk_id in self.plan_lands:
+                break
+        return run or [job]
+
+    def carries_planned_run(self, uav: UavRecord, job: Job) -> bool:
+        """Material and battery (above the reserve) for the UAV's planned run from ``job``
+        (:meth:`planned_run`). Why: the plan's sortie lands where its load ends, so a UAV
+        that would take the run's first chunk on a part-used load (on its pad, or called
+        away on its way home) runs dry one chunk in and lands where the plan did not, the
+        chunks after it on that UAV all late. The schedule model services every landing;
+        so does a UAV that cannot carry its run (the pavilion with four UAVs, forecast
+        following its 3920 s plan: 4142 s without this rule, 3995 s with it)."""
+        run = self.planned_run(uav.name, job)
+        battery_after = uav.battery_fraction - uav.battery_drain_per_s * sum(
+            j.duration_s for j in run)
+        return (uav.material_m3 >= sum(j.material_m3 for j in run) - 1e-12
+                and battery_after >= self.battery_reserve)
 
     def _taker(self, job: Job, free: Sequence[UavRecord], fleet: Sequence[UavRecord]
                ) -> tuple[UavRecord, int | None] | None:

@@ -283,7 +283,8 @@ class ScheduleSimulation:
     def __init__(self, chunks: Sequence[ChunkWork], fleet: Sequence[FleetUav],
                  settings: ScheduleSettings = ScheduleSettings(),
                  slowdowns: Sequence[Slowdown] = (),
-                 plan: dict[int, tuple[str, float]] | None = None) -> None:
+                 plan: dict[int, tuple[str, float]] | None = None,
+                 plan_lands: frozenset[int] | None = None) -> None:
         if not fleet:
             raise FleetError("the schedule needs at least one UAV")
         if not chunks:
@@ -319,7 +320,8 @@ class ScheduleSimulation:
                                    battery_reserve=settings.battery_reserve,
                                    conflicts=self._conflicts if self.checked else None,
                                    partial=True, eta=self._eta if parallel else None,
-                                   plan=plan if parallel else None)
+                                   plan=plan if parallel else None,
+                                   plan_lands=plan_lands if parallel and plan else None)
         impossible = self.allocator.impossible([u.record for u in self.uavs])
         if impossible:
             ids = ", ".join(str(j.chunk_id) for j in impossible)
@@ -785,10 +787,13 @@ def chunks_from_slices(plan: object, slices: object) -> list[ChunkWork]:
 def simulate(chunks: Sequence[ChunkWork], fleet: Sequence[FleetUav],
              settings: ScheduleSettings = ScheduleSettings(),
              slowdowns: Sequence[Slowdown] = (),
-             plan: dict[int, tuple[str, float]] | None = None) -> Schedule:
+             plan: dict[int, tuple[str, float]] | None = None,
+             plan_lands: frozenset[int] | None = None) -> Schedule:
     """Run the schedule simulation once (see :class:`ScheduleSimulation`); ``plan``: a plan of
-    record the allocator follows (chunk id -> (UAV, planned start), parallel mode)."""
-    return ScheduleSimulation(chunks, fleet, settings, slowdowns, plan).run()
+    record the allocator follows (chunk id -> (UAV, planned start), parallel mode), and
+    ``plan_lands`` the chunks after which it lands (:attr:`.allocation.Allocator.plan_lands`,
+    :meth:`.schedule_model.OptimisedSchedule.landings`)."""
+    return ScheduleSimulation(chunks, fleet, settings, slowdowns, plan, plan_lands).run()
 
 
 def check_dependencies(schedule: Schedule, chunks: Sequence[ChunkWork]) -> list[str]:

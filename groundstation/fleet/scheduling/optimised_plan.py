@@ -396,7 +396,7 @@ def choose(chunks: Sequence[ChunkWork], fleet: Sequence[FleetUav], settings: Sch
     record = result.plan_of_record()
     planned, failed = None, []
     try:
-        planned = simulate(chunks, fleet, settings, plan=record)
+        planned = simulate(chunks, fleet, settings, plan=record, plan_lands=result.landings())
     except FleetError as exc:
         failed.append(f"the forecast following it failed ({exc.message})")
     other, error = reactive() if reactive is not None else \

@@ -23,13 +23,15 @@ flyable as is):
   (added lazily by the caller where the transits of a solution came too close);
 * the objective is the makespan: the last UAV back on its pad.
 
-The proven lower bound is the larger of two relaxations of this model that CP-SAT closes
-where it cannot close the full model (:func:`lower_bound`): one without UAV identities
-(:func:`shared_fleet_bound`: at most as many chunks under way at once as there are UAVs, each
-holding one for its print and its shortest way in, and the chunks that end a sortie for the
-way home and a service too, with at least as many sorties as the material needs,
-:func:`sorties_needed`), one without time (:func:`per_uav_bound`: each UAV's own prints,
-hops, ways out and home and services fit before the makespan).
+The proven lower bound is the largest of three relaxations of this model that their solvers
+close where CP-SAT cannot close the full model (:func:`lower_bound`): one without UAV
+identities (:func:`shared_fleet_bound`: at most as many chunks under way at once as there are
+UAVs, each holding one for its print and its shortest way in, and the chunks that end a sortie
+for the way home and a service too, with at least as many sorties as the material needs,
+:func:`sorties_needed`), two without time (:func:`per_uav_bound`: each UAV's own prints,
+shortest hops, ways out and home and services fit before the makespan;
+:func:`.flow_bound.flow_bound`: the same with every sortie a path, each chunk entered and left
+by one hop, a linear programme for HiGHS).
 
 CP-SAT starts from a complete solution built by a greedy list scheduler (:func:`greedy`:
 longest dependency chain first, each chunk to the UAV that can start it soonest, straight on
@@ -46,6 +48,7 @@ from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING
 
 from ...errors import FleetError
+from .flow_bound import flow_bound
 from .greedy_schedule import Placement, best_greedy, greedy, greedy_sorties, makespan_of
 from .schedule_model import (
     HOVER_MAX,
@@ -55,9 +58,11 @@ from .schedule_model import (
     Problem,
     Task,
     Vehicle,
+    ancestors,
     check,
     cm3,
     critical_chain,
+    flyable_hops,
     units,
 )
 
@@ -65,8 +70,8 @@ if TYPE_CHECKING:  # ortools is imported where it is used (it is slow to import)
     from ortools.sat.python import cp_model
 
 __all__ = ["OptimisedSchedule", "PlannedSortie", "Problem", "Task", "Vehicle", "check",
-           "critical_chain", "greedy", "lower_bound", "per_uav_bound", "shared_fleet_bound",
-           "solve", "sorties_needed"]
+           "critical_chain", "flow_bound", "greedy", "lower_bound", "per_uav_bound",
+           "shared_fleet_bound", "solve", "sorties_needed"]
 
 SUCCESSORS = 8  # arcs kept per chunk and UAV (nearest next chunks), besides the greedy one
 BOUND_TIME = 5.0  # s of solver time for the lower bound
@@ -98,6 +103,7 @@ def solve(problem: Problem, time_limit: float = DEFAULT_TIME_LIMIT, workers: int
 
     tasks = list(problem.tasks)
     by_id = {t.chunk_id: t for t in tasks}
+    below = ancestors(problem)
     vehicles = list(problem.vehicles)
     able = {t.chunk_id: [v for v in vehicles if problem.can_fly(v, t)] for t in tasks}
     stuck = sorted(c for c, vs in able.items() if not vs)
@@ -164,8 +170,8 @@ def solve(problem: Problem, time_limit: float = DEFAULT_TIME_LIMIT, workers: int
             m.add(makespan >= start[c] + dur[c] + back[(v.name, c)]).only_enforce_if(
                 lands[(v.name, c)])
             m.add(air[c] + back[(v.name, c)] <= usable).only_enforce_if(lands[(v.name, c)])
-        allowed = _successors(problem, v.name, mine, by_id, successors, plan)
-        pruned += sum(len(mine) - 1 - len(_ancestors(by_id, a) & set(mine)) - len(allowed[a])
+        allowed = _successors(problem, v.name, mine, below, successors, plan)
+        pruned += sum(len(mine) - 1 - len(below[a] & set(mine)) - len(allowed[a])
                       for a in mine)
         for a in mine:
             for b in allowed[a]:
@@ -302,8 +308,9 @@ def _hint(m: cp_model.CpModel, plan: Mapping[int, Placement], problem: Problem,
             m.add_hint(start[c], g.start)
 
 
-def _successors(problem: Problem, name: str, mine: Sequence[int], by_id: Mapping[int, Task],
-                k: int, plan: Mapping[int, Placement]) -> dict[int, list[int]]:
+def _successors(problem: Problem, name: str, mine: Sequence[int],
+                below: Mapping[int, set[int]], k: int, plan: Mapping[int, Placement]
+                ) -> dict[int, list[int]]:
     """For every chunk of this UAV, the chunks that may follow it: the ``k`` nearest by
     straight-on transit (by way of the pad if there is none), never one it rests on, and the
     one the greedy schedule flies next."""
@@ -316,8 +323,7 @@ def _successors(problem: Problem, name: str, mine: Sequence[int], by_id: Mapping
                 after.setdefault(mine_last[name], c)
             mine_last[name] = c
     for a in mine:
-        ancestors = _ancestors(by_id, a)
-        options = [b for b in mine if b != a and b not in ancestors]
+        options = [b for b in mine if b != a and b not in below[a]]
 
         def cost(b: int, a: int = a) -> float:
             hop = problem.transfer_s.get((name, a, b))
@@ -333,14 +339,17 @@ def _successors(problem: Problem, name: str, mine: Sequence[int], by_id: Mapping
 
 def lower_bound(problem: Problem, time_limit: float = BOUND_TIME,
                 workers: int = DEFAULT_WORKERS) -> float:
-    """A proven lower bound on the makespan (s): the larger of two relaxations of the model
-    that CP-SAT closes, or nearly, where it cannot close the full model. Each keeps what the
-    other drops: :func:`shared_fleet_bound` keeps time (dependencies, separation, at most as
-    many chunks under way as UAVs) but not who flies what; :func:`per_uav_bound` keeps who
-    flies what (each UAV's own pad, altitude and hops) but not when. Half of ``time_limit``
-    goes to each."""
-    half = float(time_limit) / 2
-    return max(shared_fleet_bound(problem, half, workers), per_uav_bound(problem, half, workers))
+    """A proven lower bound on the makespan (s): the largest of three relaxations of the
+    model that their solvers close, or nearly, where CP-SAT cannot close the full model.
+    :func:`shared_fleet_bound` keeps time (dependencies, separation, at most as many chunks
+    under way as UAVs) but not who flies what; :func:`per_uav_bound` keeps who flies what
+    (each UAV's own pad, altitude and hops) but not when, and
+    :func:`.flow_bound.flow_bound` the same with each sortie a path of hops (HiGHS). Of
+    ``time_limit``, 30 % goes to each of the first two and 40 % to the last."""
+    t = float(time_limit)
+    return max(shared_fleet_bound(problem, 0.3 * t, workers),
+               per_uav_bound(problem, 0.3 * t, workers),
+               flow_bound(problem, 0.4 * t))
 
 
 def shared_fleet_bound(problem: Problem, time_limit: float = BOUND_TIME,
@@ -416,17 +425,20 @@ def per_uav_bound(problem: Problem, time_limit: float = BOUND_TIME,
     to one UAV that can carry it, and each UAV's chunks, sorties and services fit between its
     ``ready_s`` and the makespan.
 
-    A chunk costs its UAV its print and its way in (that UAV's shortest hop from any chunk,
-    or from its pad); each of the UAV's ``k`` sorties has one first chunk, which comes from the
-    pad instead (its way out, less the hop already counted), and one last chunk, which pays
-    the way home and a service (the last service ends after the makespan, hence ``+ service``
-    on the right). The ``k`` sorties carry the UAV's material within its load and its flight
-    time within its usable time. On a fleet whose pads lie round the structure this is what
-    binds: the shared relaxation lets every chunk come from its nearest pad at the lowest
-    transit altitude (on the pavilion with four UAVs: 3538 s against 3318 s)."""
+    A chunk costs its UAV its print and its way in (that UAV's shortest hop from any chunk it
+    can follow in one sortie, :func:`.schedule_model.flyable_hops`, or from its pad); each of
+    the UAV's ``k`` sorties has one first chunk, which comes from the pad instead (its way
+    out, less the hop already counted), and one last chunk, which pays the way home and a
+    service (the last service ends after the makespan, hence ``+ service`` on the right). The
+    ``k`` sorties carry the UAV's material within its load and its flight time within its
+    usable time. On a fleet whose pads lie round the structure this binds where the shared
+    relaxation does not, as it lets every chunk come from its nearest pad at the lowest
+    transit altitude (on the pavilion with four UAVs: 3558 s against 3318 s; 3538 s when
+    hops back down to a support counted too)."""
     from ortools.sat.python import cp_model
 
     tasks = {t.chunk_id: t for t in problem.tasks}
+    below = ancestors(problem)
     dur = {c: units(t.print_s) for c, t in tasks.items()}
     service = units(problem.service_time)
     horizon = (sum(dur.values()) + max(units(v.ready_s) for v in problem.vehicles)
@@ -443,11 +455,10 @@ def per_uav_bound(problem: Problem, time_limit: float = BOUND_TIME,
         hop = dict(out)
         enters: set[int] = set()  # chunks this UAV can reach straight on from another
         leaves: set[int] = set()  # and leave straight on for another
-        for (name, a, b), x in problem.transfer_s.items():
-            if name == v.name and b in hop and a in tasks:
-                hop[b] = min(hop[b], units(x))
-                enters.add(b)
-                leaves.add(a)
+        for (a, b), x in flyable_hops(problem, v, below).items():
+            hop[b] = min(hop[b], x)
+            enters.add(b)
+            leaves.add(a)
         back = {c: units(problem.back_s[(v.name, c)]) for c in mine}
         y = {c: m.new_bool_var(f"y{c}_{v.name}") for c in mine}
         first = {c: m.new_bool_var(f"f{c}_{v.name}") for c in mine}
@@ -508,18 +519,6 @@ def sorties_needed(materials: Sequence[int], capacity: int) -> int:
         room = len(big) * capacity - sum(big)
         best = max(best, len(alone) + len(big) + max(0, -(-(small - room) // capacity)))
     return best
-
-
-def _ancestors(by_id: Mapping[int, Task], c: int) -> set[int]:
-    """Every chunk that ``c`` rests on, directly or not."""
-    seen: set[int] = set()
-    todo = list(by_id[c].depends_on)
-    while todo:
-        d = todo.pop()
-        if d in by_id and d not in seen:
-            seen.add(d)
-            todo.extend(by_id[d].depends_on)
-    return seen
 
 
 def _flight(m: cp_model.CpModel, problem: Problem, able: Mapping[int, Sequence[Vehicle]],

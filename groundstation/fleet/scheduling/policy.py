@@ -46,7 +46,6 @@ TRANSIT_ACCEL = 0.4  # m/s^2
 ALTITUDE_MARGIN = 0.1  # m added to each altitude step over the bare separation (sampling slack)
 LIVE_MARGIN = 0.05  # m the live rule keeps over the separation
 LOOKAHEAD = 2.0  # s of each UAV's reference the live rule checks ahead
-SERVICED = 0.95  # battery and material fractions above which a service would add nothing
 IDLE_HOVER_MAX = 15.0  # s an idle UAV hovers above its pad for the next chunk before it lands
 PLAN_SLACK = 5.0  # s either way the pre-dispatch check allows a sortie to drift
 # s of vehicle time between two allocation rounds when nothing changed (a refused sortie is
@@ -331,9 +330,8 @@ class FleetPolicy:
     # -- service ---------------------------------------------------------------------------------
     @staticmethod
     def as_good_as_fresh(record: UavRecord) -> bool:
-        """Battery and material above :data:`SERVICED`: the crew would not touch it."""
-        return (record.battery_fraction >= SERVICED
-                and record.material_m3 >= SERVICED * record.material_capacity_m3)
+        """Battery and material above :data:`.allocation.SERVICED`: the crew would not touch it."""
+        return Allocator.as_good_as_fresh(record)
 
     def needs_service(self, allocator: Allocator, record: UavRecord,
                       fleet: Sequence[UavRecord] = (), soon: Collection[int] = ()) -> bool:

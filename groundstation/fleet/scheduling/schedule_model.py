@@ -105,6 +105,10 @@ class OptimisedSchedule:
         """Chunk id -> (UAV, planned print start): what :class:`.allocation.Allocator` follows."""
         return {s.chunk_id: (s.uav, s.start) for s in self.sorties}
 
+    def landings(self) -> frozenset[int]:
+        """The chunks after which their UAV lands (and is serviced before it flies again)."""
+        return frozenset(s.chunk_id for s in self.sorties if s.lands)
+
     def sequences(self) -> dict[str, list[int]]:
         """UAV -> the chunks it prints, in order (the plan of record)."""
         out: dict[str, list[int]] = {name: [] for name in self.uavs}
@@ -137,6 +141,47 @@ MATERIAL_UNIT = 1e-6  # m^3: material in the model is counted in cm^3
 def cm3(volume: float, up: bool = True) -> int:
     x = volume / MATERIAL_UNIT
     return int(math.ceil(x - 1e-6)) if up else int(math.floor(x + 1e-6))
+
+
+def flyable_hops(problem: Problem, vehicle: Vehicle,
+                 below: Mapping[int, set[int]] | None = None) -> dict[tuple[int, int], int]:
+    """(a, b) -> the hop from chunk a straight on to chunk b (model units) for the hops that a
+    schedule of the model can fly on this UAV: both chunks its to carry, b not one that a rests
+    on (it is printed before a), and the two within one load and one battery. What the
+    relaxations of :mod:`.optimiser` and :mod:`.flow_bound` may count as a way in. ``below``
+    (:func:`ancestors`) is computed here when not given."""
+    tasks = {t.chunk_id: t for t in problem.tasks}
+    mine = {c for c, t in tasks.items() if problem.can_fly(vehicle, t)}
+    if below is None:
+        below = ancestors(problem)
+    usable = units(vehicle.usable_s)
+    out: dict[tuple[int, int], int] = {}
+    for (name, a, b), x in problem.transfer_s.items():
+        if name != vehicle.name or a not in mine or b not in mine or b in below[a]:
+            continue
+        hop = units(x)
+        if tasks[a].material_m3 + tasks[b].material_m3 > vehicle.material_m3 + 1e-12 or (
+                units(problem.out_s[(name, a)]) + units(tasks[a].print_s) + hop
+                + units(tasks[b].print_s) + units(problem.back_s[(name, b)]) > usable):
+            continue  # the two never fit one sortie
+        out[(a, b)] = hop
+    return out
+
+
+def ancestors(problem: Problem) -> dict[int, set[int]]:
+    """Every chunk each chunk rests on, directly or not."""
+    depends = {t.chunk_id: tuple(t.depends_on) for t in problem.tasks}
+    out: dict[int, set[int]] = {}
+    for c in depends:
+        seen: set[int] = set()
+        todo = [d for d in depends[c] if d in depends]
+        while todo:
+            d = todo.pop()
+            if d not in seen:
+                seen.add(d)
+                todo.extend(x for x in depends[d] if x in depends)
+        out[c] = seen
+    return out
 
 
 def critical_chain(problem: Problem) -> float:
