@@ -4,14 +4,16 @@
 mission with only its first ``--uavs`` UAVs (the pads alternate sides of the ring, so any
 first few are spread round it), runs ``groundstation run`` on it as a subprocess (as
 ``benchmarks/paper.py`` does, with the same time limit and landing grace) and prints one JSON
-line measured from the run's own files:
+line measured from the run's own files (``--measure RUN_DIR``: of an earlier flight's folder,
+without flying again):
 
 * chunks printed / planned, exit code, errors;
 * the flown makespan (first print start to last print end, summary.json) against the
   forecast of the same mission (:func:`forecast.simulate` following the optimised plan of
   record, as ``groundstation plan`` shows it; the reactive forecast, with the reason, when
   that one deadlocks) and against the optimised model's makespan;
-* how many chunks were printed by the UAV the plan of record gave them to;
+* how many chunks were printed by the UAV the plan of record gave them to (the plan the run
+  stored in its plan folder, not solved again);
 * the smallest clearance flown between two UAVs, and the separation asked for;
 * extruder-tip p95 tracking error per axis (cm), markers more than 5 cm outside their chunk;
 * the most UAVs printing at the same time, the real-time factor, the machine's load.
@@ -45,6 +47,10 @@ from groundstation.fleet.scheduling.forecast import (  # noqa: E402
     simulate,
 )
 from groundstation.fleet.scheduling.optimised_plan import plan_of_record  # noqa: E402
+from groundstation.fleet.scheduling.plan_record_store import (  # noqa: E402
+    STORE_FILE,
+    load_choice,
+)
 from groundstation.mission import load_mission  # noqa: E402
 from groundstation.planning import read_plan  # noqa: E402
 from groundstation.slicing import slice_plan  # noqa: E402
@@ -79,17 +85,25 @@ def main() -> int:
     ap.add_argument("--timeout", type=float, default=3600.0, help="wall seconds (default 3600)")
     ap.add_argument("--out", type=Path, default=ROOT / "runs",
                     help="run folder parent; its plan cache is reused (default runs/)")
+    ap.add_argument("--measure", type=Path, metavar="RUN_DIR",
+                    help="measure a run folder of an earlier flight of the first --uavs UAVs "
+                         "instead of flying")
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="pavilion-"))
     mission_path = work / f"pavilion{args.uavs}.toml"
     mission_path.write_text(first_uavs(PAVILION.read_text(), args.uavs,
                                        PAVILION.parent / "meshes" / "pavilion.stl"))
-    load_before = os.getloadavg()
-    code, run_dir, timed_out, wall = fly(mission_path, args.out, args.timeout)
-    result: dict = {"benchmark": "pavilion", "uavs": args.uavs, "exit_code": code,
-                    "timed_out": timed_out, "wall_s": round(wall, 1),
-                    "load_before": [round(x, 2) for x in load_before],
-                    "load_after": [round(x, 2) for x in os.getloadavg()]}
+    result: dict = {"benchmark": "pavilion", "uavs": args.uavs}
+    if args.measure is not None:
+        run_dir: Path | None = args.measure.resolve()
+        timed_out = False
+        result["measured_later"] = True
+    else:
+        load_before = os.getloadavg()
+        code, run_dir, timed_out, wall = fly(mission_path, args.out, args.timeout)
+        result.update({"exit_code": code, "timed_out": timed_out, "wall_s": round(wall, 1),
+                       "load_before": [round(x, 2) for x in load_before],
+                       "load_after": [round(x, 2) for x in os.getloadavg()]})
     summary_path = run_dir / "summary.json" if run_dir is not None else None
     if summary_path is None or not summary_path.is_file():
         result.update(errors=["no summary.json: the run did not finish its log"], ok=False)
@@ -104,7 +118,13 @@ def main() -> int:
     mission = load_mission(mission_path)
     plan = read_plan(run_dir / "plan")
     chunks = chunks_from_slices(plan, slice_plan(plan, mission))
-    choice = plan_of_record(mission, chunks)
+    # the plan the run flew, as it stored it in its folder: CP-SAT need not find the same
+    # schedule twice (beside CPU burners it seldom does), so solving again would compare the
+    # flight with another plan
+    choice = load_choice(run_dir / "plan" / STORE_FILE, None)
+    plan_source = "the run's" if choice is not None else "solved again (the run stored none)"
+    if choice is None:
+        choice = plan_of_record(mission, chunks)
     record, optimised = choice.record, choice.optimised
     fleet, settings = fleet_from_mission(mission), settings_from_mission(mission)
     forecast_error = None
@@ -133,6 +153,7 @@ def main() -> int:
         "forecast": "plan of record" if record is not None and forecast_error is None
         else "reactive",
         "forecast_error": forecast_error,
+        "plan": plan_source,
         "makespan_over_forecast": round(s["makespan_s"] / span, 3),
         "optimised_model_s": None if optimised is None else round(optimised.makespan, 1),
         "lower_bound_s": None if optimised is None else round(optimised.lower_bound, 1),

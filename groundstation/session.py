@@ -165,7 +165,11 @@ class RunSession:
         from .fleet.run.resume import resume_point
         from .fleet.run.runner import MissionRunner, PreparedChunk, write_summary
         from .fleet.scheduling.optimised_plan import solves_a_plan
-        from .fleet.scheduling.plan_record_store import stored_plan_of_record
+        from .fleet.scheduling.plan_record_store import (
+            choice_key,
+            save_choice,
+            stored_plan_of_record,
+        )
 
         mission = self.mission
         resume = None
@@ -196,8 +200,15 @@ class RunSession:
             self.on_phase("scheduling: the plan of record")
         stored = self.prepared.plan_dir / STORE_FILE
         choice = await loop.run_in_executor(None, stored_plan_of_record, mission, chunks, stored)
-        if stored.is_file():  # the run folder keeps the plan of record it flew
-            shutil.copy2(stored, self.run_dir / "plan" / STORE_FILE)
+        # the run folder keeps the plan of record it flies, and none when it flies without
+        # one (the plan's folder may hold an earlier run's)
+        flown = self.run_dir / "plan" / STORE_FILE
+        if solves_a_plan(mission.run) and chunks:
+            failed = save_choice(flown, choice_key(mission, chunks), choice)
+            if failed:  # the runner logs the plan's source
+                choice.source = f"{choice.source}; {failed}" if choice.source else failed
+        else:
+            flown.unlink(missing_ok=True)
         emulator = None
         try:
             addresses = [u.address for u in mission.fleet.uavs]

@@ -66,6 +66,7 @@ def test_another_key_a_damaged_or_missing_file_is_solved_again(tmp_path: Path) -
     assert load_choice(path, "k1") is None  # missing
     save_choice(path, "k1", _choice())
     assert load_choice(path, "other") is None
+    assert load_choice(path, None) == load_choice(path, "k1")  # a run folder's own copy
     data = json.loads(path.read_text())
     data["optimised"]["sorties"][0].pop("uav")
     path.write_text(json.dumps(data))
@@ -80,6 +81,8 @@ def test_the_key_follows_the_settings_and_the_sliced_paths(mission, chunks) -> N
     assert choice_key(mission, list(reversed(chunks))) == key
     renamed = dataclasses.replace(mission, name="another name")
     assert choice_key(renamed, chunks) == key  # the name schedules nothing
+    copied = dataclasses.replace(mission, source=Path("elsewhere") / "copy.toml")
+    assert choice_key(copied, chunks) == key  # nor where the mission file lies
     wider = dataclasses.replace(mission, run=dataclasses.replace(mission.run, separation=1.2))
     assert choice_key(wider, chunks) != key
     assert choice_key(mission, chunks[:2]) != key

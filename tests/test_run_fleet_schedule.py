@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 from three_rings import SEPARATION, most_printing_at_once, sorties, three_rings_mission
 
+from groundstation.fleet.scheduling.plan_record_store import STORE_FILE, load_choice
 from groundstation.fleet.scheduling.policy import PLAN_SLACK
 from groundstation.mission import load_mission
 from groundstation.session import RunSession
@@ -56,6 +57,9 @@ def test_three_uavs_print_together_on_the_optimised_schedule(tmp_path: Path) -> 
     flown = sorties(s)
     assert len(flown) == len(planned.sorties)  # one sortie per chunk, as planned
     assert {so["chunk"]: so["uav"] for so in flown} == planned.assignment()
+    # the run folder keeps the plan it flew, to measure the flight against later
+    kept = load_choice(session.run_dir / "plan" / STORE_FILE, None)
+    assert kept is not None and kept.optimised == planned
     # start times: the plan's clock starts when the fleet may take off, the flight's when the
     # run does; with the offset of the first print taken out, every print starts within the
     # plan's slack of its planned time

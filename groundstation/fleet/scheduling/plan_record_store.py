@@ -27,8 +27,10 @@ from .schedule_model import OptimisedSchedule, PlannedSortie
 
 STORE_FORMAT = 1  # bump when the stored fields or their meaning change
 STORE_FILE = "plan_of_record.json"
-# mission sections that never change the schedule (and change from run to run)
-_IGNORED = ("name", "description", "logging", "security", "faults")
+# mission sections that never change the schedule (and change from run to run); ``source``,
+# the mission file's own path: a copy of the same mission elsewhere flies the same plan (the
+# mesh path in it is already absolute)
+_IGNORED = ("name", "description", "logging", "security", "faults", "source")
 
 
 def choice_key(mission: object, chunks: Iterable[SchedulableChunk]) -> str:
@@ -65,11 +67,13 @@ def save_choice(path: Path, key: str, choice: PlanChoice) -> str | None:
     return None
 
 
-def load_choice(path: Path, key: str) -> PlanChoice | None:
-    """The choice stored under ``key``, or None (no file, another key or format, unreadable)."""
+def load_choice(path: Path, key: str | None) -> PlanChoice | None:
+    """The choice stored under ``key``, or None (no file, another key or format, unreadable).
+    ``key`` None takes the choice under whatever key it was stored: a run folder's own copy,
+    the plan that run flew, read back to measure the flight against."""
     try:
         data = json.loads(path.read_text())
-        if data.get("format") != STORE_FORMAT or data.get("key") != key:
+        if data.get("format") != STORE_FORMAT or (key is not None and data.get("key") != key):
             return None
         record = data["record"]
         optimised = data["optimised"]
