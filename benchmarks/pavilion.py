@@ -129,9 +129,8 @@ def main() -> int:
     fleet, settings = fleet_from_mission(mission), settings_from_mission(mission)
     forecast_error = None
     try:
-        forecast = choice.forecast or simulate(
-            chunks, fleet, settings, plan=record,
-            plan_lands=optimised.landings() if optimised is not None else None)
+        forecast = choice.forecast or simulate(chunks, fleet, settings, plan=record,
+                                               plan_lands=choice.lands)
     except FleetError as exc:
         # as `groundstation plan` does: the reactive forecast stands in, and the reason is
         # reported (the plan of record can still walk the forecast into a deadlock)

@@ -220,9 +220,7 @@ class MissionRunner:
         # the allocator falls back on the reactive rules for a chunk whose UAV drops out
         # made before the emulator starts (session.py, from the plan record store) or now
         choice = plan_choice if plan_choice is not None else plan_of_record(mission, chunks)
-        self.allocator.plan = choice.record
-        if choice.record is not None and choice.optimised is not None:
-            self.allocator.plan_lands = choice.optimised.landings()
+        self.allocator.plan, self.allocator.plan_lands = choice.record, choice.lands
         # not followed ("best" found the reactive forecast shorter): nothing to re-plan either
         self.optimised = choice.optimised if choice.record is not None else None
         self._plan_note = choice.note

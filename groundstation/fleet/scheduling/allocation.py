@@ -156,8 +156,13 @@ class Allocator:
 
     def can_carry(self, uav: UavRecord, job: Job) -> bool:
         """Enough material and battery (above the reserve) for the job's remaining layers."""
-        battery_after = uav.battery_fraction - uav.battery_drain_per_s * job.duration_s
-        return uav.material_m3 >= job.material_m3 and battery_after >= self.battery_reserve
+        return self._carries(uav, job.material_m3, job.duration_s)
+
+    def _carries(self, uav: UavRecord, material_m3: float, duration_s: float) -> bool:
+        """``material_m3`` of material on board, and the battery above the reserve after
+        ``duration_s`` of printing."""
+        battery_after = uav.battery_fraction - uav.battery_drain_per_s * duration_s
+        return uav.material_m3 >= material_m3 and battery_after >= self.battery_reserve
 
     def impossible(self, fleet: Iterable[UavRecord]) -> list[Job]:
         """Jobs that even a freshly serviced UAV of this fleet could not print in one sortie
@@ -287,10 +292,9 @@ class Allocator:
         so does a UAV that cannot carry its run (the pavilion with four UAVs, forecast
         following its 3920 s plan: 4142 s without this rule, 3995 s with it)."""
         run = self.planned_run(uav.name, job)
-        battery_after = uav.battery_fraction - uav.battery_drain_per_s * sum(
-            j.duration_s for j in run)
-        return (uav.material_m3 >= sum(j.material_m3 for j in run) - 1e-12
-                and battery_after >= self.battery_reserve)
+        # less a rounding slack: a sum of loads that fill the UAV exactly
+        return self._carries(uav, sum(j.material_m3 for j in run) - 1e-12,
+                             sum(j.duration_s for j in run))
 
     def _taker(self, job: Job, free: Sequence[UavRecord], fleet: Sequence[UavRecord]
                ) -> tuple[UavRecord, int | None] | None:

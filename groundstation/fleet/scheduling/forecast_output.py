@@ -117,9 +117,8 @@ def forecast_schedule(plan: object, mission: object, out_dir: Path | str,
             plot_gantt(model, out / OPTIMISED_PNG, f"optimised schedule, bound "
                        f"{result.lower_bound:.0f} s")
         try:
-            schedule = choice.forecast or simulate(
-                chunks, fleet, settings, plan=record,
-                plan_lands=result.landings() if result is not None else None)
+            schedule = choice.forecast or simulate(chunks, fleet, settings, plan=record,
+                                                   plan_lands=choice.lands)
             if choice.note is not None:
                 schedule.note = choice.note
         except FleetError as exc:

@@ -345,6 +345,14 @@ class PlanChoice:
     note: str | None = None  # for the operator: why the optimised schedule is not followed
     source: str | None = None  # for the log: solved now, or read from the plan record store
 
+    @property
+    def lands(self) -> frozenset[int] | None:
+        """The chunks after which the followed plan lands (:attr:`.allocation.Allocator.
+        plan_lands`); None when no plan is followed."""
+        if self.record is None or self.optimised is None:
+            return None
+        return self.optimised.landings()
+
 
 def solves_a_plan(run: _RunLike) -> bool:
     """Whether the run section asks for a plan of record (parallel, optimised or best)."""

@@ -328,16 +328,11 @@ class FleetPolicy:
                    for p in others)
 
     # -- service ---------------------------------------------------------------------------------
-    @staticmethod
-    def as_good_as_fresh(record: UavRecord) -> bool:
-        """Battery and material above :data:`.allocation.SERVICED`: the crew would not touch it."""
-        return Allocator.as_good_as_fresh(record)
-
     def needs_service(self, allocator: Allocator, record: UavRecord,
                       fleet: Sequence[UavRecord] = (), soon: Collection[int] = ()) -> bool:
         """Whether a UAV idle on its pad is serviced now: not if it is as good as fresh, else
         the allocator's rule (no job would come to it, :meth:`Allocator.needs_service`)."""
-        if self.as_good_as_fresh(record):
+        if Allocator.as_good_as_fresh(record):
             return False
         return allocator.needs_service(record, fleet, soon)
 
